@@ -1,0 +1,158 @@
+"""Sparse online GPTD / GP-SARSA (Engel, Mannor & Meir 2003, 2005): the paper's baseline.
+
+Monte-Carlo GPTD with the ALD dictionary, over state-action pairs (GP-SARSA). The value is
+a Gaussian process with prior covariance the state-action kernel; rewards are linked to
+values by ``r_{t-1} = Q(x_{t-1}) - gamma Q(x_t) + N`` with the noise covariance
+``sigma^2 H H^T`` (paper Sec. 2). The posterior mean is ``Q(x) = k(x)^T alpha`` and its
+variance ``k(x, x) - k(x)^T C k(x)``, both over the dictionary; the recursions below keep
+``alpha`` and ``C`` up to date one transition at a time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rvmtd_core._validation import check_positive
+from rvmtd_core.control import argmax_random
+from rvmtd_core.dictionary import ALDDictionary
+from rvmtd_core.learner import Learner
+
+
+class GPTD(Learner):
+    """Sparse online GP-SARSA.
+
+    :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
+    :param nu: ALD threshold, > 0.
+    :param gamma: discount factor in [0, 1].
+    :param sigma: observation noise standard deviation, > 0.
+    :param max_dictionary: optional cap on the dictionary size.
+    """
+
+    method = 'gptd'
+
+    def __init__(self, kernel, nu, gamma=0.99, sigma=1.0, max_dictionary=None):
+        super().__init__(kernel, gamma)
+        self.nu = float(nu)
+        self.sigma = float(check_positive('sigma', sigma))
+        self.max_dictionary = max_dictionary
+        self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
+        self.alpha_ = np.zeros(0)
+        self.C_ = np.zeros((0, 0))
+        self._ep = None
+
+    def q_values(self, s, explore=True):
+        return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1))[0]
+
+    def q_values_batch(self, S, explore=True):
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        D = self.dictionary
+        if len(D) == 0:
+            return np.zeros((S.shape[0], self.n_actions))
+        ks = self.kernel.state_kernel(S, D.states_)
+        return (ks * self.alpha_) @ self.kernel.action_kernel.table[D.actions_, :]
+
+    def predict(self, S, A, return_std=False):
+        """Posterior mean (and std) of ``Q(s, a)``; :param S: ``(m, d)``, :param A: ``(m,)``."""
+        F = self.dictionary.features(np.atleast_2d(S), np.atleast_1d(A))
+        mean = F @ self.alpha_
+        if not return_std:
+            return mean
+        var = self.kernel.diag(np.atleast_2d(S), np.atleast_1d(A)) - np.einsum(
+            'ij,jk,ik->i', F, self.C_, F)
+        return mean, np.sqrt(np.maximum(var, 0.0))
+
+    # ------------------------------------------------------------------ learning
+    def begin_episode(self):
+        self._ep = None  # filled by the first update, which knows x_0
+
+    def _pad(self):
+        n = len(self.dictionary)
+        m = self.alpha_.size
+        if n > m:
+            self.alpha_ = np.append(self.alpha_, np.zeros(n - m))
+            C = np.zeros((n, n))
+            C[:m, :m] = self.C_
+            self.C_ = C
+
+    def _start(self, s, a):
+        added, idx, _, coef, k = self.dictionary.observe(s, a)
+        self._pad()
+        n = len(self.dictionary)
+        if added:
+            coef = np.zeros(n)
+            coef[idx] = 1.0
+            k = np.append(k, self.kernel.diag(s[None, :], np.array([a]))[0])
+        self._ep = {'a_prev': coef, 'k_prev': k, 'c': np.zeros(n), 'd': 0.0, 's_inv': 0.0}
+
+    def update(self, s, a, r, s_next, a_next, terminal):
+        s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        if self._ep is None:
+            self._start(s, a)
+        ep = self._ep
+        g, sig2 = self.gamma, self.sigma**2
+        lam = g * sig2 * ep['s_inv']
+        c_prev, a_prev, k_prev = ep['c'], ep['a_prev'], ep['k_prev']
+        if terminal:
+            dk = k_prev
+            d = lam * ep['d'] + r - dk @ self.alpha_
+            c = lam * c_prev + a_prev - self.C_ @ dk
+            s_t = sig2 + dk @ (c + lam * c_prev) - lam * g * sig2
+            self._apply(c, d, s_t)
+            self._ep = None
+            return
+        if a_next is None:
+            # Cut off by the step limit: close the last reward against the greedy action.
+            a_next = argmax_random(self.q_values(s_next), np.random.default_rng(0))
+        D = self.dictionary
+        delta, a_t, k_t = D.residual(s_next, a_next)
+        dk = k_prev - g * k_t
+        d = lam * ep['d'] + r - dk @ self.alpha_
+        if delta > self.nu and not D.full:
+            k_tt = float(self.kernel.diag(s_next[None, :], np.array([a_next]))[0])
+            D.add(s_next, a_next, k_t, a_t, delta)
+            dk_tt = a_prev @ (k_prev - 2.0 * g * k_t) + g * g * k_tt
+            c_old = lam * c_prev + a_prev - self.C_ @ dk
+            s_t = ((1 + g * g) * sig2 + dk_tt - dk @ self.C_ @ dk + 2.0 * lam * c_prev @ dk
+                   - lam * g * sig2)
+            self._pad()
+            c = np.append(c_old, -g)
+            n = len(D)
+            a_t = np.zeros(n)
+            a_t[-1] = 1.0
+            k_t = np.append(k_t, k_tt)
+        else:
+            h = a_prev - g * a_t
+            c = lam * c_prev + h - self.C_ @ dk
+            s_t = (1 + g * g) * sig2 + dk @ (c + lam * c_prev) - lam * g * sig2
+        self._apply(c, d, s_t)
+        ep.update({'a_prev': a_t, 'k_prev': k_t, 'c': c, 'd': d, 's_inv': 1.0 / s_t})
+
+    def _apply(self, c, d, s_t):
+        self.alpha_ = self.alpha_ + c * (d / s_t)
+        self.C_ = self.C_ + np.outer(c, c) / s_t
+
+    def end_episode(self):
+        self._ep = None
+        self.episodes_ += 1
+
+    def abort_episode(self):
+        self._ep = None
+
+    # ------------------------------------------------------------------ persistence
+    def get_config(self):
+        return {'kernel': self.kernel.to_config(), 'nu': self.nu, 'gamma': self.gamma,
+                'sigma': self.sigma, 'max_dictionary': self.max_dictionary}
+
+    def get_arrays(self):
+        arrays = dict(self.dictionary.get_state())
+        arrays.update({'alpha': self.alpha_, 'C': self.C_,
+                       'scalars': np.array([self.episodes_], dtype=float)})
+        return arrays
+
+    def set_arrays(self, arrays):
+        self.dictionary.set_state(arrays)
+        self.alpha_ = np.asarray(arrays['alpha'], dtype=float)
+        self.C_ = np.asarray(arrays['C'], dtype=float)
+        self.episodes_ = int(np.asarray(arrays['scalars']).reshape(-1)[0])
+        n = len(self.dictionary)
+        if self.alpha_.shape != (n,) or self.C_.shape != (n, n):
+            raise ValueError('GPTD arrays in the model file have inconsistent shapes')

@@ -1,0 +1,84 @@
+"""What every value learner of the core shares: the interface the control loop drives."""
+
+from __future__ import annotations
+
+import numpy as np
+from rvmtd_core._validation import check_reward, check_state, check_unit_interval
+
+
+class Learner:
+    """Base class of the on-policy control learners (RVMTD, GPTD).
+
+    The control loop calls, per episode: :meth:`begin_episode`; then for each transition
+    :meth:`update` with ``(s, a, r, s_next, a_next, terminal)`` (``a_next`` is ``None`` when
+    the episode ends there); then :meth:`end_episode`. :meth:`q_values` gives the action
+    values used to act.
+
+    :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
+    :param gamma: discount factor in [0, 1].
+    """
+
+    method = 'base'
+
+    def __init__(self, kernel, gamma):
+        self.kernel = kernel
+        self.gamma = check_unit_interval('gamma', gamma)
+        self.episodes_ = 0
+
+    @property
+    def n_actions(self):
+        return self.kernel.n_actions
+
+    @property
+    def n_dims(self):
+        return self.kernel.n_dims
+
+    def q_values(self, s, explore=True):
+        """Estimated ``Q(s, a)`` for every action, shape ``(n_actions,)``.
+
+        :param explore: include any exploration bonus the learner uses while learning;
+            ``False`` gives the estimate a greedy evaluation acts on.
+        """
+        raise NotImplementedError
+
+    def begin_episode(self):
+        raise NotImplementedError
+
+    def update(self, s, a, r, s_next, a_next, terminal):
+        raise NotImplementedError
+
+    def end_episode(self):
+        raise NotImplementedError
+
+    @property
+    def dictionary_size(self):
+        return len(self.dictionary)
+
+    @property
+    def relevance_vectors(self):
+        """Number of relevance vectors, or ``None`` for a learner without them."""
+        return None
+
+    def _check_transition(self, s, a, r, s_next, a_next):
+        s = check_state('state', s, self.n_dims)
+        s_next = check_state('next state', s_next, self.n_dims)
+        r = check_reward(r)
+        a = self._check_action('action', a)
+        if a_next is not None:
+            a_next = self._check_action('next action', a_next)
+        return s, a, r, s_next, a_next
+
+    def _check_action(self, name, a):
+        if isinstance(a, (bool, np.bool_)) or int(a) != a or not 0 <= int(a) < self.n_actions:
+            raise ValueError(f'{name} must be an integer in 0..{self.n_actions - 1}, got {a!r}')
+        return int(a)
+
+    # persistence hooks: flat dicts of arrays plus JSON-able config
+    def get_config(self):
+        raise NotImplementedError
+
+    def get_arrays(self):
+        raise NotImplementedError
+
+    def set_arrays(self, arrays):
+        raise NotImplementedError

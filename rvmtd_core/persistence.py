@@ -1,0 +1,94 @@
+"""Saving and loading learners: one ``.npz`` of arrays plus a JSON header, no pickle.
+
+Files are written atomically (a temporary file in the same folder, flushed, fsynced and
+renamed over the target), so a crash mid-save leaves the previous model intact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+
+import numpy as np
+from rvmtd_core.gptd import GPTD
+from rvmtd_core.kernels import StateActionKernel
+from rvmtd_core.rvmtd import RVMTD
+
+FORMAT = 'rvmtd-model'
+FORMAT_VERSION = 1
+_CLASSES = {'RVMTD': RVMTD, 'GPTD': GPTD}
+
+
+def atomic_write_bytes(path, write):
+    """Call ``write(fileobj)`` on a temporary file, then rename it onto ``path``."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.', dir=folder)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_model(path, learner, extra=None):
+    """Save ``learner`` (and an optional JSON-able ``extra`` dict) to ``path``.
+
+    :param extra: caller state to keep with the model, e.g. the exploration schedule and
+        the RNG state; returned by :func:`load_model`.
+    """
+    header = {
+        'format': FORMAT, 'version': FORMAT_VERSION, 'class': type(learner).__name__,
+        'config': learner.get_config(), 'extra': extra or {},
+    }
+    arrays = {k: np.asarray(v) for k, v in learner.get_arrays().items()}
+    arrays['__header__'] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    atomic_write_bytes(path, lambda f: np.savez(f, **arrays))
+
+
+def load_model(path):
+    """Load a model saved by :func:`save_model`.
+
+    :return: ``(learner, extra)``.
+    :raises FileNotFoundError: if ``path`` does not exist.
+    :raises ValueError: if the file is truncated, not a model, or of another version.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f'model file {path!r} does not exist')
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ValueError(f'model file {path!r} is truncated or not a model file: {exc}') from exc
+    if '__header__' not in arrays:
+        raise ValueError(f'model file {path!r} has no header: not a model saved by rvmtd')
+    try:
+        header = json.loads(arrays.pop('__header__').tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f'model file {path!r} has a corrupt header: {exc}') from exc
+    if header.get('format') != FORMAT:
+        raise ValueError(f'model file {path!r} is not an rvmtd model (format '
+                         f'{header.get("format")!r})')
+    if header.get('version') != FORMAT_VERSION:
+        raise ValueError(f'model file {path!r} has format version {header.get("version")!r}; '
+                         f'this version reads {FORMAT_VERSION}')
+    cls = _CLASSES.get(header.get('class'))
+    if cls is None:
+        raise ValueError(f'model file {path!r} holds an unknown learner {header.get("class")!r}')
+    config = dict(header['config'])
+    kernel = StateActionKernel.from_config(config.pop('kernel'))
+    learner = cls(kernel, **config)
+    try:
+        learner.set_arrays(arrays)
+    except KeyError as exc:
+        raise ValueError(f'model file {path!r} lacks the array {exc.args[0]!r}') from exc
+    return learner, header.get('extra', {})

@@ -1,0 +1,324 @@
+"""RVMTD: value-function approximation through sparse Bayesian modelling (paper Sec. 3).
+
+Two variants share the ALD dictionary (Eq. 9), the product state-action kernel (Sec. 3.2)
+and the fast RVM (Sec. 3.1); they differ in what the RVM is fitted to.
+
+``rvmtd-paper`` is the paper as written. Each dictionary entry ``i`` gets one equation
+``R_i = V_i - gamma^{k_i} V_{i+1}`` (Eq. 12) from the partial discounted return between it
+and the next entry (Eq. 10). At the end of an episode that reached a terminal state its
+last row is ``(0 ... 0 1)`` (Eq. 30), so the episode's block of ``H`` is square upper
+bidiagonal and ``y = (H^T H)^{-1} H^T R = H^{-1} R`` is obtained by a banded solve: the
+observed discounted return from each entry to the end of the episode. An episode cut by
+the step limit did not reach a terminal state; the last entry's row is then closed by
+bootstrapping, ``R_n + gamma^{k_n} max_a Q(s_T, a)`` with the model from before the
+episode (never a minimum-norm least-squares solution, which invents positive values).
+The RVM then fits ``y = Phi w`` with ``Phi = K`` over the dictionary (Eq. 17).
+
+``rvmtd`` (the default) keeps the same model ``Q(x) = sum_j w_j k(x, x_j)`` over the
+dictionary with the same sparse Bayesian prior, but observes every visited pair rather
+than only the pairs that enter the dictionary. Each visited pair ``x_t`` becomes one
+regression row with the target the lambda-return
+``G_t = r_t + gamma ((1 - lambda) max_a Q(s_{t+1}, a) + lambda G_{t+1})``, computed at
+the end of the episode with the model from before it; a cut-off episode bootstraps its
+last step the same way. Rows are kept as sufficient statistics in the dictionary's ALD
+coordinates: a pair with ALD coefficients ``c_t = K^{-1} k_t`` has features
+``phi_t = K c_t`` (exact for pairs in the dictionary and to within the ALD residual
+``nu`` for the rest), so ``Phi^T Phi = K C K`` with ``C = sum_t c_t c_t^T``; memory and
+refit cost depend on the dictionary size, never on the number of steps. Old episodes are
+down-weighted by a forgetting factor, since their targets came from older policies. A
+pair that the dictionary cannot represent (ALD residual above ``nu``) is valued at the
+optimistic bound, when one is given (0 for tasks whose rewards are never positive); that
+optimism is what drives exploration before the goal has ever been reached, since returns
+carry no gradient until then. The RVM refit warm-starts from the previous relevance
+vectors and noise level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rvmtd_core._validation import check_finite, check_unit_interval
+from rvmtd_core.dictionary import ALDDictionary
+from rvmtd_core.learner import Learner
+from rvmtd_core.sparse_bayes import FastRVM
+from scipy.linalg import solve_banded
+
+VARIANTS = ('rvmtd', 'rvmtd-paper')
+
+
+class RVMTD(Learner):
+    """Sparse Bayesian TD learner of ``Q(s, a)``.
+
+    :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
+    :param nu: ALD threshold (Eq. 9), > 0.
+    :param gamma: discount factor in [0, 1].
+    :param variant: ``'rvmtd'`` (default) or ``'rvmtd-paper'``; see the module docstring.
+    :param lam: lambda of the lambda-return targets (``rvmtd`` only), in [0, 1].
+    :param forget: per-episode weight kept by older observations (``rvmtd`` only), (0, 1].
+    :param optimistic_value: value given to pairs the dictionary cannot represent, or
+        ``None`` for no optimism (``rvmtd`` only).
+    :param refit_every: ``rvmtd`` also refits every this many steps within an episode
+        (closing the steps so far by bootstrapping), so a greedy policy cannot circle for a
+        whole episode on a frozen model; 0 refits at episode ends only.
+    :param max_dictionary: optional cap on the dictionary size.
+    :param bootstrap: ``'max'`` bootstraps targets from ``max_a Q(s', a)`` (Q-learning);
+        ``'sarsa'`` from the action actually taken next.
+    :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
+        (Eq. 25).
+    :param rvm_max_iter: cap on fast-RVM iterations per refit.
+    """
+
+    def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.9,
+                 optimistic_value=None, refit_every=100, max_dictionary=None,
+                 noise_var=None, bootstrap='max', rvm_max_iter=1000):
+        super().__init__(kernel, gamma)
+        if variant not in VARIANTS:
+            raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
+        self.variant = variant
+        self.method = variant
+        self.nu = float(nu)
+        self.lam = check_unit_interval('lambda', lam)
+        self.forget = check_unit_interval('forget', forget, open_low=True)
+        if optimistic_value is not None:
+            optimistic_value = float(check_finite('optimistic_value', optimistic_value))
+        self.optimistic_value = optimistic_value
+        if int(refit_every) < 0:
+            raise ValueError(f'refit_every must be >= 0, got {refit_every!r}')
+        self.refit_every = int(refit_every)
+        self.max_dictionary = max_dictionary
+        self.rvm_max_iter = int(rvm_max_iter)
+        self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
+        if bootstrap not in ('max', 'sarsa'):
+            raise ValueError(f"bootstrap must be 'max' or 'sarsa', got {bootstrap!r}")
+        self.bootstrap = bootstrap
+        self.noise_var = None if noise_var is None else float(noise_var)
+        self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
+                           noise_var=noise_var)
+        # learned model, in predict-ready form
+        self.rv_states_ = np.zeros((0, kernel.n_dims))
+        self.rv_actions_ = np.zeros(0, dtype=int)
+        self.rv_weights_ = np.zeros(0)
+        # rvmtd: sufficient statistics in ALD coordinates
+        self.C_ = np.zeros((0, 0))
+        self.d_ = np.zeros(0)
+        self.yy_ = 0.0
+        self.n_ = 0.0
+        self.ysum_ = 0.0
+        # rvmtd-paper: one target per dictionary entry (NaN until its episode ends)
+        self.y_ = np.zeros(0)
+        self._episode = None
+
+    # ------------------------------------------------------------------ values
+    @property
+    def relevance_vectors(self):
+        return int(self.rv_weights_.size)
+
+    def q_values(self, s, explore=True):
+        s = np.asarray(s, dtype=float).reshape(1, -1)
+        return self.q_values_batch(s, explore)[0]
+
+    def q_values_batch(self, S, explore=True):
+        """Action values of many states.
+
+        :param S: states ``(m, d)``.
+        :param explore: value pairs the dictionary cannot represent at the optimistic bound
+            (when one is set); ``False`` gives the RVM's posterior mean alone.
+        :return: ``Q`` of shape ``(m, n_actions)``.
+        """
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        table = self.kernel.action_kernel.table
+        if self.rv_weights_.size:
+            ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
+            Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
+        else:
+            Q = np.zeros((S.shape[0], self.n_actions))
+        if explore and self.optimistic_value is not None and self.variant == 'rvmtd':
+            Q = np.where(self._novel(S), self.optimistic_value, Q)
+        return Q
+
+    def _novel(self, S):
+        """ALD residual above ``nu`` for every (state, action), shape ``(m, n_actions)``."""
+        m, na = S.shape[0], self.n_actions
+        D = self.dictionary
+        if len(D) == 0:
+            return np.ones((m, na), dtype=bool)
+        table = self.kernel.action_kernel.table
+        ks = self.kernel.state_kernel(S, D.states_)  # (m, n)
+        F = ks[:, None, :] * table[:, D.actions_][None, :, :]  # (m, na, n)
+        F = F.reshape(m * na, -1)
+        resid = np.tile(table.diagonal(), m) - np.einsum('ij,ij->i', F @ D.K_inv_, F)
+        return (resid > self.nu).reshape(m, na)
+
+    # ------------------------------------------------------------------ learning
+    def begin_episode(self):
+        self._episode = {'S': [], 'A': [], 'R': [], 'coef': [], 'segments': [],
+                         'terminal': False, 'last': None}
+
+    def update(self, s, a, r, s_next, a_next, terminal):
+        if self._episode is None:
+            raise RuntimeError('update() called outside an episode: call begin_episode()')
+        s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        ep = self._episode
+        added, idx, _, coef, _ = self.dictionary.observe(s, a)
+        if self.variant == 'rvmtd':
+            if added:
+                coef = np.zeros(len(self.dictionary))
+                coef[idx] = 1.0
+            ep['S'].append(s)
+            ep['A'].append(a)
+            ep['R'].append(r)
+            ep['coef'].append(coef)
+            ep['last'] = s_next
+            ep['terminal'] = bool(terminal)
+            if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
+                self._accumulate(ep)
+                self._refit_rows()
+                ep['S'], ep['A'], ep['R'], ep['coef'] = [], [], [], []
+            return
+        else:
+            if added:
+                self.y_ = np.append(self.y_, np.nan)
+                ep['segments'].append([idx, 0.0, 0])  # entry, partial return, k
+            if ep['segments']:
+                seg = ep['segments'][-1]
+                seg[1] += self.gamma ** seg[2] * r  # Eq. 10
+                seg[2] += 1
+        ep['terminal'] = bool(terminal)
+        ep['last'] = s_next
+
+    def end_episode(self):
+        """Close the episode's equations and refit the RVM (warm-started)."""
+        ep = self._episode
+        if ep is None:
+            raise RuntimeError('end_episode() called outside an episode')
+        if self.variant == 'rvmtd':
+            if ep['R']:
+                self._accumulate(ep)
+                self._refit_rows()
+        elif ep['segments']:
+            self._close_segments(ep)
+            self._refit_paper()
+        self._episode = None
+        self.episodes_ += 1
+
+    def abort_episode(self):
+        """Drop the episode in progress without learning from it."""
+        self._episode = None
+
+    def _bootstrap(self, ep):
+        if ep['terminal'] or ep['last'] is None:
+            return 0.0
+        return float(self.q_values(ep['last']).max())
+
+    def _accumulate(self, ep):
+        R = np.asarray(ep['R'])
+        T = R.size
+        S = np.asarray(ep['S'])
+        V_next = np.zeros(T)
+        if T > 1:
+            if self.bootstrap == 'max':
+                V_next[:-1] = self.q_values_batch(S[1:]).max(1)
+            else:
+                A = np.asarray(ep['A'])
+                V_next[:-1] = self.predict(S[1:], A[1:])
+        V_next[-1] = self._bootstrap(ep)
+        # lambda-return, backwards; the last step bootstraps fully.
+        G = np.empty(T)
+        g = V_next[-1]
+        for t in range(T - 1, -1, -1):
+            boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
+            g = R[t] + self.gamma * boot
+            G[t] = g
+        M = len(self.dictionary)
+        Acoef = np.zeros((T, M))
+        for t, c in enumerate(ep['coef']):
+            Acoef[t, :c.size] = c
+        self._grow_stats(M)
+        f = self.forget
+        self.C_ = f * self.C_ + Acoef.T @ Acoef
+        self.d_ = f * self.d_ + Acoef.T @ G
+        self.yy_ = f * self.yy_ + float(G @ G)
+        self.n_ = f * self.n_ + T
+        self.ysum_ = f * self.ysum_ + float(G.sum())
+
+    def _grow_stats(self, M):
+        m = self.d_.size
+        if M > m:
+            C = np.zeros((M, M))
+            C[:m, :m] = self.C_
+            self.C_ = C
+            self.d_ = np.append(self.d_, np.zeros(M - m))
+
+    def _refit_rows(self):
+        K = self.dictionary.K_
+        G = K @ self.C_ @ K
+        G = 0.5 * (G + G.T)
+        b = K @ self.d_
+        self.rvm.fit_gram(G, b, self.yy_, self.n_, self.ysum_, warm_start=True)
+        self._publish_model()
+
+    def _close_segments(self, ep):
+        segs = ep['segments']
+        n = len(segs)
+        R = np.array([sg[1] for sg in segs])
+        disc = np.array([self.gamma ** sg[2] for sg in segs])
+        # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
+        R[-1] += disc[-1] * self._bootstrap(ep)
+        # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
+        ab = np.zeros((2, n))
+        ab[0, 1:] = -disc[:-1]
+        ab[1, :] = 1.0
+        y = solve_banded((0, 1), ab, R)
+        for sg, yi in zip(segs, y):
+            self.y_[sg[0]] = yi
+
+    def _refit_paper(self):
+        have = np.isfinite(self.y_)
+        Phi = self.dictionary.K_[have]
+        self.rvm.fit(Phi, self.y_[have], warm_start=True)
+        self._publish_model()
+
+    def _publish_model(self):
+        r = self.rvm.relevant_
+        self.rv_states_ = self.dictionary.states_[r]
+        self.rv_actions_ = self.dictionary.actions_[r]
+        self.rv_weights_ = self.rvm.weights_.copy()
+
+    def predict(self, S, A, return_std=False):
+        """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
+
+        :param S: states ``(m, d)``; :param A: actions ``(m,)``.
+        """
+        F = self.kernel(np.atleast_2d(S), np.atleast_1d(A), self.rv_states_, self.rv_actions_)
+        return self.rvm.predict_relevant(F, return_std)
+
+    # ------------------------------------------------------------------ persistence
+    def get_config(self):
+        return {
+            'kernel': self.kernel.to_config(), 'nu': self.nu, 'gamma': self.gamma,
+            'variant': self.variant, 'lam': self.lam, 'forget': self.forget,
+            'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
+            'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
+            'refit_every': self.refit_every, 'bootstrap': self.bootstrap,
+        }
+
+    def get_arrays(self):
+        arrays = dict(self.dictionary.get_state())
+        arrays.update(self.rvm.get_state())
+        arrays.update({
+            'C': self.C_, 'd': self.d_, 'y': self.y_,
+            'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_], dtype=float),
+        })
+        return arrays
+
+    def set_arrays(self, arrays):
+        self.dictionary.set_state(arrays)
+        self.rvm.set_state(arrays)
+        self.C_ = np.asarray(arrays['C'], dtype=float)
+        self.d_ = np.asarray(arrays['d'], dtype=float)
+        self.y_ = np.asarray(arrays['y'], dtype=float)
+        yy, n, ysum, episodes = np.asarray(arrays['scalars'], dtype=float)
+        self.yy_, self.n_, self.ysum_, self.episodes_ = float(yy), float(n), float(ysum), int(
+            episodes)
+        if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
+            raise ValueError('model file: relevance vectors index outside the dictionary')
+        self._publish_model()

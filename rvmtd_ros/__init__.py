@@ -1,0 +1,1 @@
+"""rvmtd_ros: the navigation task and the ROS 2 nodes."""

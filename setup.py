@@ -1,0 +1,30 @@
+"""ament_python package rvmtd_ros: RVMTD learners, the simulator and the ROS 2 nodes."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'rvmtd_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=['rvmtd_core', 'rvmtd_core.*', 'rvmtd_ros', 'rvmtd_ros.*',
+                                    'sim_bridge', 'sim_bridge.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+    ],
+    # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their
+    # own rclpy; requirements-ros.txt pins the PyPI wheels for a venv.
+    install_requires=['numpy', 'scipy', 'gymnasium', 'matplotlib', 'tqdm'],
+    zip_safe=True,
+    maintainer='rvmtd_ros maintainers',
+    maintainer_email='maintainers@rvmtd-ros.invalid',
+    description='Sparse Bayesian reinforcement learning (RVMTD) for robot navigation.',
+    license='Apache-2.0',
+    python_requires='>=3.10',
+    entry_points={
+        'console_scripts': [
+            'rvmtd-experiment = rvmtd_core.experiment:main',
+        ],
+    },
+)

@@ -1,0 +1,38 @@
+import csv
+import json
+
+from rvmtd_core.experiment import main
+
+
+def test_experiment_writes_results_summary_and_overlaid_plots(tmp_path, capsys):
+    out = tmp_path / 'run'
+    common = ['--env', 'mountain-car', '--episodes', '2', '--seeds', '2', '--out', str(out),
+              '--no-progress']
+    assert main(common + ['--method', 'gptd']) == 0
+    assert main(common + ['--method', 'rvmtd-paper']) == 0
+    with open(out / 'results.csv') as f:
+        rows = list(csv.DictReader(f))
+    for col in ('method', 'env', 'seed', 'episode', 'steps', 'return', 'dictionary_size',
+                'relevance_vectors', 'wall_s'):
+        assert col in rows[0]
+    assert len(rows) == 8
+    assert {r['method'] for r in rows} == {'gptd', 'rvmtd-paper'}
+    assert all(r['relevance_vectors'] == '' for r in rows if r['method'] == 'gptd')
+    assert all(r['relevance_vectors'] != '' for r in rows if r['method'] == 'rvmtd-paper')
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mountain-car/gptd']['seeds'] == 2
+    assert 'mountain-car/rvmtd-paper' in summary
+    assert (out / 'steps.png').stat().st_size > 1000
+    assert (out / 'return.png').stat().st_size > 1000
+    # rerunning a method replaces its rows rather than duplicating them
+    assert main(common + ['--method', 'gptd']) == 0
+    with open(out / 'results.csv') as f:
+        assert len(list(csv.DictReader(f))) == 8
+    assert 'results:' in capsys.readouterr().out
+
+
+def test_experiment_refuses_bad_arguments(tmp_path, capsys):
+    assert main(['--env', 'nowhere', '--out', str(tmp_path), '--no-progress']) == 2
+    assert 'unknown env' in capsys.readouterr().err
+    assert main(['--episodes', '0', '--out', str(tmp_path), '--no-progress']) == 2
+    assert main(['--state-var', '-1', '1', '--out', str(tmp_path), '--no-progress']) == 2

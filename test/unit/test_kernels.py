@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+from rvmtd_core.kernels import (
+    GaussianKernel,
+    StateActionKernel,
+    TableActionKernel,
+    compass_action_kernel,
+    discrete_action_kernel,
+    gaussian_action_kernel,
+)
+
+
+def _psd(K):
+    return np.linalg.eigvalsh(0.5 * (K + K.T)).min() > -1e-10
+
+
+def test_gaussian_kernel_closed_form():
+    k = GaussianKernel([0.5, 2.0])
+    x, y = np.array([0.3, -1.0]), np.array([1.0, 0.5])
+    expected = np.exp(-((0.3 - 1.0) ** 2 / (2 * 0.5) + (-1.0 - 0.5) ** 2 / (2 * 2.0)))
+    assert k(x, y)[0, 0] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize('action_kernel', [
+    discrete_action_kernel(3), compass_action_kernel(8), gaussian_action_kernel(np.arange(-10, 11))
+])
+def test_state_action_gram_is_symmetric_psd_and_diag_consistent(action_kernel):
+    rng = np.random.default_rng(0)
+    k = StateActionKernel(GaussianKernel([0.3, 0.7]), action_kernel)
+    S = rng.normal(size=(40, 2))
+    A = rng.integers(0, action_kernel.n_actions, 40)
+    K = k(S, A)
+    assert np.allclose(K, K.T)
+    assert _psd(K)
+    assert np.allclose(np.diag(K), k.diag(S, A))
+    assert np.allclose(k(S[:5], A[:5], S, A), K[:5])
+
+
+def test_paper_action_kernel_values():
+    d = discrete_action_kernel(3).table
+    assert d[0, 0] == 1 and d[0, 1] == 0.5 and d[0, 2] == 0
+    c = compass_action_kernel().table
+    assert [c[0, j] for j in range(8)] == [1, 0.6, 0.3, 0, 0, 0, 0.3, 0.6]
+
+
+@pytest.mark.parametrize('bad', [[0.0, 1.0], [-1.0], [np.nan], []])
+def test_bad_variances_are_refused(bad):
+    with pytest.raises(ValueError, match='variances'):
+        GaussianKernel(bad)
+
+
+def test_dimension_mismatch_is_refused():
+    with pytest.raises(ValueError, match=r'shape \(n, 2\)'):
+        GaussianKernel([1.0, 1.0])(np.zeros((3, 3)))
+
+
+def test_non_psd_action_table_is_refused():
+    with pytest.raises(ValueError, match='positive semi-definite'):
+        TableActionKernel([[1.0, 2.0], [2.0, 1.0]])

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+from rvmtd_core.control import run_episode
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+from rvmtd_core.rvmtd import RVMTD
+
+
+class ChainEnv:
+    """States 0..n-1 on a line; the one action moves right; -1 per step; episode ends at n.
+
+    V(i) = -(1 - gamma^(n - i)) / (1 - gamma).
+    """
+
+    def __init__(self, n=12, seed=0):
+        self.n = n
+        self.rng = np.random.default_rng(seed)
+        self.i = 0
+
+    def reset(self, seed=None):
+        self.i = int(self.rng.integers(0, self.n))
+        return np.array([float(self.i)]), {}
+
+    def step(self, a):
+        self.i += 1
+        return np.array([float(self.i)]), -1.0, self.i >= self.n, False, {}
+
+
+def _chain_kernel():
+    return StateActionKernel(GaussianKernel([0.1]), TableActionKernel([[1.0]]))
+
+
+def _closed_form(n, gamma):
+    i = np.arange(n)
+    return -(1 - gamma ** (n - i)) / (1 - gamma)
+
+
+def test_paper_targets_equal_the_observed_discounted_returns_of_a_terminal_episode():
+    gamma = 0.9
+    rng = np.random.default_rng(0)
+    L = RVMTD(_chain_kernel(), nu=0.5, gamma=gamma, variant='rvmtd-paper')
+    # Hand-made episode: states revisit, so only some pairs enter the dictionary.
+    S = np.array([0.0, 0.1, 3.0, 3.05, 6.0, 6.0, 9.0, 9.1])
+    R = rng.normal(size=S.size)
+    L.begin_episode()
+    for t in range(S.size):
+        term = t == S.size - 1
+        L.update([S[t]], 0, R[t], [S[min(t + 1, S.size - 1)]], None if term else 0, term)
+    entered_at = [0, 2, 4, 6]  # the first visit of each far-apart state
+    assert len(L.dictionary) == 4
+    L.end_episode()
+    returns = [sum(gamma ** j * R[t + j] for j in range(S.size - t)) for t in entered_at]
+    assert np.allclose(L.y_, returns, atol=1e-12)
+
+
+def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
+    gamma = 0.95
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=1.0, forget=1.0, refit_every=0)
+    R = np.array([-1.0, 2.0, 0.5, -3.0])
+    L.begin_episode()
+    for t in range(4):
+        L.update([float(t)], 0, R[t], [float(t + 1)], None if t == 3 else 0, t == 3)
+    L.end_episode()
+    G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
+    # every pair is its own dictionary entry, so C = I and d = G
+    assert np.allclose(L.C_, np.eye(4))
+    assert np.allclose(L.d_, G)
+    assert L.yy_ == pytest.approx(G @ G)
+
+
+@pytest.mark.parametrize('variant', ['rvmtd', 'rvmtd-paper'])
+def test_chain_mdp_value_is_recovered(variant):
+    n, gamma = 12, 0.9
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, variant=variant, lam=0.9, forget=1.0)
+    env = ChainEnv(n)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        run_episode(env, L, rng, 0.0)
+    V = np.array([L.q_values([float(i)], explore=False)[0] for i in range(n)])
+    truth = _closed_form(n, gamma)
+    assert np.max(np.abs(V - truth)) < 0.05 * np.ptp(truth)
+    assert L.relevance_vectors <= len(L.dictionary)
+
+
+def test_cut_off_episode_is_bootstrapped_not_minimum_norm():
+    # A cut-off episode of -1 rewards must never yield positive values.
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.99, variant='rvmtd-paper')
+    L.begin_episode()
+    for t in range(5):
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0 if t < 4 else None, False)
+    L.end_episode()
+    assert np.all(L.y_ < 0)
+    assert np.allclose(L.y_, [-(1 - 0.99 ** (5 - t)) / 0.01 for t in range(5)])
+
+
+def test_optimism_values_unrepresented_pairs_at_the_bound():
+    L = RVMTD(_chain_kernel(), nu=1e-3, optimistic_value=0.0, refit_every=0)
+    L.begin_episode()
+    for t in range(3):
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
+    L.end_episode()
+    assert L.q_values([1.0])[0] < -0.5  # visited: learned, negative
+    assert L.q_values([50.0])[0] == 0.0  # never seen: the optimistic bound
+    assert L.q_values([50.0], explore=False)[0] == pytest.approx(0.0, abs=1e-6)
