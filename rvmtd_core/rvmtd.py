@@ -64,12 +64,14 @@ class RVMTD(Learner):
         ``'sarsa'`` from the action actually taken next.
     :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
         (Eq. 25).
-    :param rvm_max_iter: cap on fast-RVM iterations per refit.
+    :param rvm_max_iter: cap on fast-RVM iterations per refit; default 50 for ``rvmtd``,
+        whose frequent warm-started refits carry the optimisation on from one to the next,
+        and 1000 for ``rvmtd-paper``, which refits once per episode.
     """
 
     def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.9,
                  optimistic_value=None, refit_every=100, max_dictionary=None,
-                 noise_var=None, bootstrap='max', rvm_max_iter=1000):
+                 noise_var=None, bootstrap='max', rvm_max_iter=None):
         super().__init__(kernel, gamma)
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
@@ -85,6 +87,8 @@ class RVMTD(Learner):
             raise ValueError(f'refit_every must be >= 0, got {refit_every!r}')
         self.refit_every = int(refit_every)
         self.max_dictionary = max_dictionary
+        if rvm_max_iter is None:
+            rvm_max_iter = 50 if variant == 'rvmtd' else 1000
         self.rvm_max_iter = int(rvm_max_iter)
         self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
         if bootstrap not in ('max', 'sarsa'):
@@ -100,6 +104,8 @@ class RVMTD(Learner):
         # rvmtd: sufficient statistics in ALD coordinates
         self.C_ = np.zeros((0, 0))
         self.d_ = np.zeros(0)
+        self.G_ = np.zeros((0, 0))
+        self.b_ = np.zeros(0)
         self.yy_ = 0.0
         self.n_ = 0.0
         self.ysum_ = 0.0
@@ -222,38 +228,54 @@ class RVMTD(Learner):
                 V_next[:-1] = self.predict(S[1:], A[1:])
         V_next[-1] = self._bootstrap(ep)
         # lambda-return, backwards; the last step bootstraps fully.
-        G = np.empty(T)
+        targets = np.empty(T)
         g = V_next[-1]
         for t in range(T - 1, -1, -1):
             boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
             g = R[t] + self.gamma * boot
-            G[t] = g
+            targets[t] = g
         M = len(self.dictionary)
         Acoef = np.zeros((T, M))
         for t, c in enumerate(ep['coef']):
             Acoef[t, :c.size] = c
         self._grow_stats(M)
+        K = self.dictionary.K_
+        P = Acoef @ K  # the rows' features phi_t = K c_t
         f = self.forget
         self.C_ = f * self.C_ + Acoef.T @ Acoef
-        self.d_ = f * self.d_ + Acoef.T @ G
-        self.yy_ = f * self.yy_ + float(G @ G)
+        self.d_ = f * self.d_ + Acoef.T @ targets
+        self.G_ = f * self.G_ + P.T @ P
+        self.b_ = f * self.b_ + P.T @ targets
+        self.yy_ = f * self.yy_ + float(targets @ targets)
         self.n_ = f * self.n_ + T
-        self.ysum_ = f * self.ysum_ + float(G.sum())
+        self.ysum_ = f * self.ysum_ + float(targets.sum())
 
     def _grow_stats(self, M):
-        m = self.d_.size
-        if M > m:
-            C = np.zeros((M, M))
-            C[:m, :m] = self.C_
-            self.C_ = C
-            self.d_ = np.append(self.d_, np.zeros(M - m))
+        """Extend C, G = K C K and b = K d to new dictionary entries.
+
+        Old rows have no component along a new entry in ALD coordinates (C is zero-padded);
+        their features along it are ``k_new^T c_r``, so the new columns of ``G`` are
+        ``K C_old K[:m, new]``.
+        """
+        m = self.b_.size
+        if M <= m:
+            return
+        K = self.dictionary.K_
+        C = np.zeros((M, M))
+        C[:m, :m] = self.C_
+        X = self.C_ @ K[:m, m:]  # (m, M - m)
+        G = np.zeros((M, M))
+        G[:m, :m] = self.G_
+        G[:, m:] = K[:, :m] @ X
+        G[m:, :m] = G[:m, m:].T
+        b = np.zeros(M)
+        b[:m] = self.b_
+        b[m:] = K[m:, :m] @ self.d_[:m] if self.d_.size else 0.0
+        self.C_, self.G_, self.b_ = C, G, b
+        self.d_ = np.append(self.d_, np.zeros(M - self.d_.size))
 
     def _refit_rows(self):
-        K = self.dictionary.K_
-        G = K @ self.C_ @ K
-        G = 0.5 * (G + G.T)
-        b = K @ self.d_
-        self.rvm.fit_gram(G, b, self.yy_, self.n_, self.ysum_, warm_start=True)
+        self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
         self._publish_model()
 
     def _close_segments(self, ep):
@@ -305,7 +327,7 @@ class RVMTD(Learner):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
         arrays.update({
-            'C': self.C_, 'd': self.d_, 'y': self.y_,
+            'C': self.C_, 'd': self.d_, 'G': self.G_, 'b': self.b_, 'y': self.y_,
             'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_], dtype=float),
         })
         return arrays
@@ -315,6 +337,8 @@ class RVMTD(Learner):
         self.rvm.set_state(arrays)
         self.C_ = np.asarray(arrays['C'], dtype=float)
         self.d_ = np.asarray(arrays['d'], dtype=float)
+        self.G_ = np.asarray(arrays['G'], dtype=float)
+        self.b_ = np.asarray(arrays['b'], dtype=float)
         self.y_ = np.asarray(arrays['y'], dtype=float)
         yy, n, ysum, episodes = np.asarray(arrays['scalars'], dtype=float)
         self.yy_, self.n_, self.ysum_, self.episodes_ = float(yy), float(n), float(ysum), int(

@@ -101,3 +101,20 @@ def test_optimism_values_unrepresented_pairs_at_the_bound():
     assert L.q_values([1.0])[0] < -0.5  # visited: learned, negative
     assert L.q_values([50.0])[0] == 0.0  # never seen: the optimistic bound
     assert L.q_values([50.0], explore=False)[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_incremental_sufficient_statistics_equal_their_definition():
+    from rvmtd_core.envs import MountainCarEnv
+    from rvmtd_core.kernels import discrete_action_kernel
+
+    k = StateActionKernel(GaussianKernel([5e-2, 5e-4]), discrete_action_kernel(3))
+    L = RVMTD(k, nu=1e-3, optimistic_value=0.0, refit_every=30)
+    env = MountainCarEnv(max_steps=150)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        run_episode(env, L, rng, 0.2)
+    K = L.dictionary.K_
+    assert len(L.dictionary) > 30
+    # G = Phi^T Phi with phi_t = K c_t, i.e. K C K; b = K d
+    assert np.allclose(L.G_, K @ L.C_ @ K, rtol=1e-8, atol=1e-8 * np.abs(L.G_).max())
+    assert np.allclose(L.b_, K @ L.d_, rtol=1e-8, atol=1e-8 * np.abs(L.b_).max())

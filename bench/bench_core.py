@@ -1,0 +1,94 @@
+"""Learners on the paper's tasks: RVMTD (both variants) against GPTD, over many seeds.
+
+Prints, per task and method: episodes until the greedy policy is within reach of the
+optimum (mountain car: at most 1.1 x 104 steps from the start, 104 being the minimum found
+by search with the 0.999 velocity factor; cart pole: 1000 steps balanced), seeds that got
+there, final dictionary size, relevance vectors, wall seconds per episode, and the ratio
+RVMTD / GPTD of each figure. Run from the repo root:
+
+    .venv/bin/python bench/bench_core.py --seeds 10 --episodes 100 --out runs/bench_core
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from multiprocessing import Pool
+
+import numpy as np
+from rvmtd_core.control import EpsilonSchedule
+from rvmtd_core.experiment import PRESETS, merge_rows, run_seed, summarise, write_results
+
+METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
+
+
+def _job(args):
+    env, method, seed, episodes = args
+    preset = PRESETS[env]
+    eps0 = 0.0 if method == 'rvmtd' else 0.1
+    t0 = time.perf_counter()
+    rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99, nu=preset.nu,
+                       state_variances=preset.state_variances,
+                       schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
+                       learner_opts=dict(optimistic_value=preset.optimistic_value))
+    return rows, time.perf_counter() - t0
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--seeds', type=int, default=10)
+    p.add_argument('--episodes', type=int, default=100, help='mountain-car episodes')
+    p.add_argument('--cart-episodes', type=int, default=30, help='cart-pole episodes')
+    p.add_argument('--envs', nargs='+', default=['mountain-car', 'cart-pole'])
+    p.add_argument('--methods', nargs='+', default=list(METHODS))
+    p.add_argument('--workers', type=int, default=os.cpu_count() or 1)
+    p.add_argument('--out', default='runs/bench_core')
+    a = p.parse_args()
+    jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes)
+            for env in a.envs for m in a.methods for s in range(a.seeds)]
+    os.makedirs(a.out, exist_ok=True)
+    rows = []
+    with Pool(a.workers) as pool:
+        for r, wall in pool.imap_unordered(_job, jobs):
+            rows = merge_rows(rows, r)
+            write_results(os.path.join(a.out, 'results.csv'), rows)
+            print(f'  done {r[0]["env"]} {r[0]["method"]} seed {r[0]["seed"]}: {wall:.1f} s',
+                  flush=True)
+    summary = summarise(rows)
+    print()
+    hdr = (f'{"task/method":28s} {"solved":>7s} {"med ep":>7s} {"dict":>6s} {"RVs":>6s} '
+           f'{"s/ep":>7s} {"last10 steps":>13s}')
+    print(hdr)
+    for key, s in summary.items():
+        med = s['median_episodes_to_solved']
+        rv = s['relevance_vectors']
+        print(f'{key:28s} {s["seeds_solved"]:>3d}/{s["seeds"]:<3d} '
+              f'{"-" if med is None else f"{med:.0f}":>7s} {s["dictionary_size"]:6.0f} '
+              f'{"-" if rv is None else f"{rv:.0f}":>6s} {s["wall_s_per_episode"]:7.3f} '
+              f'{s["mean_steps_last10"]:13.1f}')
+    print('\nratios against gptd (same task):')
+    for env in a.envs:
+        g = summary.get(f'{env}/gptd')
+        if not g:
+            continue
+        for m in ('rvmtd', 'rvmtd-paper'):
+            s = summary.get(f'{env}/{m}')
+            if not s:
+                continue
+            ratio = {
+                'dictionary': s['dictionary_size'] / g['dictionary_size'],
+                'wall_s_per_episode': s['wall_s_per_episode'] / g['wall_s_per_episode'],
+                'seeds_solved': (s['seeds_solved'], g['seeds_solved']),
+            }
+            if s['median_episodes_to_solved'] and g['median_episodes_to_solved']:
+                ratio['episodes_to_solved'] = (s['median_episodes_to_solved']
+                                               / g['median_episodes_to_solved'])
+            print(f'  {env} {m}/gptd: ' + ', '.join(
+                f'{k} {v:.2f}' if isinstance(v, float) else f'{k} {v[0]} vs {v[1]}'
+                for k, v in ratio.items()))
+    np.set_printoptions(precision=3)
+
+
+if __name__ == '__main__':
+    main()
