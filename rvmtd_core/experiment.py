@@ -312,6 +312,9 @@ def build_parser():
     p.add_argument('--forget', type=float, default=0.9, help='rvmtd: forgetting per refit')
     p.add_argument('--refit-every', type=int, default=100, help='rvmtd: steps between refits')
     p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
+    p.add_argument('--optimistic-value', type=float, default=None,
+                   help='rvmtd: value of pairs the dictionary cannot represent, an upper '
+                        'bound on the return (default: 0 for mountain car, none otherwise)')
     p.add_argument('--eval-every', type=int, default=1,
                    help='greedy evaluation every N episodes (0: never)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -336,7 +339,9 @@ def run_experiment(args):
     nu = preset.nu if args.nu is None else args.nu
     eps0 = args.epsilon if args.epsilon is not None else (0.0 if args.method == 'rvmtd' else 0.1)
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
-    opts = dict(optimistic_value=preset.optimistic_value, lam=args.lam, forget=args.forget,
+    optimistic = (preset.optimistic_value if args.optimistic_value is None
+                  else args.optimistic_value)
+    opts = dict(optimistic_value=optimistic, lam=args.lam, forget=args.forget,
                 sigma=args.sigma, refit_every=args.refit_every)
     os.makedirs(args.out, exist_ok=True)
     results_path = os.path.join(args.out, 'results.csv')
