@@ -16,9 +16,15 @@ import os
 import time
 from multiprocessing import Pool
 
-import numpy as np
 from rvmtd_core.control import EpsilonSchedule
-from rvmtd_core.experiment import PRESETS, merge_rows, run_seed, summarise, write_results
+from rvmtd_core.experiment import (
+    PRESETS,
+    merge_rows,
+    read_results,
+    run_seed,
+    summarise,
+    write_results,
+)
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
 
@@ -44,7 +50,12 @@ def main():
     p.add_argument('--methods', nargs='+', default=list(METHODS))
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1)
     p.add_argument('--out', default='runs/bench_core')
+    p.add_argument('--from-csv', default=None,
+                   help="only print the tables for an earlier run's results.csv")
     a = p.parse_args()
+    if a.from_csv:
+        report(summarise(read_results(a.from_csv)), a.envs)
+        return
     jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes)
             for env in a.envs for m in a.methods for s in range(a.seeds)]
     os.makedirs(a.out, exist_ok=True)
@@ -55,20 +66,28 @@ def main():
             write_results(os.path.join(a.out, 'results.csv'), rows)
             print(f'  done {r[0]["env"]} {r[0]["method"]} seed {r[0]["seed"]}: {wall:.1f} s',
                   flush=True)
-    summary = summarise(rows)
+    report(summarise(rows), a.envs)
+
+
+def report(summary, envs):
     print()
     hdr = (f'{"task/method":28s} {"solved":>7s} {"med ep":>7s} {"dict":>6s} {"RVs":>6s} '
-           f'{"s/ep":>7s} {"last10 steps":>13s}')
+           f'{"s/ep":>7s} {"last10 steps":>13s} {"greedy ok last10":>17s}')
     print(hdr)
     for key, s in summary.items():
+        if key.startswith('_'):
+            continue
         med = s['median_episodes_to_solved']
+        ok = s['greedy_solved_last10']
+        ok = '-' if ok is None else f'{ok:.2f}'
         rv = s['relevance_vectors']
         print(f'{key:28s} {s["seeds_solved"]:>3d}/{s["seeds"]:<3d} '
               f'{"-" if med is None else f"{med:.0f}":>7s} {s["dictionary_size"]:6.0f} '
               f'{"-" if rv is None else f"{rv:.0f}":>6s} {s["wall_s_per_episode"]:7.3f} '
-              f'{s["mean_steps_last10"]:13.1f}')
+              f'{s["mean_steps_last10"]:13.1f} '
+              f'{ok:>17s}')
     print('\nratios against gptd (same task):')
-    for env in a.envs:
+    for env in envs:
         g = summary.get(f'{env}/gptd')
         if not g:
             continue
@@ -87,7 +106,6 @@ def main():
             print(f'  {env} {m}/gptd: ' + ', '.join(
                 f'{k} {v:.2f}' if isinstance(v, float) else f'{k} {v[0]} vs {v[1]}'
                 for k, v in ratio.items()))
-    np.set_printoptions(precision=3)
 
 
 if __name__ == '__main__':

@@ -220,6 +220,10 @@ def summarise(rows, presets=None):
             rs = sorted(rs, key=lambda r: int(r['episode']))
             last = rs[-min(10, len(rs)):]
             solved_at = _first_solved(rs, preset.solved) if preset and preset.solved else None
+            evals = [r for r in rs if r['greedy_steps'] not in ('', None)][-10:]
+            stable = (float(np.mean([preset.solved(int(r['greedy_steps']),
+                                                   float(r['greedy_return'])) for r in evals]))
+                      if evals and preset and preset.solved else None)
             per_seed.append({
                 'seed': int(seed), 'episodes': len(rs),
                 'mean_steps_last10': float(np.mean([float(r['steps']) for r in last])),
@@ -229,9 +233,12 @@ def summarise(rows, presets=None):
                 else int(rs[-1]['relevance_vectors']),
                 'wall_s_per_episode': float(np.mean([float(r['wall_s']) for r in rs])),
                 'episodes_to_solved': solved_at,
+                'greedy_solved_last10': stable,
             })
         solved = [p['episodes_to_solved'] for p in per_seed if p['episodes_to_solved']]
         rv = [p['relevance_vectors'] for p in per_seed if p['relevance_vectors'] is not None]
+        stable = [p['greedy_solved_last10'] for p in per_seed
+                  if p['greedy_solved_last10'] is not None]
         out[f'{env}/{method}'] = {
             'env': env, 'method': method, 'seeds': len(per_seed),
             'mean_steps_last10': float(np.mean([p['mean_steps_last10'] for p in per_seed])),
@@ -241,6 +248,7 @@ def summarise(rows, presets=None):
             'wall_s_per_episode': float(np.mean([p['wall_s_per_episode'] for p in per_seed])),
             'seeds_solved': len(solved),
             'median_episodes_to_solved': float(np.median(solved)) if solved else None,
+            'greedy_solved_last10': float(np.mean(stable)) if stable else None,
             'per_seed': per_seed,
         }
     return out

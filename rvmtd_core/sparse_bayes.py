@@ -63,6 +63,7 @@ class _State:
     alpha: np.ndarray  # their precisions (normalised scale)
     GA: np.ndarray  # (|A|, M) normalised Gram rows of the model's bases
     beta: float
+    excluded: np.ndarray = None  # in the model, or nearly parallel to a basis in it
     Sigma: np.ndarray = None
     mu: np.ndarray = None
     S: np.ndarray = None
@@ -164,6 +165,7 @@ class FastRVM:
         beta_max = _BETA_MAX_FACTOR / var_t
         usable = cols.scale > 0
         st = self._initial_state(cols, var_t, warm_start, usable)
+        self._refresh_excluded(st)
         self._full_stats(st, cols)
         it = 0
         for it in range(1, self.max_iter + 1):
@@ -221,6 +223,11 @@ class FastRVM:
         alpha = p * p / (q * q - p) if q * q > p else 1e3
         return _State([j], np.array([alpha]), cols.column(j)[None, :], beta)
 
+    @staticmethod
+    def _refresh_excluded(st):
+        st.excluded = (np.abs(st.GA) > 1.0 - _ALIGN_TOL).any(0)
+        st.excluded[st.active] = True
+
     def _full_stats(self, st, cols):
         """Recompute Sigma, mu, S, Q from scratch (Eq. 23 and the S, Q definitions)."""
         A = st.active
@@ -239,58 +246,46 @@ class FastRVM:
         st.Q = st.beta * cols.b - BPhi.T @ st.mu
 
     def _select(self, st, cols, usable):
-        """Pick the action with the largest increase of the log marginal likelihood."""
-        with np.errstate(invalid='ignore', divide='ignore'):
-            return self._select_unguarded(st, cols, usable & (st.S > 0))
+        """Pick the action with the largest increase of the log marginal likelihood.
 
-    def _select_unguarded(self, st, cols, usable):
-        M = cols.b.size
-        A = np.asarray(st.active)
-        S, Q = st.S, st.Q
-        s, q = S.copy(), Q.copy()
-        a = st.alpha
-        denom = a - S[A]
-        s[A] = a * S[A] / denom
-        q[A] = a * Q[A] / denom
-        theta = q * q - s
-        in_model = np.zeros(M, dtype=bool)
-        in_model[A] = True
-        pos_of = np.full(M, -1)
-        pos_of[A] = np.arange(A.size)
-        dL = np.full(M, -np.inf)
-        # Re-estimate: bases in the model with theta > 0.
-        re = A[theta[A] > 0]
-        new_alpha = np.full(M, np.inf)
-        if re.size:
-            alpha_re = a[pos_of[re]]
-            na = s[re] ** 2 / theta[re]
-            d = 1.0 / na - 1.0 / alpha_re
-            dL[re] = 0.5 * (Q[re] ** 2 * d / (S[re] * d + 1.0) - np.log1p(S[re] * d))
-            new_alpha[re] = na
-        # Delete: bases in the model with theta <= 0, while more than one is in.
-        de = A[theta[A] <= 0] if A.size > 1 else A[:0]
-        dL_del = None
-        if de.size:
-            alpha_de = a[pos_of[de]]
-            dL_del = -0.5 * (q[de] ** 2 / (s[de] + alpha_de) - np.log1p(s[de] / alpha_de))
-        # Add: bases out of the model with theta > 0, not nearly parallel to one in.
-        out = (~in_model) & usable & (theta > 0)
-        if out.any():
-            aligned = (np.abs(st.GA) > 1.0 - _ALIGN_TOL).any(0)
-            out &= ~aligned
-            ad = np.flatnonzero(out)
-            ratio = Q[ad] ** 2 / S[ad]
-            dL[ad] = 0.5 * (ratio - 1.0 - np.log(ratio))
-            new_alpha[ad] = s[ad] ** 2 / theta[ad]
-        if dL_del is not None:
-            # Deletions take priority (SparseBayes' PriorityDeletion).
-            k = int(np.argmax(dL_del))
-            return 'delete', int(de[k]), np.inf
-        dL[~np.isfinite(dL)] = -np.inf
-        j = int(np.argmax(dL))
-        if not dL[j] > 0:
-            return None
-        return ('add' if not in_model[j] else 'reestimate'), j, float(new_alpha[j])
+        :return: ``(kind, index, new_alpha)`` or ``None`` when nothing improves it.
+        """
+        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+            A = st.active
+            a = st.alpha
+            SA, QA = st.S[A], st.Q[A]
+            denom = a - SA
+            sA = a * SA / denom  # Eq. 27 for the bases in the model
+            qA = a * QA / denom
+            thetaA = qA * qA - sA
+            if len(A) > 1 and (thetaA <= 0).any():
+                # Deletions take priority (SparseBayes' PriorityDeletion).
+                de = np.flatnonzero(thetaA <= 0)
+                dL = -0.5 * (qA[de] ** 2 / (sA[de] + a[de]) - np.log1p(sA[de] / a[de]))
+                return 'delete', A[int(de[np.argmax(dL)])], np.inf
+            best, choice = 0.0, None
+            re = np.flatnonzero(thetaA > 0)
+            if re.size:
+                na = sA[re] ** 2 / thetaA[re]
+                d = 1.0 / na - 1.0 / a[re]
+                dL = 0.5 * (QA[re] ** 2 * d / (SA[re] * d + 1.0) - np.log1p(SA[re] * d))
+                dL[~np.isfinite(dL)] = -np.inf
+                k = int(np.argmax(dL))
+                if dL[k] > best:
+                    best, choice = dL[k], ('reestimate', A[int(re[k])], float(na[k]))
+            # Add: out of the model (s = S, q = Q there), theta > 0, not nearly parallel to
+            # a basis in the model, with S > 0 (numerically meaningful).
+            S, Q = st.S, st.Q
+            Q2 = Q * Q
+            cand = np.flatnonzero(usable & ~st.excluded & (S > 0) & (Q2 > S))
+            if cand.size:
+                ratio = Q2[cand] / S[cand]
+                dL = 0.5 * (ratio - 1.0 - np.log(ratio))
+                k = int(np.argmax(dL))
+                if dL[k] > best:
+                    j = int(cand[k])
+                    best, choice = dL[k], ('add', j, float(S[j] ** 2 / (Q2[j] - S[j])))
+            return choice
 
     def _reestimate(self, st, pos, new_alpha):
         Sigma_j = st.Sigma[:, pos].copy()
@@ -324,6 +319,8 @@ class FastRVM:
         st.GA = np.vstack([st.GA, col[None, :]])
         st.alpha = np.append(st.alpha, new_alpha)
         st.active = A + [j]
+        st.excluded |= np.abs(col) > 1.0 - _ALIGN_TOL
+        st.excluded[j] = True
 
     def _delete(self, st, pos):
         Sigma_jj = st.Sigma[pos, pos]
@@ -340,6 +337,7 @@ class FastRVM:
         st.GA = st.GA[keep]
         st.alpha = st.alpha[keep]
         st.active = [a for i, a in enumerate(st.active) if i != pos]
+        self._refresh_excluded(st)
 
     def _update_beta(self, st, cols, tt, n, beta_max, it, force=False):
         """Eq. 25: beta = (N - sum gamma) / ||t - Phi mu||^2; return True if it moved."""
