@@ -1,5 +1,7 @@
 """ament_python package rvmtd_ros: RVMTD learners, the simulator and the ROS 2 nodes."""
 
+import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = 'rvmtd_ros'
@@ -12,10 +14,12 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/maps', sorted(glob.glob('maps/*.yaml') + glob.glob('maps/*.pgm'))),
     ],
     # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their
     # own rclpy; requirements-ros.txt pins the PyPI wheels for a venv.
-    install_requires=['numpy', 'scipy', 'gymnasium', 'matplotlib', 'tqdm'],
+    install_requires=['numpy', 'scipy', 'gymnasium', 'matplotlib', 'tqdm', 'pymunk', 'PyYAML',
+                      'pillow'],
     zip_safe=True,
     maintainer='rvmtd_ros maintainers',
     maintainer_email='maintainers@rvmtd-ros.invalid',

@@ -1,0 +1,340 @@
+"""Occupancy maps: Nav2 map_server YAML + image, and MobileSim / ARIA ``.map`` files.
+
+Semantics follow Nav2's map_server: the image path is relative to the YAML; row 0 of the
+image is the top of the map (rows are flipped so that cell ``[0, 0]`` is the lower-left
+pixel at ``origin``); ``p = (255 - grey) / 255``, or ``grey / 255`` with ``negate``;
+``trinary`` mode gives occupied where ``p > occupied_thresh``, free where
+``p < free_thresh`` and unknown otherwise (Nav2 compares strictly), ``scale`` keeps the
+in-between values as 0-100, ``raw`` takes the grey value itself.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+
+UNKNOWN = -1
+FREE = 0
+OCCUPIED = 100
+
+
+class MapError(ValueError):
+    """A map or task file is missing, malformed or inconsistent."""
+
+
+@dataclass
+class OccupancyMap:
+    """An occupancy grid in the ROS convention.
+
+    :param data: int8 array of shape ``(height, width)``, row 0 at the bottom (lowest y),
+        values -1 (unknown), 0..100.
+    :param resolution: metres per cell.
+    :param origin: ``(x, y, yaw)`` of the lower-left corner of cell ``[0, 0]``.
+    """
+
+    data: np.ndarray
+    resolution: float
+    origin: tuple = (0.0, 0.0, 0.0)
+    source: str = ''
+
+    @property
+    def height(self):
+        return self.data.shape[0]
+
+    @property
+    def width(self):
+        return self.data.shape[1]
+
+    @property
+    def occupied(self):
+        """Boolean grid: cells that block the robot (occupied or unknown)."""
+        return (self.data >= 50) | (self.data < 0)
+
+    @property
+    def extent(self):
+        """``(x_min, y_min, x_max, y_max)`` of the map in metres (yaw ignored)."""
+        x0, y0 = self.origin[0], self.origin[1]
+        return (x0, y0, x0 + self.width * self.resolution, y0 + self.height * self.resolution)
+
+    def world_to_cell(self, x, y):
+        """Cell indices ``(row, col)`` of world points (arrays or scalars)."""
+        col = np.floor((np.asarray(x) - self.origin[0]) / self.resolution).astype(int)
+        row = np.floor((np.asarray(y) - self.origin[1]) / self.resolution).astype(int)
+        return row, col
+
+    def cell_to_world(self, row, col):
+        """World coordinates of cell centres."""
+        return (self.origin[0] + (np.asarray(col) + 0.5) * self.resolution,
+                self.origin[1] + (np.asarray(row) + 0.5) * self.resolution)
+
+    def is_free(self, x, y):
+        """True where ``(x, y)`` is inside the map on a free cell."""
+        row, col = self.world_to_cell(x, y)
+        inside = (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+        out = np.zeros(np.shape(row), dtype=bool)
+        r, c = np.asarray(row)[inside], np.asarray(col)[inside]
+        out[inside] = ~self.occupied[r, c]
+        return out if out.shape else bool(out)
+
+
+def _require(doc, key, path, kind):
+    if key not in doc:
+        raise MapError(f'{path}: missing key {key!r} ({kind})')
+    return doc[key]
+
+
+def _number(doc, key, path, default=None):
+    if key not in doc and default is not None:
+        return float(default)
+    value = _require(doc, key, path, 'a number')
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise MapError(f'{path}: key {key!r} must be a number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise MapError(f'{path}: key {key!r} must be finite, got {value!r}')
+    return value
+
+
+def read_image(path):
+    """Grey values of an image file, row 0 at the top, shape ``(h, w)`` uint8."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not os.path.exists(path):
+        raise MapError(f'{path}: map image does not exist')
+    try:
+        with Image.open(path) as im:
+            if im.mode in ('RGBA', 'LA'):
+                im = im.convert('LA').getchannel('L')  # alpha ignored, as trinary does
+            return np.asarray(im.convert('L'), dtype=np.uint8)
+    except (UnidentifiedImageError, OSError) as exc:
+        raise MapError(f'{path}: not a readable image ({exc})') from None
+
+
+def load_map_yaml(path):
+    """Load a Nav2 map_server YAML and its image into an :class:`OccupancyMap`."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise MapError(f'{path}: map file does not exist')
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+    except yaml.YAMLError as exc:
+        raise MapError(f'{path}: not valid YAML ({exc})') from None
+    if not isinstance(doc, dict):
+        raise MapError(f'{path}: expected a mapping with keys image, resolution, origin, ...')
+    image = _require(doc, 'image', path, 'the image file name')
+    if not isinstance(image, str) or not image:
+        raise MapError(f"{path}: key 'image' must be a file name, got {image!r}")
+    resolution = _number(doc, 'resolution', path)
+    if resolution <= 0:
+        raise MapError(f"{path}: key 'resolution' must be > 0, got {resolution}")
+    origin = _require(doc, 'origin', path, '[x, y, yaw]')
+    if not isinstance(origin, (list, tuple)) or len(origin) != 3:
+        raise MapError(f"{path}: key 'origin' must be [x, y, yaw], got {origin!r}")
+    try:
+        origin = tuple(float(v) for v in origin)
+    except (TypeError, ValueError):
+        raise MapError(f"{path}: key 'origin' must hold three numbers, got {origin!r}") from None
+    negate = doc.get('negate', 0)
+    if negate not in (0, 1, True, False):
+        raise MapError(f"{path}: key 'negate' must be 0 or 1, got {negate!r}")
+    occ = _number(doc, 'occupied_thresh', path, 0.65)
+    free = _number(doc, 'free_thresh', path, 0.25)
+    if not 0 <= free <= occ <= 1:
+        raise MapError(f'{path}: thresholds must satisfy 0 <= free_thresh <= occupied_thresh '
+                       f'<= 1, got free_thresh={free}, occupied_thresh={occ}')
+    mode = doc.get('mode', 'trinary')
+    if mode not in ('trinary', 'scale', 'raw'):
+        raise MapError(f"{path}: key 'mode' must be trinary, scale or raw, got {mode!r}")
+    image_path = image if os.path.isabs(image) else os.path.join(os.path.dirname(path), image)
+    grey = read_image(image_path)
+    data = grey_to_occupancy(grey, negate=bool(negate), occupied_thresh=occ,
+                             free_thresh=free, mode=mode)
+    return OccupancyMap(data[::-1].copy(), resolution, origin, source=path)
+
+
+def grey_to_occupancy(grey, negate=False, occupied_thresh=0.65, free_thresh=0.25,
+                      mode='trinary'):
+    """Nav2's pixel rule. :param grey: uint8 ``(h, w)``. :return: int8 ``(h, w)``."""
+    grey = np.asarray(grey, dtype=float)
+    if mode == 'raw':
+        out = grey.copy()
+        out[out > 100] = UNKNOWN  # map_server: values above 100 are unknown in raw mode
+        return out.astype(np.int8)
+    p = grey / 255.0 if negate else (255.0 - grey) / 255.0
+    out = np.full(grey.shape, UNKNOWN, dtype=np.int8)
+    out[p > occupied_thresh] = OCCUPIED
+    out[p < free_thresh] = FREE
+    if mode == 'scale':
+        mid = (p >= free_thresh) & (p <= occupied_thresh)
+        scaled = 99.0 * (p - free_thresh) / max(occupied_thresh - free_thresh, 1e-12)
+        out[mid] = np.rint(scaled[mid]).astype(np.int8)
+    return out
+
+
+@dataclass
+class AriaMap:
+    """What an ARIA / MobileSim ``.map`` file holds: line segments and points in metres."""
+
+    lines: np.ndarray  # (n, 4) x1, y1, x2, y2
+    points: np.ndarray  # (m, 2)
+    goals: dict  # name -> (x, y, heading_rad)
+    min_pos: tuple
+    max_pos: tuple
+
+
+def parse_aria_map(path):
+    """Parse a MobileSim / ARIA ``.map`` file (header ``2D-Map``, ``LINES`` and ``DATA``)."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise MapError(f'{path}: map file does not exist')
+    with open(path, errors='replace') as f:
+        lines = f.read().splitlines()
+    if not lines or not lines[0].strip().startswith('2D-Map'):
+        raise MapError(f'{path}: line 1: expected the header 2D-Map')
+    segs, pts, goals = [], [], {}
+    lo = hi = None
+    section = None
+    for no, raw in enumerate(lines[1:], start=2):
+        line = raw.strip()
+        if not line:
+            continue
+        if line == 'LINES':
+            section = 'lines'
+            continue
+        if line == 'DATA':
+            section = 'data'
+            continue
+        key = line.split()[0]
+        if key.endswith(':'):
+            if key in ('LineMinPos:', 'MinPos:', 'LineMaxPos:', 'MaxPos:'):
+                xy = _ints(line.split()[1:3], path, no, 2)
+                if 'Min' in key:
+                    lo = xy if lo is None else (min(lo[0], xy[0]), min(lo[1], xy[1]))
+                else:
+                    hi = xy if hi is None else (max(hi[0], xy[0]), max(hi[1], xy[1]))
+            elif key == 'Cairn:':
+                parts = line.split()
+                if len(parts) >= 5 and parts[1] in ('Goal', 'GoalWithHeading'):
+                    x, y, th = _ints(parts[2:5], path, no, 3)
+                    name = ' '.join(parts[7:]).strip('"') if len(parts) > 7 else ''
+                    goals[name or 'Goal'] = (x / 1000.0, y / 1000.0, math.radians(th))
+            continue
+        if section == 'lines':
+            segs.append(_ints(line.split(), path, no, 4))
+        elif section == 'data':
+            pts.append(_ints(line.split(), path, no, 2))
+    if not segs and not pts:
+        raise MapError(f'{path}: no LINES or DATA section with coordinates')
+    segs = np.asarray(segs, dtype=float).reshape(-1, 4) / 1000.0
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2) / 1000.0
+    allx = np.concatenate([segs[:, 0], segs[:, 2], pts[:, 0]])
+    ally = np.concatenate([segs[:, 1], segs[:, 3], pts[:, 1]])
+    min_pos = (float(allx.min()), float(ally.min())) if lo is None else (lo[0] / 1e3, lo[1] / 1e3)
+    max_pos = (float(allx.max()), float(ally.max())) if hi is None else (hi[0] / 1e3, hi[1] / 1e3)
+    return AriaMap(segs, pts, goals, min_pos, max_pos)
+
+
+def _ints(fields, path, no, n):
+    if len(fields) < n:
+        raise MapError(f'{path}: line {no}: expected {n} integers (millimetres), got '
+                       f'{" ".join(fields)!r}')
+    try:
+        return tuple(int(float(v)) for v in fields[:n])
+    except ValueError:
+        raise MapError(f'{path}: line {no}: expected {n} integers (millimetres), got '
+                       f'{" ".join(fields)!r}') from None
+
+
+def rasterise_aria(aria, resolution=0.05, margin=0.5, wall_width=None):
+    """Rasterise an :class:`AriaMap` into an :class:`OccupancyMap` (unknown outside = free).
+
+    :param resolution: metres per cell. :param margin: free border added around the map.
+    :param wall_width: thickness of drawn lines; default one cell.
+    """
+    if resolution <= 0:
+        raise MapError(f'resolution must be > 0, got {resolution}')
+    x0, y0 = aria.min_pos[0] - margin, aria.min_pos[1] - margin
+    w = int(math.ceil((aria.max_pos[0] + margin - x0) / resolution))
+    h = int(math.ceil((aria.max_pos[1] + margin - y0) / resolution))
+    occ = np.zeros((h, w), dtype=bool)
+    step = resolution / 2.0
+    for x1, y1, x2, y2 in aria.lines:
+        n = max(int(math.hypot(x2 - x1, y2 - y1) / step), 1) + 1
+        xs = np.linspace(x1, x2, n)
+        ys = np.linspace(y1, y2, n)
+        occ[((ys - y0) / resolution).astype(int).clip(0, h - 1),
+            ((xs - x0) / resolution).astype(int).clip(0, w - 1)] = True
+    if aria.points.size:
+        occ[((aria.points[:, 1] - y0) / resolution).astype(int).clip(0, h - 1),
+            ((aria.points[:, 0] - x0) / resolution).astype(int).clip(0, w - 1)] = True
+    if wall_width and wall_width > resolution:
+        from scipy.ndimage import binary_dilation
+
+        r = int(round(wall_width / resolution / 2))
+        occ = binary_dilation(occ, iterations=r)
+    data = np.where(occ, OCCUPIED, FREE).astype(np.int8)
+    return OccupancyMap(data, float(resolution), (x0, y0, 0.0))
+
+
+@dataclass
+class Task:
+    """A navigation task in a world: the landmark, the goal radius and where starts are drawn.
+
+    :param landmark: ``(x, y)`` centre of the landmark box, metres.
+    :param landmark_size: ``(width, height)`` of the box, metres.
+    :param goal_radius: distance from the landmark's centre that counts as found.
+    :param start_region: ``(x_min, y_min, x_max, y_max)`` of the start region.
+    """
+
+    landmark: tuple
+    landmark_size: tuple
+    goal_radius: float
+    start_region: tuple
+    map_yaml: str = ''
+    name: str = ''
+
+
+def load_task(path):
+    """Load a task YAML (keys ``map``, ``landmark``, ``landmark_size``, ``goal_radius``,
+    ``start_region``); ``map`` is relative to the task file."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise MapError(f'{path}: task file does not exist')
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+    except yaml.YAMLError as exc:
+        raise MapError(f'{path}: not valid YAML ({exc})') from None
+    if not isinstance(doc, dict):
+        raise MapError(f'{path}: expected a mapping')
+
+    def vec(key, n):
+        v = _require(doc, key, path, f'{n} numbers')
+        if not isinstance(v, (list, tuple)) or len(v) != n:
+            raise MapError(f'{path}: key {key!r} must hold {n} numbers, got {v!r}')
+        try:
+            out = tuple(float(x) for x in v)
+        except (TypeError, ValueError):
+            raise MapError(f'{path}: key {key!r} must hold {n} numbers, got {v!r}') from None
+        if not all(math.isfinite(x) for x in out):
+            raise MapError(f'{path}: key {key!r} must be finite, got {v!r}')
+        return out
+
+    goal_radius = _number(doc, 'goal_radius', path)
+    if goal_radius <= 0:
+        raise MapError(f"{path}: key 'goal_radius' must be > 0, got {goal_radius}")
+    region = vec('start_region', 4)
+    if not (region[0] < region[2] and region[1] < region[3]):
+        raise MapError(f"{path}: key 'start_region' must be [x_min, y_min, x_max, y_max] "
+                       f'with min < max, got {list(region)}')
+    map_rel = _require(doc, 'map', path, 'the map YAML file name')
+    map_yaml = map_rel if os.path.isabs(map_rel) else os.path.join(os.path.dirname(path),
+                                                                    map_rel)
+    return Task(vec('landmark', 2), vec('landmark_size', 2), goal_radius, region, map_yaml,
+                doc.get('name', os.path.splitext(os.path.basename(path))[0]))

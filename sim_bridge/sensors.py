@@ -1,0 +1,139 @@
+"""Range sensors by ray marching on the occupancy grid: an LMS200-like laser, the sonar ring."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sim_bridge.planning import clearance
+
+# PeopleBot sonar ring: bearings in degrees (DESIGN.md section 6); ring radius approximate.
+SONAR_BEARINGS_DEG = (90, 50, 30, 10, -10, -30, -50, -90, -90, -130, -150, -170, 170, 150, 130,
+                      90)
+SONAR_RADIUS = 0.2
+
+
+@dataclass(frozen=True)
+class LaserSpec:
+    """An LMS200-like scanner.
+
+    :param beams: number of readings (181 over 180 degrees).
+    :param fov: field of view in radians, centred ahead.
+    :param range_min: metres; closer returns read ``-inf`` (REP 117).
+    :param range_max: metres; no return reads ``+inf``. LMS200: 32.767.
+    :param offset: mount position ahead of the robot centre, metres.
+    :param noise_std: Gaussian range noise, metres (0 for none).
+    """
+
+    beams: int = 181
+    fov: float = np.pi
+    range_min: float = 0.02
+    range_max: float = 32.767
+    offset: float = 0.02
+    noise_std: float = 0.0
+
+    @property
+    def angles(self):
+        return np.linspace(-self.fov / 2, self.fov / 2, self.beams)
+
+
+@dataclass(frozen=True)
+class SonarSpec:
+    """The 16-transducer sonar ring: 30 degree cones, 0.1-5 m.
+
+    :param rays_per_cone: rays cast across each cone; the reading is their minimum.
+    """
+
+    bearings_deg: tuple = SONAR_BEARINGS_DEG
+    cone: float = np.radians(30.0)
+    range_min: float = 0.1
+    range_max: float = 5.0
+    ring_radius: float = SONAR_RADIUS
+    rays_per_cone: int = 5
+    noise_std: float = 0.0
+
+
+class RayCaster:
+    """Casts many rays at once on one occupancy map by a vectorised grid march.
+
+    Each ray is sampled every cell width up to its range (clipped to the map's diagonal);
+    the first sample in a blocking cell is the hit, reported half a cell back, so ranges are
+    within about half a cell of the true distance. Outside the map counts as no return.
+
+    :param occ_map: a :class:`~sim_bridge.maps.OccupancyMap`.
+    """
+
+    def __init__(self, occ_map, max_range=32.767):
+        self.map = occ_map
+        self.clear = clearance(occ_map)
+        self.res = occ_map.resolution
+        h, w = occ_map.height, occ_map.width
+        x0, y0, x1, y1 = occ_map.extent
+        self._diag = float(np.hypot(x1 - x0, y1 - y0))
+        # Blocked cells inside a border of 'outside' cells (value 2) as wide as the longest
+        # ray, so sample indices never need bounds checks.
+        self._pad = pad = int(np.ceil(min(max_range, self._diag) / self.res)) + 2
+        grid = np.full((h + 2 * pad, w + 2 * pad), 2, dtype=np.uint8)
+        grid[pad:pad + h, pad:pad + w] = occ_map.occupied.astype(np.uint8)
+        self._grid = grid.ravel()
+        self._stride = w + 2 * pad
+
+    def cast(self, origins, angles, max_range):
+        """Distance along each ray to the first blocking cell, ``inf`` if none within range.
+
+        :param origins: ``(n, 2)`` ray origins; :param angles: ``(n,)`` world headings.
+        :return: ``(n,)`` distances.
+        """
+        origins = np.asarray(origins, dtype=float)
+        res = self.res
+        reach = min(float(max_range), self._diag, (self._pad - 2) * res)
+        steps = np.arange(0.0, reach / res + 1.0, dtype=np.float32)  # in cells
+        inv = 1.0 / res
+        ox = ((origins[:, 0] - self.map.origin[0]) * inv + self._pad).astype(np.float32)
+        oy = ((origins[:, 1] - self.map.origin[1]) * inv + self._pad).astype(np.float32)
+        cos = np.cos(angles).astype(np.float32)
+        sin = np.sin(angles).astype(np.float32)
+        col = (ox[:, None] + cos[:, None] * steps).astype(np.int32)
+        row = (oy[:, None] + sin[:, None] * steps).astype(np.int32)
+        row *= self._stride
+        row += col
+        cells = self._grid[row]  # (n, samples): 0 free, 1 blocked, 2 outside
+        first = (cells > 0).argmax(axis=1)
+        hit = cells[np.arange(len(first)), first]
+        dist = np.full(len(first), np.inf)
+        blocked = hit == 1
+        dist[blocked] = np.maximum((first[blocked] - 0.5) * res, 0.0)
+        dist[dist > max_range] = np.inf
+        return dist
+
+    def laser(self, pose, spec, rng=None):
+        """An LMS200-like scan from ``pose = (x, y, theta)``: ``(beams,)`` ranges, REP 117."""
+        x, y, th = pose
+        origin = np.array([x + spec.offset * np.cos(th), y + spec.offset * np.sin(th)])
+        angles = th + spec.angles
+        r = self.cast(np.repeat(origin[None, :], spec.beams, axis=0), angles, spec.range_max)
+        return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
+
+    def sonar(self, pose, spec, rng=None):
+        """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone."""
+        x, y, th = pose
+        bearings = np.radians(np.asarray(spec.bearings_deg, dtype=float))
+        n = spec.rays_per_cone
+        spread = np.linspace(-spec.cone / 2, spec.cone / 2, n) if n > 1 else np.zeros(1)
+        mounts = th + bearings
+        origins = np.stack([x + spec.ring_radius * np.cos(mounts),
+                            y + spec.ring_radius * np.sin(mounts)], axis=1)
+        angles = (mounts[:, None] + spread[None, :]).ravel()
+        r = self.cast(np.repeat(origins, spec.rays_per_cone, axis=0), angles, spec.range_max)
+        r = r.reshape(len(bearings), spec.rays_per_cone).min(axis=1)
+        return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
+
+
+def _finish(r, range_min, range_max, noise_std, rng):
+    r = r.copy()
+    if noise_std and rng is not None:
+        finite = np.isfinite(r)
+        r[finite] += rng.normal(0.0, noise_std, finite.sum())
+    r[r > range_max] = np.inf
+    r[r < range_min] = -np.inf
+    return r

@@ -1,0 +1,260 @@
+"""The simulated world: a PeopleBot-like differential-drive robot among the map's walls.
+
+Physics is pymunk. Walls are the map's blocking cells merged into rectangles. The robot's
+command is applied inside the physics step (``velocity_func``), so contacts are resolved
+against it and the robot cannot push into walls or tunnel at top speed. Sensors are
+computed only when asked for (:meth:`World.laser`, :meth:`World.sonar`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+from sim_bridge.sensors import LaserSpec, RayCaster, SonarSpec
+
+ROBOT, WALL = 1, 2
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """PeopleBot reference values (DESIGN.md section 6).
+
+    :param length, width: footprint, metres (513 x 425 mm).
+    :param max_speed: m/s. :param max_turn: rad/s.
+    :param max_accel: m/s^2. :param max_turn_accel: rad/s^2.
+    :param mass: kg.
+    """
+
+    length: float = 0.513
+    width: float = 0.425
+    max_speed: float = 0.75
+    max_turn: float = 1.74
+    max_accel: float = 1.0
+    max_turn_accel: float = 4.0
+    mass: float = 25.0
+
+    @property
+    def radius(self):
+        """Circumscribed radius of the footprint."""
+        return math.hypot(self.length, self.width) / 2
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Odometry drift: relative Gaussian errors on travelled distance and turned angle."""
+
+    distance_std: float = 0.0
+    angle_std: float = 0.0
+
+
+def merged_rectangles(blocked):
+    """Cover a boolean grid with axis-aligned rectangles ``(row0, col0, row1, col1)``.
+
+    Runs of blocked cells per row, then identical runs on consecutive rows merged.
+    """
+    rects, open_runs = [], {}
+    h = blocked.shape[0]
+    for r in range(h + 1):
+        runs = set()
+        if r < h:
+            row = np.concatenate([[False], blocked[r], [False]])
+            diff = np.diff(row.astype(np.int8))
+            runs = set(zip(np.flatnonzero(diff == 1), np.flatnonzero(diff == -1)))
+        for run in list(open_runs):
+            if run not in runs:
+                rects.append((open_runs.pop(run), run[0], r, run[1]))
+        for run in runs:
+            open_runs.setdefault(run, r)
+    return rects
+
+
+class World:
+    """A robot in an occupancy map, stepped at a fixed physics rate.
+
+    :param occ_map: a :class:`~sim_bridge.maps.OccupancyMap`.
+    :param robot: :class:`RobotSpec` (default PeopleBot).
+    :param laser: :class:`~sim_bridge.sensors.LaserSpec` (default LMS200-like).
+    :param sonar: :class:`~sim_bridge.sensors.SonarSpec` (default the 16-sonar ring).
+    :param physics_dt: seconds per physics step.
+    :param odometry_noise: :class:`OdometryNoise` (default none).
+    :param seed: seeds resets and sensor / odometry noise.
+    """
+
+    def __init__(self, occ_map, robot=None, laser=None, sonar=None, physics_dt=0.01,
+                 odometry_noise=None, seed=None):
+        if not physics_dt > 0:
+            raise ValueError(f'physics_dt must be > 0, got {physics_dt!r}')
+        self.map = occ_map
+        self.robot = robot = robot or RobotSpec()
+        self.laser_spec = laser = laser or LaserSpec()
+        self.sonar_spec = sonar = sonar or SonarSpec()
+        odometry_noise = odometry_noise or OdometryNoise()
+        self.physics_dt = float(physics_dt)
+        self.odometry_noise = odometry_noise
+        self.rng = np.random.default_rng(seed)
+        self.caster = RayCaster(occ_map, max(laser.range_max, sonar.range_max))
+        self.clear = self.caster.clear
+        self.time = 0.0
+        self.cmd = (0.0, 0.0)
+        self.vel = (0.0, 0.0)
+        self.collided = False
+        self._build_space()
+        self.odom_pose = np.zeros(3)
+        self.reset(pose=self._any_free_pose())
+
+    # ------------------------------------------------------------------ construction
+    def _build_space(self):
+        space = pymunk.Space()
+        space.collision_slop = 0.001
+        space.iterations = 20
+        res = self.map.resolution
+        ox, oy = self.map.origin[0], self.map.origin[1]
+        body = space.static_body
+        self.wall_shapes = []
+        for r0, c0, r1, c1 in merged_rectangles(self.map.occupied):
+            x0, y0 = ox + c0 * res, oy + r0 * res
+            x1, y1 = ox + c1 * res, oy + r1 * res
+            shape = pymunk.Poly(body, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+            shape.collision_type = WALL
+            shape.friction = 0.0
+            self.wall_shapes.append(shape)
+        space.add(*self.wall_shapes)
+        spec = self.robot
+        moment = pymunk.moment_for_box(spec.mass, (spec.length, spec.width))
+        self.body = pymunk.Body(spec.mass, moment)
+        self.shape = pymunk.Poly.create_box(self.body, (spec.length, spec.width), radius=0.0)
+        self.shape.collision_type = ROBOT
+        self.shape.friction = 0.0
+        self.body.velocity_func = self._velocity_func
+        space.add(self.body, self.shape)
+        space.on_collision(ROBOT, WALL, begin=self._touch, pre_solve=self._touch)
+        self.space = space
+
+    def _touch(self, arbiter, space, data):
+        self.collided = True
+
+    def _velocity_func(self, body, gravity, damping, dt):
+        v, w = self.vel
+        th = body.angle
+        body.velocity = (v * math.cos(th), v * math.sin(th))
+        body.angular_velocity = w
+
+    # ------------------------------------------------------------------ state
+    @property
+    def pose(self):
+        """Ground-truth ``(x, y, theta)`` with theta in (-pi, pi]."""
+        p = self.body.position
+        return np.array([p.x, p.y, _wrap(self.body.angle)])
+
+    def pose_is_free(self, x, y, margin=0.0):
+        row, col = self.map.world_to_cell(x, y)
+        if not (0 <= row < self.map.height and 0 <= col < self.map.width):
+            return False
+        return bool(self.clear[row, col] > self.robot.radius + self.map.resolution + margin)
+
+    def _any_free_pose(self):
+        free = np.argwhere(self.clear > self.robot.radius + self.map.resolution)
+        if free.size == 0:
+            raise ValueError(f'map {self.map.source or ""!s}: no free space fits the robot')
+        r, c = free[len(free) // 2]
+        x, y = self.map.cell_to_world(r, c)
+        return (float(x), float(y), 0.0)
+
+    def random_free_pose(self, region=None, rng=None, attempts=10000):
+        """A uniformly drawn pose whose footprint is clear, inside ``region`` if given.
+
+        :param region: ``(x_min, y_min, x_max, y_max)`` or ``None`` for the whole map.
+        """
+        rng = self.rng if rng is None else rng
+        x0, y0, x1, y1 = region if region is not None else self.map.extent
+        for _ in range(attempts):
+            x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+            if self.pose_is_free(x, y):
+                return (float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
+        raise ValueError(f'no free pose found in region {region} after {attempts} draws')
+
+    def reset(self, pose=None, region=None):
+        """Place the robot at ``pose`` (checked free) or at a random free pose; stop it.
+
+        Sim time is not reset: it only moves forward.
+        """
+        if pose is None:
+            pose = self.random_free_pose(region)
+        x, y, th = (float(v) for v in pose)
+        if not all(math.isfinite(v) for v in (x, y, th)):
+            raise ValueError(f'pose must be finite, got {pose!r}')
+        if not self.pose_is_free(x, y):
+            raise ValueError(f'pose ({x:.3f}, {y:.3f}) is off the map or too close to an '
+                             f'obstacle for the robot')
+        self.body.position = (x, y)
+        self.body.angle = th
+        self.body.velocity = (0.0, 0.0)
+        self.body.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(self.body)
+        self.cmd = (0.0, 0.0)
+        self.vel = (0.0, 0.0)
+        self.odom_pose = np.array([x, y, th])
+        self.collided = False
+        return self.pose
+
+    def command(self, v, w):
+        """Set the commanded forward speed (m/s) and turn rate (rad/s), clipped to limits."""
+        v, w = float(v), float(w)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise ValueError(f'velocity command must be finite, got ({v}, {w})')
+        spec = self.robot
+        self.cmd = (min(max(v, -spec.max_speed), spec.max_speed),
+                    min(max(w, -spec.max_turn), spec.max_turn))
+
+    def step(self, duration=None):
+        """Advance the physics by ``duration`` seconds (one physics step by default).
+
+        :return: True if the robot touched a wall during it.
+        """
+        n = 1 if duration is None else max(1, int(round(duration / self.physics_dt)))
+        spec = self.robot
+        dt = self.physics_dt
+        self.collided = False
+        for _ in range(n):
+            v, w = self.vel
+            cv, cw = self.cmd
+            v += min(max(cv - v, -spec.max_accel * dt), spec.max_accel * dt)
+            w += min(max(cw - w, -spec.max_turn_accel * dt), spec.max_turn_accel * dt)
+            self.vel = (v, w)
+            before = self.pose
+            self.space.step(dt)
+            self._integrate_odometry(before, self.pose)
+            self.time += dt
+        return self.collided
+
+    def _integrate_odometry(self, before, after):
+        """Dead reckoning: the true displacement in the robot frame, with optional relative
+        errors on distance and angle, accumulated in the odometry frame."""
+        dx, dy = after[0] - before[0], after[1] - before[1]
+        c, s = math.cos(before[2]), math.sin(before[2])
+        fwd, side = c * dx + s * dy, -s * dx + c * dy
+        dth = _wrap(after[2] - before[2])
+        noise = self.odometry_noise
+        if noise.distance_std:
+            k = 1.0 + self.rng.normal(0.0, noise.distance_std)
+            fwd, side = fwd * k, side * k
+        if noise.angle_std:
+            dth *= 1.0 + self.rng.normal(0.0, noise.angle_std)
+        c, s = math.cos(self.odom_pose[2]), math.sin(self.odom_pose[2])
+        self.odom_pose = np.array([self.odom_pose[0] + c * fwd - s * side,
+                                   self.odom_pose[1] + s * fwd + c * side,
+                                   _wrap(self.odom_pose[2] + dth)])
+
+    # ------------------------------------------------------------------ sensors
+    def laser(self):
+        return self.caster.laser(self.pose, self.laser_spec, self.rng)
+
+    def sonar(self):
+        return self.caster.sonar(self.pose, self.sonar_spec, self.rng)
+
+
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
