@@ -29,6 +29,7 @@ setup(
     entry_points={
         'console_scripts': [
             'rvmtd-experiment = rvmtd_core.experiment:main',
+            'rvmtd-simulator = sim_bridge.simulator_node:main',
         ],
     },
 )

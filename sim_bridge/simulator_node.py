@@ -1,0 +1,246 @@
+"""The ``simulator`` node: a PeopleBot-like robot in world S1, S2 or a user's map.
+
+Run: ``ros2 run rvmtd_ros simulator`` or ``rvmtd-simulator`` (``--ros-args -p lockstep:=true``).
+
+Publishes ``scan`` (LaserScan), ``sonar`` (16 Range messages per cycle, frames
+``sonar_<i>``), ``odom`` and ``ground_truth`` (Odometry), ``map`` (OccupancyGrid, transient
+local), ``/clock``, ``collision`` (Bool) and ``landmark`` (Marker); subscribes ``cmd_vel``
+(Twist, or TwistStamped with ``use_stamped_cmd_vel``) and ``initialpose``; serves
+``reset_robot`` (Trigger: a random free pose) and ``pause`` (SetBool: true pauses).
+
+Lockstep mode advances one control period per command received and publishes the
+resulting observation stamped with the new sim time; free-running mode advances at
+``real_time_factor`` times real time. Sim time only moves forward, also across resets.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan, Range
+from sim_bridge import messages as conv
+from sim_bridge.maps import MapError
+from sim_bridge.sensors import LaserSpec, SonarSpec
+from sim_bridge.world import OdometryNoise, World
+from sim_bridge.worlds import load_world
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object
+    description: str
+    check: object = None  # value -> error message or None
+
+
+def _positive(v):
+    return None if isinstance(v, (int, float)) and v > 0 and math.isfinite(v) else 'must be > 0'
+
+
+def _non_negative(v):
+    return None if isinstance(v, (int, float)) and v >= 0 and math.isfinite(v) else 'must be >= 0'
+
+
+PARAMS = (
+    Param('world', 's1', 's1, s2, or a path to a map/task YAML or a MobileSim .map file'),
+    Param('map_resolution', 0.05, 'metres per cell when rasterising a .map file', _positive),
+    Param('physics_rate', 100.0, 'physics steps per second of sim time', _positive),
+    Param('control_period', 0.1, 'sim seconds advanced per command in lockstep, and between '
+          'sensor publications when free-running', _positive),
+    Param('real_time_factor', 1.0, 'free-running speed: 1.0 is real time, 10.0 ten times '
+          'faster', _positive),
+    Param('lockstep', False, 'advance one control period per cmd_vel message received'),
+    Param('laser_range_max', 8.0, 'laser range in metres (LMS200: up to 32.767)', _positive),
+    Param('laser_noise_std', 0.0, 'Gaussian laser range noise, metres', _non_negative),
+    Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', _non_negative),
+    Param('odom_noise_distance', 0.0, 'relative odometry error on distance', _non_negative),
+    Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', _non_negative),
+    Param('seed', 0, 'seed of resets and noise; -1 for a random seed'),
+    Param('use_stamped_cmd_vel', False, 'subscribe geometry_msgs/TwistStamped on cmd_vel'),
+    Param('watchdog_timeout', 0.5, 'sim seconds without cmd_vel after which the robot stops',
+          _positive),
+    Param('idle_republish', 1.0, 'lockstep: wall seconds between repeats of the last '
+          'observation while no command arrives, for subscribers that join late', _positive),
+)
+
+SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class SimulatorNode(Node):
+    """The simulator as a ROS 2 node; all wiring here, the physics in :class:`World`."""
+
+    def __init__(self, **kwargs):
+        super().__init__('simulator', **kwargs)
+        for p in PARAMS:
+            self.declare_parameter(p.name, p.default,
+                                   ParameterDescriptor(description=p.description))
+        self.cfg = {p.name: self.get_parameter(p.name).value for p in PARAMS}
+        problems = [f'{p.name}: {p.check(self.cfg[p.name])} (got {self.cfg[p.name]!r})'
+                    for p in PARAMS if p.check and p.check(self.cfg[p.name])]
+        if problems:
+            raise ValueError('invalid parameters: ' + '; '.join(problems))
+        self.add_on_set_parameters_callback(self._refuse_changes)
+        cfg = self.cfg
+        try:
+            self.map, self.task = load_world(str(cfg['world']), cfg['map_resolution'])
+        except (MapError, OSError) as exc:
+            raise ValueError(f'parameter world: {exc}') from exc
+        seed = None if cfg['seed'] == -1 else int(cfg['seed'])
+        self.world = World(
+            self.map,
+            laser=LaserSpec(range_max=cfg['laser_range_max'], noise_std=cfg['laser_noise_std']),
+            sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
+            physics_dt=1.0 / cfg['physics_rate'],
+            odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']),
+            seed=seed)
+        self.region = self.task.start_region if self.task else None
+        self.world.reset(region=self.region)
+        self.paused = False
+        self.last_cmd_time = -math.inf
+        self.last_obs_wall = time.monotonic()
+        self.steps = 0
+
+        self.pub_scan = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
+        self.pub_sonar = self.create_publisher(Range, 'sonar', QoSProfile(
+            depth=32, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_odom = self.create_publisher(Odometry, 'odom', SENSOR_QOS)
+        self.pub_truth = self.create_publisher(Odometry, 'ground_truth', SENSOR_QOS)
+        self.pub_collision = self.create_publisher(Bool, 'collision', SENSOR_QOS)
+        self.pub_map = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+        self.pub_marker = self.create_publisher(Marker, 'landmark', MAP_QOS)
+        self.pub_clock = self.create_publisher(Clock, '/clock', QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
+        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd, 10)
+        self.create_subscription(PoseWithCovarianceStamped, 'initialpose', self._on_pose, 10)
+        self.create_service(Trigger, 'reset_robot', self._on_reset)
+        self.create_service(SetBool, 'pause', self._on_pause)
+
+        # Sim time starts one control period in, so /clock never reads 0.
+        self.world.step(cfg['control_period'])
+        self.pub_map.publish(conv.occupancy_grid(self.map, self.world.time))
+        if self.task:
+            self.pub_marker.publish(conv.landmark_marker(self.task, self.world.time))
+        if cfg['lockstep']:
+            self.create_timer(cfg['idle_republish'] / 4, self._idle)
+        else:
+            period = cfg['control_period'] / cfg['real_time_factor']
+            self.create_timer(period, self._tick)
+        self._publish_observation(collided=False)
+        mode = 'lockstep' if cfg['lockstep'] else f'free-running x{cfg["real_time_factor"]}'
+        x, y, _ = self.world.pose
+        self.get_logger().info(
+            f'world {cfg["world"]} ({self.map.width}x{self.map.height} cells), {mode}, '
+            f'robot at ({x:.2f}, {y:.2f}); waiting for cmd_vel')
+
+    def _refuse_changes(self, params):
+        return SetParametersResult(successful=False,
+                                   reason='simulator parameters are read at start-up only')
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_cmd(self, msg):
+        twist = msg.twist if isinstance(msg, TwistStamped) else msg
+        v, w = twist.linear.x, twist.angular.z
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self.get_logger().warning(f'ignoring cmd_vel with non-finite velocity ({v}, {w})')
+            return
+        self.world.command(v, w)
+        self.last_cmd_time = self.world.time
+        if self.cfg['lockstep'] and not self.paused:
+            self._advance(self.cfg['control_period'])
+
+    def _on_pose(self, msg):
+        p = msg.pose.pose
+        pose = (p.position.x, p.position.y, conv.quaternion_yaw(p.orientation))
+        try:
+            self.world.reset(pose)
+        except ValueError as exc:
+            self.get_logger().warning(f'ignoring initialpose: {exc}')
+            return
+        self._publish_observation(collided=False)
+
+    def _on_reset(self, request, response):
+        try:
+            pose = self.world.reset(region=self.region)
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self.world.step(self.world.physics_dt)  # time moves on, never back
+        self._publish_observation(collided=False)
+        response.success = True
+        response.message = f'robot at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
+        return response
+
+    def _on_pause(self, request, response):
+        self.paused = bool(request.data)
+        if self.paused:
+            self.world.command(0.0, 0.0)
+        response.success = True
+        response.message = 'paused' if self.paused else 'running'
+        return response
+
+    def _tick(self):
+        if not self.paused:
+            self._advance(self.cfg['control_period'])
+
+    def _idle(self):
+        if time.monotonic() - self.last_obs_wall > self.cfg['idle_republish']:
+            self._publish_observation(collided=False)
+
+    # ------------------------------------------------------------------ stepping
+    def _advance(self, duration):
+        if self.world.time - self.last_cmd_time > self.cfg['watchdog_timeout']:
+            self.world.command(0.0, 0.0)  # the cmd_vel watchdog
+        collided = self.world.step(duration)
+        self.steps += 1
+        self._publish_observation(collided)
+
+    def _publish_observation(self, collided):
+        w, t = self.world, self.world.time
+        self.pub_clock.publish(Clock(clock=conv.stamp(t)))
+        for m in conv.sonar_ranges(w.sonar(), w.sonar_spec, t):
+            self.pub_sonar.publish(m)
+        self.pub_collision.publish(Bool(data=bool(collided)))
+        self.pub_truth.publish(conv.odometry(w.pose, w.vel, t, 'map'))
+        self.pub_odom.publish(conv.odometry(w.odom_pose, w.vel, t, 'odom'))
+        self.pub_scan.publish(conv.laser_scan(w.laser(), w.laser_spec, t))  # last: a full set
+        self.last_obs_wall = time.monotonic()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimulatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as exc:
+        print(f'simulator: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

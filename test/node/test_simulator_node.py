@@ -1,0 +1,179 @@
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Odometry
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan, Range
+from sim_bridge.messages import seconds
+from sim_bridge.simulator_node import SimulatorNode
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def make_sim(ros, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(SimulatorNode(context=ros.ctx, parameter_overrides=overrides))
+
+
+def call(ros, srv_type, name, request):
+    client = ros.probe.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=5.0)
+    fut = client.call_async(request)
+    assert ros.spin_until(fut.done)
+    return fut.result()
+
+
+def test_topics_types_frames_and_latched_map(ros):
+    make_sim(ros, lockstep=True)
+    scans = ros.collect(LaserScan, 'scan')
+    sonar = ros.collect(Range, 'sonar', 32)
+    odom = ros.collect(Odometry, 'odom')
+    truth = ros.collect(Odometry, 'ground_truth')
+    clock = ros.collect(Clock, '/clock')
+    coll = ros.collect(Bool, 'collision')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    cmd.publish(Twist())
+    assert ros.spin_until(lambda: scans and odom and truth and len(sonar) >= 16 and clock
+                          and coll)
+    s = scans[-1]
+    assert s.header.frame_id == 'laser' and len(s.ranges) == 181
+    assert s.angle_min == pytest.approx(-math.pi / 2) and s.angle_max == pytest.approx(math.pi / 2)
+    assert {m.header.frame_id for m in sonar[-16:]} == {f'sonar_{i}' for i in range(16)}
+    assert all(m.radiation_type == Range.ULTRASOUND for m in sonar)
+    assert odom[-1].header.frame_id == 'odom' and odom[-1].child_frame_id == 'base_link'
+    assert truth[-1].header.frame_id == 'map'
+    assert seconds(clock[-1].clock) > 0
+    # a late subscriber still gets the map and the landmark (transient local)
+    maps = ros.collect(OccupancyGrid, 'map', LATCHED)
+    marks = ros.collect(Marker, 'landmark', LATCHED)
+    assert ros.spin_until(lambda: maps and marks)
+    assert maps[0].info.width == 300 and maps[0].info.height == 200
+    assert maps[0].info.resolution == pytest.approx(0.05)
+    assert marks[0].pose.position.x == pytest.approx(13.0)
+
+
+def _lockstep_run(ros, n=8, seed=4):
+    sim = make_sim(ros, lockstep=True, seed=seed)
+    truth = ros.collect(Odometry, 'ground_truth')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    ros.spin_for(0.2)
+    start = len(truth)
+    stamps, poses = [], []
+    for _ in range(n):
+        t = Twist()
+        t.linear.x, t.angular.z = 0.4, 0.3
+        before = len(truth)
+        cmd.publish(t)
+        assert ros.spin_until(lambda before=before: len(truth) > before)
+        stamps.append(seconds(truth[-1].header.stamp))
+        p = truth[-1].pose.pose.position
+        poses.append((p.x, p.y))
+    assert len(truth) - start == n  # one observation per command, no more
+    return sim, np.array(stamps), np.array(poses)
+
+
+def test_lockstep_advances_one_control_period_per_command(ros):
+    sim, stamps, poses = _lockstep_run(ros)
+    assert np.allclose(np.diff(stamps), 0.1, atol=1e-6)
+    assert np.hypot(*(poses[-1] - poses[0])) > 0.05  # it moved
+
+
+def test_same_seed_gives_the_same_lockstep_trajectory(ros):
+    first, _, p1 = _lockstep_run(ros, seed=9)
+    ros.executor.remove_node(first)
+    ros.nodes.remove(first)
+    first.destroy_node()
+    _, _, p2 = _lockstep_run(ros, seed=9)
+    assert np.array_equal(p1, p2)
+    assert np.ptp(p1[:, 0]) > 0
+
+
+def test_clock_stays_monotonic_across_resets_and_teleports(ros):
+    make_sim(ros, lockstep=True)
+    clock = ros.collect(Clock, '/clock')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    pose_pub = ros.probe.create_publisher(PoseWithCovarianceStamped, 'initialpose', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    for _ in range(3):
+        for _ in range(3):
+            cmd.publish(Twist())
+            ros.spin_for(0.05)
+        res = call(ros, Trigger, 'reset_robot', Trigger.Request())
+        assert res.success, res.message
+    p = PoseWithCovarianceStamped()
+    p.pose.pose.position.x, p.pose.pose.position.y, p.pose.pose.orientation.w = 2.0, 5.0, 1.0
+    pose_pub.publish(p)
+    ros.spin_for(0.3)
+    t = [seconds(c.clock) for c in clock]
+    assert len(t) > 10 and t[0] > 0
+    assert all(b >= a for a, b in zip(t, t[1:]))
+
+
+def test_watchdog_stops_the_robot_when_commands_stop(ros):
+    sim = make_sim(ros, real_time_factor=5.0, watchdog_timeout=0.3)
+    truth = ros.collect(Odometry, 'ground_truth')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    t = Twist()
+    t.angular.z = 1.0  # turn in place: safe anywhere
+    cmd.publish(t)
+    assert ros.spin_until(lambda: truth and truth[-1].twist.twist.angular.z > 0.5, 5)
+    assert ros.spin_until(lambda: truth[-1].twist.twist.angular.z == 0.0, 5)
+    assert sim.world.cmd == (0.0, 0.0)
+
+
+def test_bad_messages_are_rejected_and_the_node_keeps_running(ros):
+    sim = make_sim(ros, lockstep=True)
+    truth = ros.collect(Odometry, 'ground_truth')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    pose_pub = ros.probe.create_publisher(PoseWithCovarianceStamped, 'initialpose', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    before_pose = sim.world.pose.copy()
+    bad = Twist()
+    bad.linear.x = float('nan')
+    cmd.publish(bad)
+    off = PoseWithCovarianceStamped()
+    off.pose.pose.position.x, off.pose.pose.orientation.w = 500.0, 1.0
+    pose_pub.publish(off)
+    ros.spin_for(0.3)
+    assert np.allclose(sim.world.pose, before_pose)
+    n = len(truth)
+    cmd.publish(Twist())
+    assert ros.spin_until(lambda: len(truth) > n)  # still stepping
+
+
+def test_pause_service_and_stamped_commands(ros):
+    sim = make_sim(ros, lockstep=True, use_stamped_cmd_vel=True)
+    truth = ros.collect(Odometry, 'ground_truth')
+    cmd = ros.probe.create_publisher(TwistStamped, 'cmd_vel', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    assert call(ros, SetBool, 'pause', SetBool.Request(data=True)).success
+    t0 = sim.world.time
+    cmd.publish(TwistStamped())
+    ros.spin_for(0.2)
+    assert sim.world.time == t0  # paused: no stepping
+    assert call(ros, SetBool, 'pause', SetBool.Request(data=False)).message == 'running'
+    n = len(truth)
+    cmd.publish(TwistStamped())
+    assert ros.spin_until(lambda: len(truth) > n)
+    assert sim.world.time > t0
+
+
+@pytest.mark.parametrize('params, message', [
+    (dict(physics_rate=-5.0), 'physics_rate'),
+    (dict(world='/no/such/world.yaml'), 'world'),
+    (dict(watchdog_timeout=0.0), 'watchdog_timeout'),
+])
+def test_invalid_parameters_are_refused_naming_the_parameter(ros, params, message):
+    with pytest.raises(ValueError, match=message):
+        make_sim(ros, **params)
