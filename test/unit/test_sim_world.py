@@ -147,3 +147,29 @@ def test_same_seed_same_run_and_odometry_drift():
     assert np.allclose(a[:, :2], a[:, 3:5], atol=1e-9)  # no drift: odometry = truth
     drift = run(5, OdometryNoise(0.05, 0.05))
     assert not np.allclose(drift[:, :2], drift[:, 3:5], atol=1e-3)
+
+
+def test_headless_environment_api_and_seeding():
+    from gymnasium.utils.env_checker import check_env
+    from sim_bridge.env import SimulatorEnv
+
+    env = SimulatorEnv('s1')
+    check_env(env, skip_render_check=True)
+
+    def rollout(seed):
+        obs, _ = env.reset(seed=seed)
+        out = [obs['pose']]
+        for _ in range(20):
+            obs, _, _, _, info = env.step([0.5, 0.2])
+            out.append(obs['pose'])
+        return np.array(out), info
+
+    a, info = rollout(3)
+    t = env.world.time
+    b, _ = rollout(3)
+    assert np.array_equal(a, b)
+    assert info['episode_time'] == pytest.approx(2.0)
+    assert env.world.time > t  # the world's clock never goes back across resets
+    obs, _ = env.reset(options={'pose': (3.0, 5.0, 0.0)})
+    assert obs['pose'][:2] == pytest.approx([3.0, 5.0])
+    assert obs['laser'].shape == (181,) and obs['sonar'].shape == (16,)
