@@ -1,4 +1,5 @@
 import math
+import time
 
 import numpy as np
 import pytest
@@ -177,3 +178,20 @@ def test_pause_service_and_stamped_commands(ros):
 def test_invalid_parameters_are_refused_naming_the_parameter(ros, params, message):
     with pytest.raises(ValueError, match=message):
         make_sim(ros, **params)
+
+
+@pytest.mark.parametrize('rtf', [1.0, 4.0])
+def test_free_running_rate_follows_the_real_time_factor(ros, rtf):
+    sim = make_sim(ros, real_time_factor=rtf, control_period=0.1)
+    scans = ros.collect(LaserScan, 'scan')
+    assert ros.spin_until(lambda: len(scans) > 2)
+    n0, t0, s0 = len(scans), time.monotonic(), sim.world.time
+    ros.spin_for(1.5)
+    rate = (len(scans) - n0) / (time.monotonic() - t0)
+    assert rate == pytest.approx(10.0 * rtf, rel=0.3)
+    sim_rate = (sim.world.time - s0) / (time.monotonic() - t0)
+    assert sim_rate == pytest.approx(rtf, rel=0.3)
+    info = ros.probe.get_publishers_info_by_topic('scan')
+    assert info and info[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    assert ros.probe.get_publishers_info_by_topic('map')[0].qos_profile.durability == \
+        DurabilityPolicy.TRANSIENT_LOCAL
