@@ -14,6 +14,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        # `ros2 run` looks in lib/<package>/; pip puts console scripts in bin/, so small
+        # forwarders are shipped there as data.
+        ('lib/' + PACKAGE, sorted(glob.glob('ros2_forwarders/*'))),
         ('share/' + PACKAGE + '/maps', sorted(glob.glob('maps/*.yaml') + glob.glob('maps/*.pgm'))),
     ],
     # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their
