@@ -31,7 +31,7 @@ setup(
     python_requires='>=3.10',
     entry_points={
         'console_scripts': [
-            'rvmtd-experiment = rvmtd_core.experiment:main',
+            'rvmtd-experiment = rvmtd_ros.experiment:main',
             'rvmtd-simulator = sim_bridge.simulator_node:main',
         ],
     },

@@ -88,6 +88,11 @@ PRESETS = {
 }
 
 
+def register_preset(name, preset):
+    """Make a task available to :func:`get_preset` and ``--env`` under ``name``."""
+    PRESETS[name] = preset
+
+
 def gym_preset(env_id):
     """Preset for any Gymnasium environment with a Box observation and Discrete actions.
 
@@ -301,7 +306,8 @@ def build_parser():
         description='Train RVMTD or GPTD on a benchmark task over several seeds and write '
                     'results.csv, summary.json and plots.')
     p.add_argument('--env', default='mountain-car',
-                   help="'mountain-car', 'cart-pole' or gym:<Gymnasium id> (default %(default)s)")
+                   help="'mountain-car', 'cart-pole', a registered task ('nav-s1', 'nav-s2' "
+                        "with rvmtd_ros) or gym:<Gymnasium id> (default %(default)s)")
     p.add_argument('--method', default='rvmtd', choices=METHODS)
     p.add_argument('--episodes', type=int, default=100)
     p.add_argument('--seeds', type=int, default=5, help='number of seeds, 0..K-1')

@@ -1,0 +1,155 @@
+"""The navigation task of the paper's Sec. 4.2, ROS-free: compass steps to a landmark.
+
+The state is the robot's ``(x, y)`` in the map frame. An action is one of 8 compass
+headings (0 = east, counter-clockwise in 45 degree steps). A step turns the robot in place
+to the heading, then drives until 0.5 m is covered; it stops short when the laser or the
+sonar shows an obstacle within a safety distance ahead, and that step is a collision
+(reward -100; otherwise -1). Reaching the goal radius ends the episode as terminal; 100
+steps truncate it. The same :class:`HeadingController` and :class:`NavigationTask` serve
+the headless environment and the learner node, so both train on the same task.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+N_HEADINGS = 8
+
+
+def heading_angle(action):
+    """World heading in radians of compass action ``0..7``."""
+    return (int(action) % N_HEADINGS) * math.pi / 4
+
+
+def wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and limits of the heading controller.
+
+    :param step_length: metres per compass step (paper: 0.5).
+    :param safety_distance: an obstacle closer than this ahead (metres, from the robot's
+        front) stops the step as a collision.
+    :param turn_tolerance: heading error (rad) at which turning gives way to driving.
+    :param max_speed: m/s. :param max_turn: rad/s. :param k_turn: turn gain (1/s).
+    :param step_timeout: sim seconds after which a step that has not finished is stopped
+        and counted as a collision (the robot is stuck).
+    """
+
+    step_length: float = 0.5
+    safety_distance: float = 0.25
+    turn_tolerance: float = 0.05
+    max_speed: float = 0.5
+    max_turn: float = 1.5
+    k_turn: float = 3.0
+    ahead_half_angle: float = math.radians(30.0)
+    robot_front: float = 0.26
+    step_timeout: float = 15.0
+
+
+class HeadingController:
+    """Turns one compass action into velocity commands, one control period at a time.
+
+    Call :meth:`start` with the action and the pose, then :meth:`update` every control
+    period with the pose, the laser ranges (and angles) and the sonar ranges (and bearings)
+    until it reports the step done.
+    """
+
+    def __init__(self, config=None):
+        self.cfg = config or ControllerConfig()
+        self.phase = 'idle'
+
+    def start(self, action, pose, t):
+        self.target = heading_angle(action)
+        self.origin = np.asarray(pose[:2], dtype=float)
+        self.t0 = t
+        self.phase = 'turn'
+
+    def obstacle_ahead(self, laser=None, laser_angles=None, sonar=None, sonar_bearings=None):
+        """True if a reading within ``ahead_half_angle`` of forward is under the safety
+        distance from the robot's front. NaN readings are ignored; -inf (too close to
+        measure) counts as an obstacle; +inf as none (REP 117)."""
+        cfg = self.cfg
+        limit = cfg.robot_front + cfg.safety_distance
+        for r, a in ((laser, laser_angles), (sonar, sonar_bearings)):
+            if r is None:
+                continue
+            r = np.asarray(r, dtype=float)
+            a = np.asarray(a, dtype=float)
+            ahead = np.abs(wrap_array(a)) <= cfg.ahead_half_angle
+            rr = r[ahead]
+            rr = rr[~np.isnan(rr)]
+            if np.any(np.isneginf(rr)) or np.any(rr[np.isfinite(rr)] < limit):
+                return True
+        return False
+
+    def update(self, pose, t, blocked=False):
+        """:return: ``(v, w, outcome)``, outcome ``None`` while the step runs, else
+        ``'done'`` or ``'collision'``."""
+        cfg = self.cfg
+        x, y, th = pose
+        err = wrap(self.target - th)
+        if t - self.t0 > cfg.step_timeout:
+            self.phase = 'idle'
+            return 0.0, 0.0, 'collision'
+        if self.phase == 'turn':
+            if abs(err) > cfg.turn_tolerance:
+                w = max(-cfg.max_turn, min(cfg.max_turn, cfg.k_turn * err))
+                return 0.0, w, None
+            self.phase = 'drive'
+            return 0.0, 0.0, None  # look ahead before the first metre of driving
+        covered = math.hypot(x - self.origin[0], y - self.origin[1])
+        remaining = cfg.step_length - covered
+        if remaining <= 0.01:
+            self.phase = 'idle'
+            return 0.0, 0.0, 'done'
+        if blocked:
+            self.phase = 'idle'
+            return 0.0, 0.0, 'collision'
+        v = min(cfg.max_speed, max(0.1, 2.0 * remaining))
+        w = max(-cfg.max_turn, min(cfg.max_turn, cfg.k_turn * err))
+        return v, w, None
+
+
+def wrap_array(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class NavigationTask:
+    """Rewards and episode ends of the navigation task.
+
+    :param goal: ``(x, y)`` of the landmark. :param goal_radius: metres.
+    :param max_steps: steps per episode (paper: 100).
+    """
+
+    goal: tuple
+    goal_radius: float = 1.0
+    max_steps: int = 100
+    step_reward: float = -1.0
+    collision_reward: float = -100.0
+
+    def __post_init__(self):
+        if not self.goal_radius > 0:
+            raise ValueError(f'goal_radius must be > 0, got {self.goal_radius!r}')
+        if int(self.max_steps) < 1:
+            raise ValueError(f'max_steps must be >= 1, got {self.max_steps!r}')
+        if not all(math.isfinite(float(g)) for g in self.goal) or len(self.goal) != 2:
+            raise ValueError(f'goal must be two finite numbers, got {self.goal!r}')
+
+    def at_goal(self, xy):
+        return math.hypot(xy[0] - self.goal[0], xy[1] - self.goal[1]) <= self.goal_radius
+
+    def outcome(self, xy, collided, steps):
+        """:return: ``(reward, terminated, truncated, label)`` after step number ``steps``."""
+        reward = self.collision_reward if collided else self.step_reward
+        if self.at_goal(xy):
+            return reward, True, False, 'goal'
+        if steps >= self.max_steps:
+            return reward, False, True, 'timeout'
+        return reward, False, False, 'collision' if collided else 'step'
