@@ -33,6 +33,7 @@ setup(
         'console_scripts': [
             'rvmtd-experiment = rvmtd_ros.experiment:main',
             'rvmtd-simulator = sim_bridge.simulator_node:main',
+            'rvmtd-learner = rvmtd_ros.learner_node:main',
         ],
     },
 )

@@ -1,0 +1,398 @@
+"""The ``learner`` node: learns to reach the landmark over ROS 2 with RVMTD or GPTD.
+
+Run: ``ros2 run rvmtd_ros learner`` or ``rvmtd-learner`` (``--ros-args -p method:=gptd``).
+
+It subscribes ``scan``, ``sonar`` and ``odom`` / ``ground_truth`` (sensor-data QoS),
+publishes ``cmd_vel`` and ``episode_stats`` (std_msgs/String, one JSON object per episode),
+and calls the simulator's reset service between episodes. Each observation (a scan, with
+the latest pose and sonar) drives the heading controller one control period, so it works
+against a lockstep simulator (one command per observation) and a free-running one alike.
+The model is saved atomically every ``checkpoint_every`` episodes and on shutdown, and an
+existing model file is resumed on start (episode count, dictionary, weights, exploration
+state, RNG), so a killed learner loses at most the episode in progress.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rvmtd_core.control import EpsilonSchedule, argmax_random
+from rvmtd_core.experiment import RESULT_COLUMNS, make_learner
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+from rvmtd_core.persistence import load_model, save_model
+from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask
+from sensor_msgs.msg import LaserScan, Range
+from sim_bridge.maps import MapError
+from sim_bridge.messages import quaternion_yaw, seconds
+from sim_bridge.sensors import SONAR_BEARINGS_DEG
+from sim_bridge.worlds import load_world
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object
+    description: str
+    check: object = None
+
+
+def _pos(v):
+    return None if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else 'must be > 0'
+
+
+def _unit(v):
+    return None if isinstance(v, (int, float)) and 0 <= v <= 1 else 'must be in [0, 1]'
+
+
+def _choice(*opts):
+    return lambda v: None if v in opts else f'must be one of {", ".join(opts)}'
+
+
+PARAMS = (
+    Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd',
+          _choice('rvmtd', 'rvmtd-paper', 'gptd')),
+    Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', _pos),
+    Param('nu', 0.1, 'ALD threshold of the dictionary', _pos),
+    Param('gamma', 0.99, 'discount factor', _unit),
+    Param('epsilon', 0.0, 'initial exploration rate', _unit),
+    Param('epsilon_decay', 0.9, 'exploration decay per episode', _unit),
+    Param('refit_every', 10, 'rvmtd: compass steps between refits within an episode'),
+    Param('forget', 0.98, 'rvmtd: weight kept by older observations per refit', _unit),
+    Param('episodes', 300, 'episodes to run; the node exits after the last'),
+    Param('max_steps', 100, 'compass steps per episode'),
+    Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
+    Param('goal_x', float('nan'), "goal x in the map frame; NaN takes the task file's"),
+    Param('goal_y', float('nan'), "goal y in the map frame; NaN takes the task file's"),
+    Param('goal_radius', 0.0, "goal radius (m); 0 takes the task file's"),
+    Param('mode', 'train', 'train, or evaluate a saved model greedily without learning',
+          _choice('train', 'evaluate')),
+    Param('model_path', '', 'model file to resume from and save to; empty: none'),
+    Param('results_path', '', 'CSV file to append one row per episode to; empty: none'),
+    Param('checkpoint_every', 1, 'save the model every this many episodes'),
+    Param('seed', 0, 'seed of exploration and tie-breaking'),
+    Param('state_source', 'ground_truth', 'pose topic for the state: ground_truth or odom',
+          _choice('ground_truth', 'odom')),
+    Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped on cmd_vel'),
+    Param('reset_service', 'reset_robot', 'Trigger service called between episodes; empty: '
+          'the next episode starts where the robot is'),
+    Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
+          'and the node says what it waits for', _pos),
+)
+
+
+class LearnerNode(Node):
+    """On-policy navigation learning over ROS topics; the logic lives in the ROS-free parts."""
+
+    def __init__(self, **kwargs):
+        super().__init__('learner', **kwargs)
+        for p in PARAMS:
+            self.declare_parameter(p.name, p.default,
+                                   ParameterDescriptor(description=p.description))
+        cfg = {p.name: self.get_parameter(p.name).value for p in PARAMS}
+        problems = [f'{p.name}: {p.check(cfg[p.name])} (got {cfg[p.name]!r})'
+                    for p in PARAMS if p.check and p.check(cfg[p.name])]
+        for name in ('episodes', 'max_steps', 'checkpoint_every'):
+            if not isinstance(cfg[name], int) or cfg[name] < 1:
+                problems.append(f'{name}: must be an integer >= 1 (got {cfg[name]!r})')
+        if problems:
+            raise ValueError('invalid parameters: ' + '; '.join(problems))
+        self.cfg = cfg
+        self.add_on_set_parameters_callback(
+            lambda ps: SetParametersResult(successful=False, reason='read at start-up only'))
+        try:
+            _, task = load_world(str(cfg['world']))
+        except (MapError, OSError) as exc:
+            raise ValueError(f'parameter world: {exc}') from exc
+        goal = task.landmark if task else (math.nan, math.nan)
+        if math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y']):
+            goal = (cfg['goal_x'], cfg['goal_y'])
+        radius = cfg['goal_radius'] or (task.goal_radius if task else 1.0)
+        try:
+            self.task = NavigationTask(tuple(goal), radius, cfg['max_steps'])
+        except ValueError as exc:
+            raise ValueError(f'parameters goal_x/goal_y/goal_radius: {exc}') from exc
+
+        self.rng = np.random.default_rng(cfg['seed'])
+        self.episode = 0
+        self.learner = None
+        if cfg['model_path'] and os.path.exists(cfg['model_path']):
+            self._resume(cfg['model_path'])
+        if self.learner is None:
+            if cfg['mode'] == 'evaluate':
+                raise ValueError(f'parameter model_path: evaluate mode needs a saved model, '
+                                 f'{cfg["model_path"]!r} does not exist')
+            kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2),
+                                       compass_action_kernel())
+            self.learner = make_learner(cfg['method'], kernel, cfg['nu'], cfg['gamma'],
+                                        optimistic_value=0.0, forget=cfg['forget'],
+                                        refit_every=cfg['refit_every'])
+        self.schedule = EpsilonSchedule(cfg['epsilon'], cfg['epsilon_decay'], 0.0)
+        self.controller = HeadingController(ControllerConfig())
+
+        self.pose = None
+        self.sonar = {}
+        self.last_scan_wall = None
+        self.stalled = False
+        self.waiting_reset = False
+        self.ep = None
+        self.finished = False
+
+        cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
+        self.pub_cmd = self.create_publisher(cmd_type, 'cmd_vel', 10)
+        self.pub_stats = self.create_publisher(String, 'episode_stats',
+                                               QoSProfile(depth=100))
+        self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
+        self.create_subscription(Range, 'sonar', self._on_sonar, qos_profile_sensor_data)
+        self.create_subscription(Odometry, cfg['state_source'], self._on_pose,
+                                 qos_profile_sensor_data)
+        self.reset_client = (self.create_client(Trigger, cfg['reset_service'])
+                             if cfg['reset_service'] else None)
+        self.create_timer(0.5, self._watch_sensors)
+        self.get_logger().info(
+            f'{self.learner.method} on {cfg["world"]}, goal ({goal[0]:.2f}, {goal[1]:.2f}), '
+            f'episode {self.episode + 1} of {cfg["episodes"]}; waiting for scan and '
+            f'{cfg["state_source"]}')
+
+    # ------------------------------------------------------------------ persistence
+    def _resume(self, path):
+        try:
+            learner, extra = load_model(path)
+        except (ValueError, OSError) as exc:
+            raise ValueError(f'parameter model_path: {exc}') from exc
+        self.learner = learner
+        self.episode = int(extra.get('episode', learner.episodes_))
+        state = extra.get('rng')
+        if state:
+            self.rng.bit_generator.state = state
+        self.get_logger().info(f'resumed {path}: {self.episode} episodes done, dictionary '
+                               f'{learner.dictionary_size}')
+
+    def save(self):
+        path = self.cfg['model_path']
+        if not path or self.cfg['mode'] == 'evaluate':
+            return
+        save_model(path, self.learner, extra={'episode': self.episode,
+                                              'rng': self.rng.bit_generator.state})
+
+    # ------------------------------------------------------------------ inputs
+    def _on_sonar(self, msg):
+        try:
+            i = int(msg.header.frame_id.rsplit('_', 1)[1])
+        except (IndexError, ValueError):
+            return
+        self.sonar[i] = msg.range
+
+    def _on_pose(self, msg):
+        p = msg.pose.pose
+        pose = (p.position.x, p.position.y, quaternion_yaw(p.orientation))
+        if all(math.isfinite(v) for v in pose):
+            self.pose = pose
+        else:
+            self.get_logger().warning(f'ignoring a non-finite pose {pose}',
+                                      throttle_duration_sec=5.0)
+
+    def _watch_sensors(self):
+        now = time.monotonic()
+        if self.waiting_reset:
+            self._try_reset()
+        if self.last_scan_wall is None:
+            self.get_logger().info('waiting for scan and pose ...', throttle_duration_sec=5.0)
+            return
+        if now - self.last_scan_wall > self.cfg['sensor_timeout'] and not self.finished:
+            if not self.stalled:
+                self._command(0.0, 0.0)
+                self.get_logger().warning(
+                    f'no scan for {now - self.last_scan_wall:.1f} s: robot stopped, waiting '
+                    f'for scan and {self.cfg["state_source"]}')
+            self.stalled = True
+
+    def _on_scan(self, msg):
+        self.last_scan_wall = time.monotonic()
+        if self.stalled:
+            self.stalled = False
+            self.get_logger().info('sensors are back; carrying on')
+        if self.finished or self.waiting_reset or self.pose is None:
+            return
+        t = seconds(msg.header.stamp)
+        ranges = np.asarray(msg.ranges, dtype=float)
+        angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
+        idx = [i for i in sorted(self.sonar) if i < len(SONAR_BEARINGS_DEG)]
+        sonar_r = np.array([self.sonar[i] for i in idx], dtype=float)
+        sonar_a = np.radians([SONAR_BEARINGS_DEG[i] for i in idx])
+        if self.ep is None:
+            self._begin_episode(t)
+            return
+        blocked = (self.controller.phase == 'drive'
+                   and self.controller.obstacle_ahead(ranges, angles, sonar_r, sonar_a))
+        v, w, outcome = self.controller.update(self.pose, t, blocked)
+        if outcome is None:
+            self._command(v, w)
+            return
+        self._finish_step(outcome == 'collision', t)
+
+    # ------------------------------------------------------------------ episodes
+    def _state(self):
+        return np.array(self.pose[:2], dtype=float)
+
+    def _act(self, s):
+        learn = self.cfg['mode'] == 'train'
+        eps = self.schedule(self.episode) if learn else 0.0
+        if eps > 0 and self.rng.random() < eps:
+            return int(self.rng.integers(self.learner.n_actions))
+        return argmax_random(self.learner.q_values(s, explore=learn), self.rng)
+
+    def _begin_episode(self, t):
+        s = self._state()
+        self.ep = {'s': s, 'a': self._act(s), 'steps': 0, 'ret': 0.0, 'wall': time.monotonic()}
+        if self.cfg['mode'] == 'train':
+            self.learner.begin_episode()
+        self.controller.start(self.ep['a'], self.pose, t)
+        v, w, _ = self.controller.update(self.pose, t)
+        self._command(v, w)  # one command per observation: lockstep steps on it
+
+    def _finish_step(self, collided, t):
+        ep = self.ep
+        ep['steps'] += 1
+        s_next = self._state()
+        r, terminated, truncated, label = self.task.outcome(s_next, collided, ep['steps'])
+        ep['ret'] += r
+        done = terminated or truncated
+        a_next = None if done else self._act(s_next)
+        if self.cfg['mode'] == 'train':
+            self.learner.update(ep['s'], ep['a'], r, s_next, a_next, terminated)
+        if done:
+            self._end_episode('goal' if terminated else 'timeout')
+            return
+        ep['s'], ep['a'] = s_next, a_next
+        self.controller.start(a_next, self.pose, t)
+        v, w, _ = self.controller.update(self.pose, t)
+        self._command(v, w)
+
+    def _end_episode(self, outcome):
+        ep = self.ep
+        if self.cfg['mode'] == 'train':
+            self.learner.end_episode()
+        self.episode += 1
+        stats = {
+            'method': self.learner.method, 'env': f'nav-{self.cfg["world"]}',
+            'seed': self.cfg['seed'], 'episode': self.episode, 'steps': ep['steps'],
+            'return': ep['ret'], 'outcome': outcome,
+            'dictionary_size': self.learner.dictionary_size,
+            'relevance_vectors': self.learner.relevance_vectors,
+            'wall_s': round(time.monotonic() - ep['wall'], 6),
+        }
+        self.pub_stats.publish(String(data=json.dumps(stats)))
+        self._append_result(stats)
+        self.get_logger().info(f'episode {self.episode}: {outcome} in {ep["steps"]} steps, '
+                               f'return {ep["ret"]:.0f}, dictionary {stats["dictionary_size"]}')
+        if self.episode % self.cfg['checkpoint_every'] == 0:
+            self.save()
+        self.ep = None
+        self._command(0.0, 0.0)
+        if self.episode >= self.cfg['episodes']:
+            self.finished = True
+            self.save()
+            self.get_logger().info(f'all {self.episode} episodes done')
+            return
+        self._request_reset()
+
+    def _append_result(self, stats):
+        path = self.cfg['results_path']
+        if not path:
+            return
+        new = not os.path.exists(path)
+        row = {k: stats.get(k, '') for k in RESULT_COLUMNS}
+        row['relevance_vectors'] = '' if stats['relevance_vectors'] is None \
+            else stats['relevance_vectors']
+        with open(path, 'a', newline='') as f:
+            w = csv.DictWriter(f, fieldnames=RESULT_COLUMNS, extrasaction='ignore')
+            if new:
+                w.writeheader()
+            w.writerow(row)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def _request_reset(self):
+        if self.reset_client is None:
+            return
+        self.waiting_reset = True
+        self._reset_sent_at = None
+        self._try_reset()
+
+    def _try_reset(self):
+        """Call the reset service once it is there; call again if an answer never comes
+        (the simulator was restarted mid-call)."""
+        now = time.monotonic()
+        if self._reset_sent_at is not None and now - self._reset_sent_at < 10.0:
+            return
+        if not self.reset_client.service_is_ready():
+            self.get_logger().info(f'waiting for the reset service {self.cfg["reset_service"]}',
+                                   throttle_duration_sec=5.0)
+            return
+        self._reset_sent_at = now
+        self.reset_client.call_async(Trigger.Request()).add_done_callback(self._on_reset_done)
+
+    def _on_reset_done(self, fut):
+        if not self.waiting_reset:
+            return
+        self.waiting_reset = False
+        self.pose = None  # take the pose published after the reset
+        res = fut.result()
+        if res is None or not res.success:
+            self.get_logger().warning(f'reset failed: {getattr(res, "message", "no answer")}')
+
+    def _command(self, v, w):
+        twist = Twist()
+        twist.linear.x, twist.angular.z = float(v), float(w)
+        if self.cfg['use_stamped_cmd_vel']:
+            msg = TwistStamped()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.twist = twist
+            self.pub_cmd.publish(msg)
+        else:
+            self.pub_cmd.publish(twist)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = LearnerNode()
+        while rclpy.ok() and not node.finished:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as exc:
+        print(f'learner: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            try:
+                node.save()
+            except OSError as exc:
+                print(f'learner: could not save the model: {exc}', file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,91 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist
+from rclpy.parameter import Parameter
+from rvmtd_core.persistence import load_model
+from rvmtd_ros.learner_node import LearnerNode
+from sim_bridge.simulator_node import SimulatorNode
+from std_msgs.msg import String
+
+
+def _node(cls, ros, **params):
+    return ros.add(cls(context=ros.ctx,
+                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+
+
+def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
+    model, results = str(tmp_path / 'model.npz'), str(tmp_path / 'results.csv')
+    sim = _node(SimulatorNode, ros, lockstep=True, seed=1)
+    learner = _node(LearnerNode, ros, episodes=3, max_steps=4, model_path=model,
+                    results_path=results, seed=2)
+    stats = ros.collect(String, 'episode_stats', 100)
+    cmds = ros.collect(Twist, 'cmd_vel')
+    assert ros.spin_until(lambda: learner.finished, 120)
+    assert ros.spin_until(lambda: len(stats) >= 3, 5)
+    got = [json.loads(m.data) for m in stats]
+    assert [g['episode'] for g in got] == [1, 2, 3]
+    assert all(1 <= g['steps'] <= 4 for g in got)
+    assert all(g['outcome'] in ('goal', 'timeout') for g in got)
+    assert all(g['dictionary_size'] >= 1 for g in got)
+    assert len(cmds) > 10
+    with open(results) as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r['episode']) for r in rows] == [1, 2, 3]
+    assert rows[0]['method'] == 'rvmtd' and rows[0]['env'] == 'nav-s1'
+    saved, extra = load_model(model)
+    assert extra['episode'] == 3 and saved.episodes_ == 3
+    # a new learner on the same model file resumes the count and the model
+    learner2 = _node(LearnerNode, ros, episodes=4, max_steps=4, model_path=model,
+                     results_path=results, seed=2)
+    assert learner2.episode == 3
+    assert learner2.learner.dictionary_size == saved.dictionary_size
+    assert ros.spin_until(lambda: learner2.finished, 60)
+    with open(results) as f:
+        assert [int(r['episode']) for r in csv.DictReader(f)] == [1, 2, 3, 4]
+    assert sim.world.time > 1.0
+
+
+@pytest.mark.parametrize('params, name', [
+    (dict(method='sarsa'), 'method'), (dict(nu=0.0), 'nu'), (dict(gamma=1.5), 'gamma'),
+    (dict(episodes=0), 'episodes'), (dict(world='/none.yaml'), 'world'),
+    (dict(mode='evaluate', model_path='/tmp/does-not-exist.npz'), 'model_path'),
+])
+def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
+    with pytest.raises(ValueError, match=name):
+        _node(LearnerNode, ros, **params)
+
+
+def test_a_corrupt_model_file_is_refused_and_left_alone(ros, tmp_path):
+    bad = tmp_path / 'model.npz'
+    bad.write_bytes(b'PK\x03\x04 truncated')
+    with pytest.raises(ValueError, match='model_path'):
+        _node(LearnerNode, ros, model_path=str(bad))
+    assert bad.read_bytes() == b'PK\x03\x04 truncated'
+
+
+def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import LaserScan
+
+    learner = _node(LearnerNode, ros, reset_service='')
+    scan_pub = ros.probe.create_publisher(LaserScan, 'scan', 10)
+    odom_pub = ros.probe.create_publisher(Odometry, 'ground_truth', 10)
+    cmds = ros.collect(Twist, 'cmd_vel')
+    assert ros.spin_until(lambda: scan_pub.get_subscription_count() > 0)
+    for k in range(30):
+        o = Odometry()
+        o.pose.pose.position.x, o.pose.pose.position.y = 3.0, 4.6
+        o.pose.pose.orientation.w = 1.0
+        odom_pub.publish(o)
+        s = LaserScan()
+        s.header.stamp.sec = k + 1
+        s.angle_min, s.angle_increment = -1.57, 3.14 / 180
+        s.ranges = [float('nan'), float('inf'), float('-inf')] * 60 + [float('nan')]
+        scan_pub.publish(s)
+        ros.spin_for(0.02)
+    assert ros.spin_until(lambda: len(cmds) > 5)
+    assert all(np.isfinite([c.linear.x, c.angular.z]).all() for c in cmds)
+    assert learner.ep is not None or learner.episode > 0
