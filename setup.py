@@ -34,6 +34,7 @@ setup(
             'rvmtd-experiment = rvmtd_ros.experiment:main',
             'rvmtd-simulator = sim_bridge.simulator_node:main',
             'rvmtd-learner = rvmtd_ros.learner_node:main',
+            'rvmtd-recorder = rvmtd_ros.recorder_node:main',
         ],
     },
 )
