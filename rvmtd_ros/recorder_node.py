@@ -59,7 +59,7 @@ class RecorderNode(Node):
         self.writer.open()
         self.path = path
         self.counts = dict.fromkeys(topics, 0)
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         for topic in topics:
             msg_type, type_name = TOPICS[topic]
             conn = self.writer.add_connection(self.resolve_topic_name(topic), type_name,

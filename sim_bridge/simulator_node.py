@@ -78,7 +78,7 @@ PARAMS = (
           'observation while no command arrives, for subscribers that join late', _positive),
 )
 
-SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+SENSOR_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -119,7 +119,7 @@ class SimulatorNode(Node):
 
         self.pub_scan = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
         self.pub_sonar = self.create_publisher(Range, 'sonar', QoSProfile(
-            depth=32, reliability=ReliabilityPolicy.RELIABLE))
+            depth=16 * 50, reliability=ReliabilityPolicy.RELIABLE))
         self.pub_odom = self.create_publisher(Odometry, 'odom', SENSOR_QOS)
         self.pub_truth = self.create_publisher(Odometry, 'ground_truth', SENSOR_QOS)
         self.pub_collision = self.create_publisher(Bool, 'collision', SENSOR_QOS)
