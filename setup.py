@@ -35,6 +35,8 @@ setup(
             'rvmtd-simulator = sim_bridge.simulator_node:main',
             'rvmtd-learner = rvmtd_ros.learner_node:main',
             'rvmtd-recorder = rvmtd_ros.recorder_node:main',
+            'rvmtd-train = rvmtd_ros.train:main',
+            'rvmtd-plot = rvmtd_ros.plot:main',
         ],
     },
 )

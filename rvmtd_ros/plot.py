@@ -1,0 +1,177 @@
+"""``rvmtd-plot``: the paper's Fig. 4 (mean return over the last 100 episodes) and Fig. 5
+(greedy trajectories on the map), from results files, a saved model or a bag.
+
+    rvmtd-plot fig4 runs/a/results.csv runs/b/results.csv --out fig4.png
+    rvmtd-plot fig5 --model runs/a/model.npz --world s1 --out fig5.png
+    rvmtd-plot fig5 --bag runs/a/bag --world s1 --out fig5_bag.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+from rvmtd_core.experiment import read_results
+
+
+def running_mean(x, window=100):
+    """Mean of the last ``window`` values at each index (fewer at the start)."""
+    x = np.asarray(x, dtype=float)
+    c = np.cumsum(np.r_[0.0, x])
+    idx = np.arange(1, x.size + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def fig4(results_paths, out, window=100):
+    """Mean return over the last ``window`` episodes against episode, one line per
+    (method, env), averaged over seeds."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    rows = [r for p in results_paths for r in read_results(p)]
+    if not rows:
+        raise ValueError(f'no episodes in {results_paths}')
+    fig, ax = plt.subplots(figsize=(7, 4))
+    groups = {}
+    for r in rows:
+        groups.setdefault((r['method'], r['env']), {}).setdefault(r['seed'], []).append(r)
+    for (method, env), seeds in sorted(groups.items()):
+        curves = []
+        for rs in seeds.values():
+            rs = sorted(rs, key=lambda r: int(r['episode']))
+            curves.append(running_mean([float(r['return']) for r in rs], window))
+        n = min(len(c) for c in curves)
+        Y = np.array([c[:n] for c in curves])
+        ax.plot(np.arange(1, n + 1), Y.mean(0), label=f'{method} {env} ({len(curves)} seeds)')
+    ax.set_xlabel('episode')
+    ax.set_ylabel(f'mean return over the last {window} episodes')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def _draw_map(ax, occ, task):
+    x0, y0, x1, y1 = occ.extent
+    ax.imshow(np.where(occ.occupied, 0.0, 1.0), cmap='gray', origin='lower',
+              extent=(x0, x1, y0, y1), vmin=0, vmax=1)
+    if task is not None:
+        import matplotlib.patches as patches
+
+        ax.add_patch(patches.Circle(task.landmark, task.goal_radius, fill=False, color='tab:red',
+                                    linestyle='--'))
+        ax.plot(*task.landmark, 's', color='tab:red')
+
+
+def greedy_trajectories(model_path, world, starts=6, seed=0):
+    """Roll the saved model's greedy policy out headless from ``starts`` random starts.
+
+    :return: list of ``(xy array (n, 2), outcome)``.
+    """
+    from rvmtd_core.control import argmax_random
+    from rvmtd_core.persistence import load_model
+    from rvmtd_ros.nav_env import NavigationEnv
+
+    learner, _ = load_model(model_path)
+    env = NavigationEnv(world)
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(starts):
+        s, _ = env.reset(seed=seed + k)
+        path, outcome = [s], 'timeout'
+        for _ in range(env.task.max_steps):
+            a = argmax_random(learner.q_values(s, explore=False), rng)
+            s, _, term, trunc, info = env.step(a)
+            path.append(s)
+            if term or trunc:
+                outcome = info['outcome']
+                break
+        out.append((np.array(path), outcome))
+    return out
+
+
+def bag_trajectories(bag_path):
+    """Ground-truth paths per episode from a recorded bag (split at episode_stats)."""
+    from rosbags.highlevel import AnyReader
+
+    paths, current = [], []
+    with AnyReader([bag_path]) as reader:
+        conns = [c for c in reader.connections if c.topic in ('/ground_truth', '/episode_stats')]
+        for c, _, raw in reader.messages(conns):
+            msg = reader.deserialize(raw, c.msgtype)
+            if c.topic == '/episode_stats':
+                stats = json.loads(msg.data)
+                if current:
+                    paths.append((np.array(current), stats.get('outcome', '')))
+                current = []
+            else:
+                current.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
+    return paths
+
+
+def fig5(world, out, model=None, bag=None, starts=6, last=6):
+    """Trajectories on the map: greedy rollouts of a model, or the last episodes of a bag."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from sim_bridge.worlds import load_world
+
+    occ, task = load_world(world)
+    if model:
+        trajs = greedy_trajectories(model, world, starts)
+        title = f'greedy policy of {model}'
+    elif bag:
+        trajs = bag_trajectories(bag)[-last:]
+        title = f'last {len(trajs)} episodes in {bag}'
+    else:
+        raise ValueError('fig5 needs --model or --bag')
+    fig, ax = plt.subplots(figsize=(8, 6))
+    _draw_map(ax, occ, task)
+    for xy, outcome in trajs:
+        ax.plot(xy[:, 0], xy[:, 1], '-', lw=1.5, label=outcome)
+        ax.plot(xy[0, 0], xy[0, 1], 'o', color='tab:green')
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog='rvmtd-plot', description=__doc__.split('\n')[0])
+    sub = p.add_subparsers(dest='figure', required=True)
+    a = sub.add_parser('fig4', help='mean return over the last 100 episodes, methods overlaid')
+    a.add_argument('results', nargs='+', help='results.csv files')
+    a.add_argument('--window', type=int, default=100)
+    a.add_argument('--out', default='fig4.png')
+    b = sub.add_parser('fig5', help='trajectories on the map')
+    b.add_argument('--world', default='s1')
+    b.add_argument('--model', help='a saved model: greedy rollouts from random starts')
+    b.add_argument('--bag', help='a recorded bag: its last episodes')
+    b.add_argument('--starts', type=int, default=6)
+    b.add_argument('--out', default='fig5.png')
+    args = p.parse_args(argv)
+    try:
+        if args.figure == 'fig4':
+            path = fig4(args.results, args.out, args.window)
+        else:
+            path = fig5(args.world, args.out, args.model, args.bag, args.starts)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        print(f'rvmtd-plot: error: {exc}', file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
