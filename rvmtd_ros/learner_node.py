@@ -32,7 +32,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core.control import EpsilonSchedule, argmax_random
-from rvmtd_core.experiment import RESULT_COLUMNS, make_learner
+from rvmtd_core.experiment import RESULT_COLUMNS, make_learner, read_results, write_results
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, save_model
 from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask
@@ -181,8 +181,22 @@ class LearnerNode(Node):
         state = extra.get('rng')
         if state:
             self.rng.bit_generator.state = state
+        self._trim_results()
         self.get_logger().info(f'resumed {path}: {self.episode} episodes done, dictionary '
                                f'{learner.dictionary_size}')
+
+    def _trim_results(self):
+        """Drop result rows of episodes the model does not hold (written just before a
+        crash that came ahead of the checkpoint)."""
+        path = self.cfg['results_path']
+        if not path or not os.path.exists(path):
+            return
+        rows = read_results(path)
+        keep = [r for r in rows if int(r['episode']) <= self.episode]
+        if len(keep) != len(rows):
+            write_results(path, keep)
+            self.get_logger().info(f'{path}: dropped {len(rows) - len(keep)} row(s) past the '
+                                   f'checkpoint')
 
     def save(self):
         path = self.cfg['model_path']
@@ -299,6 +313,8 @@ class LearnerNode(Node):
             'wall_s': round(time.monotonic() - ep['wall'], 6),
         }
         self.pub_stats.publish(String(data=json.dumps(stats)))
+        # The row first, then the model: on resume, rows past the model's count are dropped,
+        # so the results and the model always agree.
         self._append_result(stats)
         self.get_logger().info(f'episode {self.episode}: {outcome} in {ep["steps"]} steps, '
                                f'return {ep["ret"]:.0f}, dictionary {stats["dictionary_size"]}')

@@ -1,0 +1,79 @@
+"""Simulator and learner as real processes: kill -9 and restart, start order, outages."""
+
+import os
+import signal
+import time
+
+from rvmtd_core.experiment import read_results
+from rvmtd_core.persistence import load_model
+
+from .procs import start, stop
+
+
+def _rows(path):
+    return read_results(path) if os.path.exists(path) else []
+
+
+def _wait(cond, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.2)
+    return cond()
+
+
+def _learner(tmp_path, episodes):
+    return start('rvmtd_ros.learner_node', '-p', f'episodes:={episodes}', '-p', 'max_steps:=4',
+                 '-p', f'model_path:={tmp_path / "model.npz"}',
+                 '-p', f'results_path:={tmp_path / "results.csv"}', '-p', 'sensor_timeout:=1.0')
+
+
+def test_killed_learner_resumes_and_loses_no_completed_episode(tmp_path):
+    results = str(tmp_path / 'results.csv')
+    sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true', '-p', 'idle_republish:=0.3')
+    learner = _learner(tmp_path, 8)
+    try:
+        assert _wait(lambda: len(_rows(results)) >= 2, 90)
+        learner.send_signal(signal.SIGKILL)
+        learner.wait()
+        done = load_model(tmp_path / 'model.npz')[1]['episode']
+        assert done >= 2
+        learner = _learner(tmp_path, 8)
+        assert _wait(lambda: learner.poll() is not None, 120)
+        code, out = stop(learner)
+        assert code == 0, out
+        assert f'resumed {tmp_path / "model.npz"}: {done} episodes done' in out
+    finally:
+        stop(learner)
+        stop(sim)
+    episodes = [int(r['episode']) for r in _rows(results)]
+    assert episodes == list(range(1, 9))  # every episode once, none lost, none twice
+    assert load_model(tmp_path / 'model.npz')[1]['episode'] == 8
+
+
+def test_reverse_start_order_and_a_simulator_outage(tmp_path):
+    results = str(tmp_path / 'results.csv')
+    learner = _learner(tmp_path, 4)  # the learner first: it waits for the simulator
+    sim = None
+    try:
+        time.sleep(2.0)
+        assert learner.poll() is None
+        sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true',
+                    '-p', 'idle_republish:=0.3')
+        assert _wait(lambda: len(_rows(results)) >= 1, 90)
+        stop(sim)  # the simulator goes away mid-run ...
+        time.sleep(3.0)
+        assert learner.poll() is None  # ... the learner waits
+        sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true',
+                    '-p', 'idle_republish:=0.3')  # ... and carries on when it is back
+        assert _wait(lambda: learner.poll() is not None, 120)
+        code, out = stop(learner)
+        assert code == 0, out
+        assert 'waiting for scan' in out
+        assert 'sensors are back' in out
+    finally:
+        stop(learner)
+        if sim is not None:
+            stop(sim)
+    assert [int(r['episode']) for r in _rows(results)] == [1, 2, 3, 4]
