@@ -17,6 +17,7 @@ setup(
         # `ros2 run` looks in lib/<package>/; pip puts console scripts in bin/, so small
         # forwarders are shipped there as data.
         ('lib/' + PACKAGE, sorted(glob.glob('ros2_forwarders/*'))),
+        ('share/' + PACKAGE + '/launch', ['launch/train.launch.py']),
         ('share/' + PACKAGE + '/maps', sorted(glob.glob('maps/*.yaml') + glob.glob('maps/*.pgm'))),
     ],
     # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their

@@ -1,0 +1,33 @@
+"""Train over ROS 2 with a full ROS install: ``ros2 launch rvmtd_ros train.launch.py``.
+
+Arguments: world (s1), method (rvmtd), episodes (100), seed (0), out (runs/launch).
+The same three nodes as ``rvmtd-train``: simulator in lockstep, learner, recorder.
+"""
+
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+
+
+def generate_launch_description():
+    world = LaunchConfiguration('world')
+    out = LaunchConfiguration('out')
+    seed = LaunchConfiguration('seed')
+    return LaunchDescription([
+        DeclareLaunchArgument('world', default_value='s1'),
+        DeclareLaunchArgument('method', default_value='rvmtd'),
+        DeclareLaunchArgument('episodes', default_value='100'),
+        DeclareLaunchArgument('seed', default_value='0'),
+        DeclareLaunchArgument('out', default_value='runs/launch'),
+        Node(package='rvmtd_ros', executable='simulator', output='screen',
+             parameters=[{'world': world, 'lockstep': True, 'seed': seed}]),
+        Node(package='rvmtd_ros', executable='learner', output='screen', parameters=[{
+            'world': world, 'method': LaunchConfiguration('method'),
+            'episodes': LaunchConfiguration('episodes'), 'seed': seed,
+            'model_path': PathJoinSubstitution([out, 'model.npz']),
+            'results_path': PathJoinSubstitution([out, 'results.csv'])}]),
+        Node(package='rvmtd_ros', executable='recorder', output='screen',
+             parameters=[{'bag_path': PathJoinSubstitution([out, 'bag'])}]),
+    ])
