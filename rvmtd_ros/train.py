@@ -59,6 +59,9 @@ def build_parser():
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS_DOMAIN_ID for the run (default: a random one)')
     p.add_argument('--no-bag', action='store_true', help='do not record a bag')
+    p.add_argument('--time-limit', type=float, default=None,
+                   help='stop after this many seconds (the episode in progress is dropped, '
+                        'every finished one is kept), then summarise')
     return p
 
 
@@ -100,6 +103,9 @@ def main(argv=None):
         last = -1
         while learner.poll() is None:
             time.sleep(1.0)
+            if args.time_limit and time.monotonic() - t0 > args.time_limit:
+                print(f'time limit of {args.time_limit:.0f} s reached: stopping', flush=True)
+                break
             n = len(read_results(results)) - done_before if os.path.exists(results) else 0
             if n != last and n > 0:
                 rows = read_results(results)[-min(n, 10):]
@@ -111,7 +117,7 @@ def main(argv=None):
                 if p.poll() is not None:
                     raise RuntimeError(f'a node exited early (code {p.returncode}); see '
                                        f'{out}/logs')
-        if learner.returncode != 0:
+        if learner.poll() is not None and learner.returncode != 0:
             raise RuntimeError(f'the learner exited with code {learner.returncode}; see '
                                f'{out}/logs/learner.log')
     except KeyboardInterrupt:
