@@ -47,6 +47,7 @@ class TaskPreset:
     :param optimistic_value: bound on the return, for RVMTD's optimism; ``None`` for none.
     :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
         within the benchmark's reach of the optimum.
+    :param learner_opts: learner options this task needs other than the defaults.
     """
 
     make_env: object
@@ -56,6 +57,7 @@ class TaskPreset:
     optimistic_value: float | None
     solved: object = field(default=None)
     note: str = ''
+    learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
 
 
 def _mountain_car_solved(steps, ret):
@@ -323,8 +325,10 @@ def build_parser():
     p.add_argument('--epsilon-decay', type=float, default=0.9)
     p.add_argument('--epsilon-min', type=float, default=0.0)
     p.add_argument('--lam', type=float, default=0.9, help='rvmtd: lambda of the targets')
-    p.add_argument('--forget', type=float, default=0.9, help='rvmtd: forgetting per refit')
-    p.add_argument('--refit-every', type=int, default=100, help='rvmtd: steps between refits')
+    p.add_argument('--forget', type=float, default=None,
+                   help="rvmtd: forgetting per refit (default 0.9, or the task's)")
+    p.add_argument('--refit-every', type=int, default=None,
+                   help="rvmtd: steps between refits (default 100, or the task's)")
     p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
     p.add_argument('--optimistic-value', type=float, default=None,
                    help='rvmtd: value of pairs the dictionary cannot represent, an upper '
@@ -355,8 +359,12 @@ def run_experiment(args):
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)
-    opts = dict(optimistic_value=optimistic, lam=args.lam, forget=args.forget,
-                sigma=args.sigma, refit_every=args.refit_every)
+    task_opts = {'forget': 0.9, 'refit_every': 100, **preset.learner_opts}
+    opts = dict(optimistic_value=optimistic, lam=args.lam,
+                forget=task_opts['forget'] if args.forget is None else args.forget,
+                sigma=args.sigma,
+                refit_every=task_opts['refit_every'] if args.refit_every is None
+                else args.refit_every)
     os.makedirs(args.out, exist_ok=True)
     results_path = os.path.join(args.out, 'results.csv')
     old = read_results(results_path)
