@@ -131,7 +131,7 @@ def get_preset(env_name):
 
 
 def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
-                 forget=0.9, sigma=1.0, refit_every=100):
+                 forget=0.999, sigma=1.0, refit_every=100):
     """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``."""
     if method in ('rvmtd', 'rvmtd-paper'):
         return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
@@ -326,7 +326,8 @@ def build_parser():
     p.add_argument('--epsilon-min', type=float, default=0.0)
     p.add_argument('--lam', type=float, default=0.9, help='rvmtd: lambda of the targets')
     p.add_argument('--forget', type=float, default=None,
-                   help="rvmtd: forgetting per refit (default 0.9, or the task's)")
+                   help='rvmtd: weight kept per step by older observations (default 0.999, '
+                        "or the task's)")
     p.add_argument('--refit-every', type=int, default=None,
                    help="rvmtd: steps between refits (default 100, or the task's)")
     p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
@@ -359,7 +360,7 @@ def run_experiment(args):
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)
-    task_opts = {'forget': 0.9, 'refit_every': 100, **preset.learner_opts}
+    task_opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
     opts = dict(optimistic_value=optimistic, lam=args.lam,
                 forget=task_opts['forget'] if args.forget is None else args.forget,
                 sigma=args.sigma,

@@ -53,7 +53,8 @@ class RVMTD(Learner):
     :param gamma: discount factor in [0, 1].
     :param variant: ``'rvmtd'`` (default) or ``'rvmtd-paper'``; see the module docstring.
     :param lam: lambda of the lambda-return targets (``rvmtd`` only), in [0, 1].
-    :param forget: per-episode weight kept by older observations (``rvmtd`` only), (0, 1].
+    :param forget: weight kept by older observations per step observed since (``rvmtd``
+        only), (0, 1]; 0.999 keeps about 0.9 after 100 steps, whatever the refit schedule.
     :param optimistic_value: value given to pairs the dictionary cannot represent, or
         ``None`` for no optimism (``rvmtd`` only).
     :param refit_every: ``rvmtd`` also refits every this many steps within an episode
@@ -69,7 +70,7 @@ class RVMTD(Learner):
         and 1000 for ``rvmtd-paper``, which refits once per episode.
     """
 
-    def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.9,
+    def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.999,
                  optimistic_value=None, refit_every=100, max_dictionary=None,
                  noise_var=None, bootstrap='max', rvm_max_iter=None):
         super().__init__(kernel, gamma)
@@ -241,7 +242,7 @@ class RVMTD(Learner):
         self._grow_stats(M)
         K = self.dictionary.K_
         P = Acoef @ K  # the rows' features phi_t = K c_t
-        f = self.forget
+        f = self.forget ** T  # per step, so the refit schedule does not change it
         self.C_ = f * self.C_ + Acoef.T @ Acoef
         self.d_ = f * self.d_ + Acoef.T @ targets
         self.G_ = f * self.G_ + P.T @ P

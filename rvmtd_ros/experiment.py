@@ -23,7 +23,7 @@ def _nav(world):
         optimistic_value=0.0,
         note=f'robot navigation in world {world}',
         # a compass step is slow and a repeated collision costly: refit after every step
-        learner_opts={'refit_every': 1, 'forget': 0.99},
+        learner_opts={'refit_every': 1},
     )
 
 

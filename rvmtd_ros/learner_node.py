@@ -74,7 +74,7 @@ PARAMS = (
     Param('epsilon', 0.0, 'initial exploration rate', _unit),
     Param('epsilon_decay', 0.9, 'exploration decay per episode', _unit),
     Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode'),
-    Param('forget', 0.99, 'rvmtd: weight kept by older observations per refit', _unit),
+    Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', _unit),
     Param('episodes', 300, 'episodes to run; the node exits after the last'),
     Param('max_steps', 100, 'compass steps per episode'),
     Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
