@@ -92,9 +92,10 @@ class ALDDictionary:
         Ki[:n, :n] = self.K_inv_ + np.outer(coef, coef) / delta
         Ki[:n, n] = Ki[n, :n] = -coef / delta
         Ki[n, n] = 1.0 / delta
-        self.K_, self.K_inv_ = K, Ki
-        self.states_ = np.vstack([self.states_, s])
-        self.actions_ = np.append(self.actions_, int(a))
+        states = np.vstack([self.states_, s])
+        actions = np.append(self.actions_, int(a))
+        # one statement, after all the work, so an interrupt leaves the old or the new state
+        self.K_, self.K_inv_, self.states_, self.actions_ = K, Ki, states, actions
         return n
 
     def observe(self, s, a):

@@ -39,19 +39,30 @@ def atomic_write_bytes(path, write):
         raise
 
 
+def model_snapshot(learner, extra=None):
+    """A copy of everything :func:`save_model` writes, taken now: the learner may change
+    afterwards (an episode in progress) and the snapshot stays as it was."""
+    header = {
+        'format': FORMAT, 'version': FORMAT_VERSION, 'class': type(learner).__name__,
+        'config': learner.get_config(), 'extra': extra or {},
+    }
+    arrays = {k: np.array(v, copy=True) for k, v in learner.get_arrays().items()}
+    arrays['__header__'] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    return arrays
+
+
+def save_snapshot(path, snapshot):
+    """Write a :func:`model_snapshot` to ``path`` atomically."""
+    atomic_write_bytes(path, lambda f: np.savez(f, **snapshot))
+
+
 def save_model(path, learner, extra=None):
     """Save ``learner`` (and an optional JSON-able ``extra`` dict) to ``path``.
 
     :param extra: caller state to keep with the model, e.g. the exploration schedule and
         the RNG state; returned by :func:`load_model`.
     """
-    header = {
-        'format': FORMAT, 'version': FORMAT_VERSION, 'class': type(learner).__name__,
-        'config': learner.get_config(), 'extra': extra or {},
-    }
-    arrays = {k: np.asarray(v) for k, v in learner.get_arrays().items()}
-    arrays['__header__'] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    atomic_write_bytes(path, lambda f: np.savez(f, **arrays))
+    save_snapshot(path, model_snapshot(learner, extra))
 
 
 def load_model(path):

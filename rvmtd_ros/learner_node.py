@@ -34,7 +34,7 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core.control import EpsilonSchedule, argmax_random
 from rvmtd_core.experiment import RESULT_COLUMNS, make_learner, read_results, write_results
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
-from rvmtd_core.persistence import load_model, save_model
+from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
@@ -132,6 +132,8 @@ class LearnerNode(Node):
         self.rng = np.random.default_rng(cfg['seed'])
         self.episode = 0
         self.learner = None
+        self._snapshot = None
+        self._snapshot_saved = True
         if cfg['model_path'] and os.path.exists(cfg['model_path']):
             self._resume(cfg['model_path'])
         if self.learner is None:
@@ -198,12 +200,21 @@ class LearnerNode(Node):
             self.get_logger().info(f'{path}: dropped {len(rows) - len(keep)} row(s) past the '
                                    f'checkpoint')
 
+    def _snapshot_now(self):
+        """Copy the model as it is at an episode end: what a save writes, even if an episode
+        is in progress (or was cut mid-update by Ctrl-C) when the save happens."""
+        self._snapshot = model_snapshot(self.learner, extra={
+            'episode': self.episode, 'rng': self.rng.bit_generator.state})
+        self._snapshot_saved = False
+
     def save(self):
+        """Write the last episode-end snapshot, if it is not on disk yet."""
         path = self.cfg['model_path']
-        if not path or self.cfg['mode'] == 'evaluate':
+        if not path or self.cfg['mode'] == 'evaluate' or self._snapshot is None:
             return
-        save_model(path, self.learner, extra={'episode': self.episode,
-                                              'rng': self.rng.bit_generator.state})
+        if not self._snapshot_saved:
+            save_snapshot(path, self._snapshot)
+            self._snapshot_saved = True
 
     # ------------------------------------------------------------------ inputs
     def _on_sonar(self, msg):
@@ -316,6 +327,7 @@ class LearnerNode(Node):
         # The row first, then the model: on resume, rows past the model's count are dropped,
         # so the results and the model always agree.
         self._append_result(stats)
+        self._snapshot_now()
         self.get_logger().info(f'episode {self.episode}: {outcome} in {ep["steps"]} steps, '
                                f'return {ep["ret"]:.0f}, dictionary {stats["dictionary_size"]}')
         if self.episode % self.cfg['checkpoint_every'] == 0:

@@ -145,7 +145,10 @@ def _finish(out, results, model, bag, args, interrupted):
                        lambda f: f.write(json.dumps(summary, indent=2).encode()))
     paths = [fig4([results], os.path.join(out, 'fig4.png'))]
     if os.path.exists(model):
-        paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), model=model))
+        try:
+            paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), model=model))
+        except (ValueError, OSError) as exc:
+            print(f'rvmtd-train: no fig5: {exc}', file=sys.stderr)
     print(f'results: {results}\nsummary: {os.path.join(out, "summary.json")}')
     for p in paths:
         print(f'plot:    {p}')

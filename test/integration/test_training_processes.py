@@ -77,3 +77,19 @@ def test_reverse_start_order_and_a_simulator_outage(tmp_path):
         if sim is not None:
             stop(sim)
     assert [int(r['episode']) for r in _rows(results)] == [1, 2, 3, 4]
+
+
+def test_ctrl_c_mid_episode_keeps_the_last_finished_episode(tmp_path):
+    results = str(tmp_path / 'results.csv')
+    sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true', '-p', 'idle_republish:=0.3')
+    learner = _learner(tmp_path, 50)
+    try:
+        assert _wait(lambda: len(_rows(results)) >= 2, 90)
+        time.sleep(0.7)  # well inside the next episode
+        code, out = stop(learner)  # SIGINT
+        assert code == 0, out
+    finally:
+        stop(learner)
+        stop(sim)
+    learner_obj, extra = load_model(tmp_path / 'model.npz')  # loads: consistent
+    assert extra['episode'] == len(_rows(results)) == learner_obj.episodes_
