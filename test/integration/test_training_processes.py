@@ -92,4 +92,7 @@ def test_ctrl_c_mid_episode_keeps_the_last_finished_episode(tmp_path):
         stop(learner)
         stop(sim)
     learner_obj, extra = load_model(tmp_path / 'model.npz')  # loads: consistent
-    assert extra['episode'] == len(_rows(results)) == learner_obj.episodes_
+    assert extra['episode'] == learner_obj.episodes_ >= 2
+    # the row is written just before the model; an interrupt between the two leaves one row
+    # more, which the next start drops (see the kill -9 test)
+    assert len(_rows(results)) - extra['episode'] in (0, 1)
