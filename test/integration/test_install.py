@@ -20,7 +20,9 @@ def prefix(tmp_path_factory):
     site = next((venv / 'lib').glob('python*/site-packages'))
     # reuse this venv's dependencies; install only our package, non-editable
     (site / 'deps.pth').write_text(sysconfig.get_paths()['purelib'] + '\n')
+    # --ignore-installed: never uninstall this venv's own (editable) copy on the way
     subprocess.run([sys.executable, '-m', 'pip', 'install', '--quiet', '--no-deps',
+                    '--ignore-installed',
                     '--prefix', str(venv), str(ROOT)], check=True,
                    cwd=venv)
     return venv
@@ -61,3 +63,10 @@ def test_ros2_run_executable_exists_and_starts_the_simulator(prefix):
     finally:
         proc.send_signal(2)
         assert proc.wait(timeout=10) == 0
+
+
+def test_installing_elsewhere_leaves_this_environment_alone(prefix):
+    here = pathlib.Path(sys.executable).parent
+    for exe in ('rvmtd-simulator', 'rvmtd-learner', 'rvmtd-recorder', 'rvmtd-train',
+                'rvmtd-plot', 'rvmtd-experiment'):
+        assert (here / exe).exists(), exe
