@@ -78,7 +78,11 @@ class RecorderNode(Node):
         if self.writer is not None:
             self.writer.close()
             self.writer = None
-            self.get_logger().info(f'bag {self.path} closed: {self.counts}')
+            text = f'bag {self.path} closed: {self.counts}'
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after Ctrl-C the ROS logger has no context left to publish with
+                print(f'[recorder] {text}', flush=True)
 
 
 def main(args=None):
