@@ -20,7 +20,6 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import rclpy
@@ -39,61 +38,41 @@ from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
 from sim_bridge.messages import quaternion_yaw, seconds
+from sim_bridge.params import Param, count, declare, one_of, positive, unit_interval
 from sim_bridge.sensors import SONAR_BEARINGS_DEG
 from sim_bridge.worlds import load_world
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    default: object
-    description: str
-    check: object = None
-
-
-def _pos(v):
-    return None if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else 'must be > 0'
-
-
-def _unit(v):
-    return None if isinstance(v, (int, float)) and 0 <= v <= 1 else 'must be in [0, 1]'
-
-
-def _choice(*opts):
-    return lambda v: None if v in opts else f'must be one of {", ".join(opts)}'
-
-
 PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd',
-          _choice('rvmtd', 'rvmtd-paper', 'gptd')),
-    Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', _pos),
-    Param('nu', 0.1, 'ALD threshold of the dictionary', _pos),
-    Param('gamma', 0.99, 'discount factor', _unit),
-    Param('epsilon', 0.0, 'initial exploration rate', _unit),
-    Param('epsilon_decay', 0.9, 'exploration decay per episode', _unit),
-    Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode'),
-    Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', _unit),
-    Param('episodes', 300, 'episodes to run; the node exits after the last'),
-    Param('max_steps', 100, 'compass steps per episode'),
+          one_of('rvmtd', 'rvmtd-paper', 'gptd')),
+    Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', positive),
+    Param('nu', 0.1, 'ALD threshold of the dictionary', positive),
+    Param('gamma', 0.99, 'discount factor', unit_interval),
+    Param('epsilon', 0.0, 'initial exploration rate', unit_interval),
+    Param('epsilon_decay', 0.9, 'exploration decay per episode', unit_interval),
+    Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode', count),
+    Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', unit_interval),
+    Param('episodes', 300, 'episodes to run; the node exits after the last', count),
+    Param('max_steps', 100, 'compass steps per episode', count),
     Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
     Param('goal_x', float('nan'), "goal x in the map frame; NaN takes the task file's"),
     Param('goal_y', float('nan'), "goal y in the map frame; NaN takes the task file's"),
     Param('goal_radius', 0.0, "goal radius (m); 0 takes the task file's"),
     Param('mode', 'train', 'train, or evaluate a saved model greedily without learning',
-          _choice('train', 'evaluate')),
+          one_of('train', 'evaluate')),
     Param('model_path', '', 'model file to resume from and save to; empty: none'),
     Param('results_path', '', 'CSV file to append one row per episode to; empty: none'),
-    Param('checkpoint_every', 1, 'save the model every this many episodes'),
+    Param('checkpoint_every', 1, 'save the model every this many episodes', count),
     Param('seed', 0, 'seed of exploration and tie-breaking'),
     Param('state_source', 'ground_truth', 'pose topic for the state: ground_truth or odom',
-          _choice('ground_truth', 'odom')),
+          one_of('ground_truth', 'odom')),
     Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped on cmd_vel'),
     Param('reset_service', 'reset_robot', 'Trigger service called between episodes; empty: '
           'the next episode starts where the robot is'),
     Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
-          'and the node says what it waits for', _pos),
+          'and the node says what it waits for', positive),
 )
 
 
@@ -102,18 +81,7 @@ class LearnerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('learner', **kwargs)
-        for p in PARAMS:
-            self.declare_parameter(p.name, p.default,
-                                   ParameterDescriptor(description=p.description))
-        cfg = {p.name: self.get_parameter(p.name).value for p in PARAMS}
-        problems = [f'{p.name}: {p.check(cfg[p.name])} (got {cfg[p.name]!r})'
-                    for p in PARAMS if p.check and p.check(cfg[p.name])]
-        for name in ('episodes', 'max_steps', 'checkpoint_every'):
-            if not isinstance(cfg[name], int) or cfg[name] < 1:
-                problems.append(f'{name}: must be an integer >= 1 (got {cfg[name]!r})')
-        if problems:
-            raise ValueError('invalid parameters: ' + '; '.join(problems))
-        self.cfg = cfg
+        self.cfg = cfg = declare(self, PARAMS, ParameterDescriptor)
         self.add_on_set_parameters_callback(
             lambda ps: SetParametersResult(successful=False, reason='read at start-up only'))
         try:

@@ -115,18 +115,28 @@ def read_image(path):
         raise MapError(f'{path}: not a readable image ({exc})') from None
 
 
-def load_map_yaml(path):
-    """Load a Nav2 map_server YAML and its image into an :class:`OccupancyMap`."""
+def read_yaml_mapping(path, what, keys):
+    """The mapping in a YAML file, or a :class:`MapError` naming the file and the problem.
+
+    :param what: what the file is, for messages ('map file'). :param keys: expected keys.
+    """
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise MapError(f'{path}: map file does not exist')
+        raise MapError(f'{path}: {what} does not exist')
     try:
         with open(path) as f:
             doc = yaml.safe_load(f)
     except yaml.YAMLError as exc:
         raise MapError(f'{path}: not valid YAML ({exc})') from None
     if not isinstance(doc, dict):
-        raise MapError(f'{path}: expected a mapping with keys image, resolution, origin, ...')
+        raise MapError(f'{path}: expected a mapping with keys {keys}')
+    return doc
+
+
+def load_map_yaml(path):
+    """Load a Nav2 map_server YAML and its image into an :class:`OccupancyMap`."""
+    path = os.fspath(path)
+    doc = read_yaml_mapping(path, 'map file', 'image, resolution, origin, ...')
     image = _require(doc, 'image', path, 'the image file name')
     if not isinstance(image, str) or not image:
         raise MapError(f"{path}: key 'image' must be a file name, got {image!r}")
@@ -304,15 +314,7 @@ def load_task(path):
     """Load a task YAML (keys ``map``, ``landmark``, ``landmark_size``, ``goal_radius``,
     ``start_region``); ``map`` is relative to the task file."""
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise MapError(f'{path}: task file does not exist')
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
-    except yaml.YAMLError as exc:
-        raise MapError(f'{path}: not valid YAML ({exc})') from None
-    if not isinstance(doc, dict):
-        raise MapError(f'{path}: expected a mapping')
+    doc = read_yaml_mapping(path, 'task file', 'map, landmark, goal_radius, start_region, ...')
 
     def vec(key, n):
         v = _require(doc, key, path, f'{n} numbers')

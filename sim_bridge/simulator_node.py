@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
 
 import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
@@ -32,6 +31,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
+from sim_bridge.params import Param, declare, non_negative, positive
 from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.world import OdometryNoise, World
 from sim_bridge.worlds import load_world
@@ -39,43 +39,26 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    default: object
-    description: str
-    check: object = None  # value -> error message or None
-
-
-def _positive(v):
-    return None if isinstance(v, (int, float)) and v > 0 and math.isfinite(v) else 'must be > 0'
-
-
-def _non_negative(v):
-    return None if isinstance(v, (int, float)) and v >= 0 and math.isfinite(v) else 'must be >= 0'
-
-
 PARAMS = (
     Param('world', 's1', 's1, s2, or a path to a map/task YAML or a MobileSim .map file'),
-    Param('map_resolution', 0.05, 'metres per cell when rasterising a .map file', _positive),
-    Param('physics_rate', 100.0, 'physics steps per second of sim time', _positive),
+    Param('map_resolution', 0.05, 'metres per cell when rasterising a .map file', positive),
+    Param('physics_rate', 100.0, 'physics steps per second of sim time', positive),
     Param('control_period', 0.1, 'sim seconds advanced per command in lockstep, and between '
-          'sensor publications when free-running', _positive),
+          'sensor publications when free-running', positive),
     Param('real_time_factor', 1.0, 'free-running speed: 1.0 is real time, 10.0 ten times '
-          'faster', _positive),
+          'faster', positive),
     Param('lockstep', False, 'advance one control period per cmd_vel message received'),
-    Param('laser_range_max', 8.0, 'laser range in metres (LMS200: up to 32.767)', _positive),
-    Param('laser_noise_std', 0.0, 'Gaussian laser range noise, metres', _non_negative),
-    Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', _non_negative),
-    Param('odom_noise_distance', 0.0, 'relative odometry error on distance', _non_negative),
-    Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', _non_negative),
+    Param('laser_range_max', 8.0, 'laser range in metres (LMS200: up to 32.767)', positive),
+    Param('laser_noise_std', 0.0, 'Gaussian laser range noise, metres', non_negative),
+    Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', non_negative),
+    Param('odom_noise_distance', 0.0, 'relative odometry error on distance', non_negative),
+    Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', non_negative),
     Param('seed', 0, 'seed of resets and noise; -1 for a random seed'),
     Param('use_stamped_cmd_vel', False, 'subscribe geometry_msgs/TwistStamped on cmd_vel'),
     Param('watchdog_timeout', 0.5, 'sim seconds without cmd_vel after which the robot stops',
-          _positive),
+          positive),
     Param('idle_republish', 1.0, 'lockstep: wall seconds between repeats of the last '
-          'observation while no command arrives, for subscribers that join late', _positive),
+          'observation while no command arrives, for subscribers that join late', positive),
 )
 
 SENSOR_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -88,14 +71,7 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
-        for p in PARAMS:
-            self.declare_parameter(p.name, p.default,
-                                   ParameterDescriptor(description=p.description))
-        self.cfg = {p.name: self.get_parameter(p.name).value for p in PARAMS}
-        problems = [f'{p.name}: {p.check(self.cfg[p.name])} (got {self.cfg[p.name]!r})'
-                    for p in PARAMS if p.check and p.check(self.cfg[p.name])]
-        if problems:
-            raise ValueError('invalid parameters: ' + '; '.join(problems))
+        self.cfg = declare(self, PARAMS, ParameterDescriptor)
         self.add_on_set_parameters_callback(self._refuse_changes)
         cfg = self.cfg
         try:
