@@ -91,7 +91,6 @@ class SimulatorNode(Node):
         self.paused = False
         self.last_cmd_time = -math.inf
         self.last_obs_wall = time.monotonic()
-        self.steps = 0
 
         self.pub_scan = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
         self.pub_sonar = self.create_publisher(Range, 'sonar', QoSProfile(
@@ -185,7 +184,6 @@ class SimulatorNode(Node):
         if self.world.time - self.last_cmd_time > self.cfg['watchdog_timeout']:
             self.world.command(0.0, 0.0)  # the cmd_vel watchdog
         collided = self.world.step(duration)
-        self.steps += 1
         self._publish_observation(collided)
 
     def _publish_observation(self, collided):
