@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import Point, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
@@ -43,6 +43,7 @@ from sim_bridge.sensors import SONAR_BEARINGS_DEG
 from sim_bridge.worlds import load_world
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
 PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd',
@@ -85,9 +86,10 @@ class LearnerNode(Node):
         self.add_on_set_parameters_callback(
             lambda ps: SetParametersResult(successful=False, reason='read at start-up only'))
         try:
-            _, task = load_world(str(cfg['world']))
+            occ, task = load_world(str(cfg['world']))
         except (MapError, OSError) as exc:
             raise ValueError(f'parameter world: {exc}') from exc
+        extent = occ.extent
         goal = task.landmark if task else (math.nan, math.nan)
         if math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y']):
             goal = (cfg['goal_x'], cfg['goal_y'])
@@ -128,6 +130,9 @@ class LearnerNode(Node):
         self.pub_cmd = self.create_publisher(cmd_type, 'cmd_vel', 10)
         self.pub_stats = self.create_publisher(String, 'episode_stats',
                                                QoSProfile(depth=100))
+        self.pub_markers = self.create_publisher(MarkerArray, 'learner_markers',
+                                                 QoSProfile(depth=1))
+        self.world_extent = extent
         self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
         self.create_subscription(Range, 'sonar', self._on_sonar, qos_profile_sensor_data)
         self.create_subscription(Odometry, cfg['state_source'], self._on_pose,
@@ -296,6 +301,7 @@ class LearnerNode(Node):
         # so the results and the model always agree.
         self._append_result(stats)
         self._snapshot_now()
+        self.pub_markers.publish(self._markers())
         self.get_logger().info(f'episode {self.episode}: {outcome} in {ep["steps"]} steps, '
                                f'return {ep["ret"]:.0f}, dictionary {stats["dictionary_size"]}')
         if self.episode % self.cfg['checkpoint_every'] == 0:
@@ -308,6 +314,34 @@ class LearnerNode(Node):
             self.get_logger().info(f'all {self.episode} episodes done')
             return
         self._request_reset()
+
+    def _markers(self, spacing=1.0):
+        """RViz markers: the dictionary's states (points) and the greedy action on a grid
+        over the map (arrows of 0.4 m along the chosen heading)."""
+        from rvmtd_ros.task import heading_angle
+
+        stamp = self.get_clock().now().to_msg()
+        dic = Marker(type=Marker.POINTS, action=Marker.ADD, ns='dictionary', id=0)
+        dic.header.frame_id, dic.header.stamp = 'map', stamp
+        dic.scale.x = dic.scale.y = 0.08
+        dic.color.r, dic.color.b, dic.color.a = 0.2, 1.0, 1.0
+        for x, y in self.learner.dictionary.states_:
+            dic.points.append(Point(x=float(x), y=float(y), z=0.05))
+        pol = Marker(type=Marker.LINE_LIST, action=Marker.ADD, ns='greedy_policy', id=1)
+        pol.header.frame_id, pol.header.stamp = 'map', stamp
+        pol.scale.x = 0.03
+        pol.color.g, pol.color.a = 0.8, 1.0
+        x0, y0, x1, y1 = self.world_extent
+        grid = np.array([(x, y) for x in np.arange(x0 + spacing / 2, x1, spacing)
+                         for y in np.arange(y0 + spacing / 2, y1, spacing)])
+        if grid.size:
+            best = self.learner.q_values_batch(grid, explore=False).argmax(axis=1)
+            for (x, y), a in zip(grid, best):
+                th = heading_angle(int(a))
+                pol.points.append(Point(x=float(x), y=float(y), z=0.05))
+                pol.points.append(Point(x=float(x + 0.4 * math.cos(th)),
+                                        y=float(y + 0.4 * math.sin(th)), z=0.05))
+        return MarkerArray(markers=[dic, pol])
 
     def _append_result(self, stats):
         path = self.cfg['results_path']

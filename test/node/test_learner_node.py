@@ -9,6 +9,7 @@ from rvmtd_core.persistence import load_model
 from rvmtd_ros.learner_node import LearnerNode
 from sim_bridge.simulator_node import SimulatorNode
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 
 def _node(cls, ros, **params):
@@ -23,6 +24,7 @@ def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
                     results_path=results, seed=2)
     stats = ros.collect(String, 'episode_stats', 100)
     cmds = ros.collect(Twist, 'cmd_vel')
+    markers = ros.collect(MarkerArray, 'learner_markers')
     assert ros.spin_until(lambda: learner.finished, 120)
     assert ros.spin_until(lambda: len(stats) >= 3, 5)
     got = [json.loads(m.data) for m in stats]
@@ -31,6 +33,11 @@ def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
     assert all(g['outcome'] in ('goal', 'timeout') for g in got)
     assert all(g['dictionary_size'] >= 1 for g in got)
     assert len(cmds) > 10
+    assert ros.spin_until(lambda: len(markers) >= 3, 5)  # one per episode
+    dic, pol = markers[-1].markers
+    assert dic.ns == 'dictionary' and len(dic.points) == learner.learner.dictionary_size
+    assert pol.ns == 'greedy_policy' and len(pol.points) == 2 * 15 * 10  # 1 m grid over S1
+    assert dic.header.frame_id == 'map'
     with open(results) as f:
         rows = list(csv.DictReader(f))
     assert [int(r['episode']) for r in rows] == [1, 2, 3]
