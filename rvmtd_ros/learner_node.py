@@ -22,23 +22,21 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core.control import EpsilonSchedule, argmax_random
 from rvmtd_core.experiment import RESULT_COLUMNS, make_learner, read_results, write_results
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
-from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask
+from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
 from sim_bridge.messages import quaternion_yaw, seconds
 from sim_bridge.params import Param, count, declare, one_of, positive, unit_interval
+from sim_bridge.run_node import run_node
 from sim_bridge.sensors import SONAR_BEARINGS_DEG
 from sim_bridge.worlds import load_world
 from std_msgs.msg import String
@@ -89,7 +87,6 @@ class LearnerNode(Node):
             occ, task = load_world(str(cfg['world']))
         except (MapError, OSError) as exc:
             raise ValueError(f'parameter world: {exc}') from exc
-        extent = occ.extent
         goal = task.landmark if task else (math.nan, math.nan)
         if math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y']):
             goal = (cfg['goal_x'], cfg['goal_y'])
@@ -132,7 +129,7 @@ class LearnerNode(Node):
                                                QoSProfile(depth=100))
         self.pub_markers = self.create_publisher(MarkerArray, 'learner_markers',
                                                  QoSProfile(depth=1))
-        self.world_extent = extent
+        self.world_extent = occ.extent
         self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
         self.create_subscription(Range, 'sonar', self._on_sonar, qos_profile_sensor_data)
         self.create_subscription(Odometry, cfg['state_source'], self._on_pose,
@@ -318,8 +315,6 @@ class LearnerNode(Node):
     def _markers(self, spacing=1.0):
         """RViz markers: the dictionary's states (points) and the greedy action on a grid
         over the map (arrows of 0.4 m along the chosen heading)."""
-        from rvmtd_ros.task import heading_angle
-
         stamp = self.get_clock().now().to_msg()
         dic = Marker(type=Marker.POINTS, action=Marker.ADD, ns='dictionary', id=0)
         dic.header.frame_id, dic.header.stamp = 'map', stamp
@@ -401,27 +396,8 @@ class LearnerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = LearnerNode()
-        while rclpy.ok() and not node.finished:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:
-        print(f'learner: {exc}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            try:
-                node.save()
-            except OSError as exc:
-                print(f'learner: could not save the model: {exc}', file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('learner', LearnerNode, args, until=lambda node: node.finished,
+                    on_exit=LearnerNode.save)
 
 
 if __name__ == '__main__':

@@ -19,12 +19,9 @@ import math
 import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -32,6 +29,7 @@ from sensor_msgs.msg import LaserScan, Range
 from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
 from sim_bridge.params import Param, declare, non_negative, positive
+from sim_bridge.run_node import run_node
 from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.world import OdometryNoise, World
 from sim_bridge.worlds import load_world
@@ -199,21 +197,7 @@ class SimulatorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:
-        print(f'simulator: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('simulator', SimulatorNode, args)
 
 
 if __name__ == '__main__':

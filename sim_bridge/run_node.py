@@ -1,0 +1,45 @@
+"""The ``main()`` every node of the package shares: init, spin, Ctrl-C, clean shutdown."""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+
+
+def run_node(prog, factory, args=None, *, until=None, on_exit=None):
+    """Run the node ``factory()`` builds until Ctrl-C (or ``until(node)`` is true).
+
+    Bad parameters (a ``ValueError`` or rclpy's ``ParameterException`` from the
+    constructor) print one line naming them and give exit code 2; ``on_exit(node)`` runs
+    before the node is destroyed, whatever ended it.
+    :return: the process exit code.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if until is None:
+            rclpy.spin(node)
+        else:
+            while rclpy.ok() and not until(node):
+                rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                try:
+                    on_exit(node)
+                except OSError as exc:
+                    print(f'{prog}: could not finish cleanly: {exc}', file=sys.stderr)
+                    code = code or 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
