@@ -30,13 +30,19 @@ def wrap(a):
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Gains and limits of the heading controller.
+    """Limits of the heading controller.
+
+    Turning and driving follow a time-optimal profile: as fast as the limits allow, braking
+    at ``decel`` / ``turn_decel`` so as to stop on the target. Keep the decelerations at
+    or under the robot's (PeopleBot in the simulator: 1 m/s^2, 4 rad/s^2), or the robot
+    overshoots and corrects.
 
     :param step_length: metres per compass step (paper: 0.5).
     :param safety_distance: an obstacle closer than this ahead (metres, from the robot's
         front) stops the step as a collision.
     :param turn_tolerance: heading error (rad) at which turning gives way to driving.
-    :param max_speed: m/s. :param max_turn: rad/s. :param k_turn: turn gain (1/s).
+    :param max_speed: m/s. :param max_turn: rad/s.
+    :param decel: m/s^2. :param turn_decel: rad/s^2.
     :param step_timeout: sim seconds after which a step that has not finished is stopped
         and counted as a collision (the robot is stuck).
     """
@@ -44,12 +50,22 @@ class ControllerConfig:
     step_length: float = 0.5
     safety_distance: float = 0.25
     turn_tolerance: float = 0.05
-    max_speed: float = 0.5
-    max_turn: float = 1.5
-    k_turn: float = 3.0
+    max_speed: float = 0.75
+    max_turn: float = 1.74
+    decel: float = 0.9
+    turn_decel: float = 3.6
     ahead_half_angle: float = math.radians(30.0)
     robot_front: float = 0.26
     step_timeout: float = 15.0
+
+
+def _profile(remaining, vmax, decel, dt):
+    """Speed towards a target ``remaining`` away (signed): the largest that, held for one
+    control period ``dt``, still lets the robot brake at ``decel`` to stop on the target."""
+    if dt is None or dt <= 0:
+        dt = 0.1
+    mag = min(vmax, decel * (math.sqrt(dt * dt + 2.0 * abs(remaining) / decel) - dt))
+    return math.copysign(mag, remaining)
 
 
 class HeadingController:
@@ -68,6 +84,7 @@ class HeadingController:
         self.target = heading_angle(action)
         self.origin = np.asarray(pose[:2], dtype=float)
         self.t0 = t
+        self._t_last = None
         self.phase = 'turn'
 
     def obstacle_ahead(self, laser=None, laser_angles=None, sonar=None, sonar_bearings=None):
@@ -90,19 +107,21 @@ class HeadingController:
 
     def update(self, pose, t, blocked=False):
         """:return: ``(v, w, outcome)``, outcome ``None`` while the step runs, else
-        ``'done'`` or ``'collision'``."""
+        ``'done'`` or ``'collision'``. Call it once per control period; the period is
+        taken from the times of successive calls."""
         cfg = self.cfg
         x, y, th = pose
         err = wrap(self.target - th)
+        dt = t - self._t_last if self._t_last is not None else None
+        self._t_last = t
         if t - self.t0 > cfg.step_timeout:
             self.phase = 'idle'
             return 0.0, 0.0, 'collision'
         if self.phase == 'turn':
             if abs(err) > cfg.turn_tolerance:
-                w = max(-cfg.max_turn, min(cfg.max_turn, cfg.k_turn * err))
-                return 0.0, w, None
+                return 0.0, _profile(err, cfg.max_turn, cfg.turn_decel, dt), None
             self.phase = 'drive'
-            return 0.0, 0.0, None  # look ahead before the first metre of driving
+            return 0.0, 0.0, None  # look ahead before driving off
         covered = math.hypot(x - self.origin[0], y - self.origin[1])
         remaining = cfg.step_length - covered
         if remaining <= 0.01:
@@ -111,8 +130,8 @@ class HeadingController:
         if blocked:
             self.phase = 'idle'
             return 0.0, 0.0, 'collision'
-        v = min(cfg.max_speed, max(0.1, 2.0 * remaining))
-        w = max(-cfg.max_turn, min(cfg.max_turn, cfg.k_turn * err))
+        v = _profile(remaining, cfg.max_speed, cfg.decel, dt)
+        w = _profile(err, cfg.max_turn, cfg.turn_decel, dt)
         return v, w, None
 
 

@@ -46,9 +46,11 @@ def laser_scan(ranges, spec, t, frame_id='laser'):
     return msg
 
 
-def sonar_ranges(ranges, spec, t, frame_prefix='sonar_'):
+def sonar_ranges(ranges, spec, t, frame_prefix='sonar_', only=None):
+    """One Range message per transducer, or per transducer index in ``only``."""
     out = []
-    for i, r in enumerate(ranges):
+    for i in range(len(ranges)) if only is None else only:
+        r = ranges[i]
         msg = Range()
         msg.header.stamp = stamp(t)
         msg.header.frame_id = f'{frame_prefix}{i}'

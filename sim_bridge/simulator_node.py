@@ -28,7 +28,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
-from sim_bridge.params import Param, declare, non_negative, positive
+from sim_bridge.params import Param, count, declare, non_negative, positive
 from sim_bridge.run_node import run_node
 from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.world import OdometryNoise, World
@@ -48,6 +48,10 @@ PARAMS = (
     Param('lockstep', False, 'advance one control period per cmd_vel message received'),
     Param('laser_range_max', 8.0, 'laser range in metres (LMS200: up to 32.767)', positive),
     Param('laser_noise_std', 0.0, 'Gaussian laser range noise, metres', non_negative),
+    Param('sonar_per_period', 4, 'sonar transducers fired per control period, in ring order '
+          '(a real ring fires in sequence, about 4 per 100 ms); 16: the whole ring each '
+          'period', lambda v: None if count(v) is None and v <= 16
+          else 'must be an integer in 1..16'),
     Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', non_negative),
     Param('odom_noise_distance', 0.0, 'relative odometry error on distance', non_negative),
     Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', non_negative),
@@ -87,6 +91,7 @@ class SimulatorNode(Node):
         self.region = self.task.start_region if self.task else None
         self.world.reset(region=self.region)
         self.paused = False
+        self._sonar_next = 0
         self.last_cmd_time = -math.inf
         self.last_obs_wall = time.monotonic()
 
@@ -187,7 +192,10 @@ class SimulatorNode(Node):
     def _publish_observation(self, collided):
         w, t = self.world, self.world.time
         self.pub_clock.publish(Clock(clock=conv.stamp(t)))
-        for m in conv.sonar_ranges(w.sonar(), w.sonar_spec, t):
+        n, k = len(w.sonar_spec.bearings_deg), self.cfg['sonar_per_period']
+        fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
+        self._sonar_next = (self._sonar_next + k) % n
+        for m in conv.sonar_ranges(w.sonar(), w.sonar_spec, t, only=fire):
             self.pub_sonar.publish(m)
         self.pub_collision.publish(Bool(data=bool(collided)))
         self.pub_truth.publish(conv.odometry(w.pose, w.vel, t, 'map'))

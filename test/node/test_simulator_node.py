@@ -89,6 +89,22 @@ def test_lockstep_advances_one_control_period_per_command(ros):
     assert np.hypot(*(poses[-1] - poses[0])) > 0.05  # it moved
 
 
+@pytest.mark.parametrize('per_period', [4, 16])
+def test_sonar_ring_fires_in_sequence(ros, per_period):
+    make_sim(ros, lockstep=True, sonar_per_period=per_period, idle_republish=100.0)
+    sonar = ros.collect(Range, 'sonar', 64)
+    scans = ros.collect(LaserScan, 'scan')
+    cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
+    for k in range(1, 5):
+        cmd.publish(Twist())
+        assert ros.spin_until(lambda k=k: len(scans) >= k)
+    assert ros.spin_until(lambda: len(sonar) >= 4 * per_period)
+    fired = [int(m.header.frame_id.split('_')[1]) for m in sonar[-4 * per_period:]]
+    # the start-up observation fired the first transducers; the ring carries on from there
+    assert fired == [(per_period + j) % 16 for j in range(4 * per_period)]
+
+
 def test_same_seed_gives_the_same_lockstep_trajectory(ros):
     first, _, p1 = _lockstep_run(ros, seed=9)
     ros.executor.remove_node(first)
@@ -174,6 +190,8 @@ def test_pause_service_and_stamped_commands(ros):
     (dict(physics_rate=-5.0), 'physics_rate'),
     (dict(world='/no/such/world.yaml'), 'world'),
     (dict(watchdog_timeout=0.0), 'watchdog_timeout'),
+    (dict(sonar_per_period=0), 'sonar_per_period'),
+    (dict(sonar_per_period=17), 'sonar_per_period'),
 ])
 def test_invalid_parameters_are_refused_naming_the_parameter(ros, params, message):
     with pytest.raises(ValueError, match=message):

@@ -61,3 +61,28 @@ def test_bad_task_parameters():
         NavigationTask((1.0, 1.0), goal_radius=0.0)
     with pytest.raises(ValueError, match='goal'):
         NavigationTask((float('nan'), 1.0))
+
+
+def test_controller_profile_respects_limits_without_overshoot():
+    """A half turn and a step follow the braking profile: within the limits, no overshoot
+    past the tolerance, and in about the time-optimal number of control periods."""
+    env = NavigationEnv('s1')
+    env.reset(options={'pose': (3.0, 4.6, 0.0)})
+    c, w = env.controller, env.world
+    c.start(4, w.pose, w.time)  # west: a half turn first
+    errs, periods = [], 0
+    while True:
+        v, om, outcome = c.update(w.pose, w.time)
+        if outcome is not None:
+            break
+        assert abs(v) <= c.cfg.max_speed + 1e-9 and abs(om) <= c.cfg.max_turn + 1e-9
+        w.command(v, om)
+        w.step(env.control_period)
+        errs.append(math.remainder(math.pi - w.pose[2], 2 * math.pi))
+        periods += 1
+    assert outcome == 'done'
+    # the heading error never changes sign by more than the tolerance (no overshoot)
+    assert min(e * np.sign(errs[0]) for e in errs) > -c.cfg.turn_tolerance
+    # bang-bang bounds: pi at 1.74 rad/s with 4 rad/s^2, then 0.5 m at 0.75 m/s with 1 m/s^2
+    assert periods <= 1.3 * (math.pi / 1.74 + 1.74 / 4 + 2 * math.sqrt(0.5 / 1.0)) / 0.1
+    assert w.pose[0] == pytest.approx(2.5, abs=0.03)
