@@ -49,7 +49,9 @@ PARAMS = (
     Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', positive),
     Param('nu', 0.1, 'ALD threshold of the dictionary', positive),
     Param('gamma', 0.99, 'discount factor', unit_interval),
-    Param('epsilon', 0.0, 'initial exploration rate', unit_interval),
+    Param('epsilon', float('nan'), 'initial exploration rate; NaN: 0 for rvmtd (its '
+          'optimism explores), 0.1 for the others, as rvmtd-experiment',
+          lambda v: None if isinstance(v, float) and math.isnan(v) else unit_interval(v)),
     Param('epsilon_decay', 0.9, 'exploration decay per episode', unit_interval),
     Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode', count),
     Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', unit_interval),
@@ -112,7 +114,10 @@ class LearnerNode(Node):
             self.learner = make_learner(cfg['method'], kernel, cfg['nu'], cfg['gamma'],
                                         optimistic_value=0.0, forget=cfg['forget'],
                                         refit_every=cfg['refit_every'])
-        self.schedule = EpsilonSchedule(cfg['epsilon'], cfg['epsilon_decay'], 0.0)
+        eps0 = cfg['epsilon']
+        if math.isnan(eps0):
+            eps0 = 0.0 if self.learner.method == 'rvmtd' else 0.1
+        self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'], 0.0)
         self.controller = HeadingController(ControllerConfig())
 
         self.pose = None

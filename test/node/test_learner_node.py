@@ -59,10 +59,19 @@ def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
     (dict(method='sarsa'), 'method'), (dict(nu=0.0), 'nu'), (dict(gamma=1.5), 'gamma'),
     (dict(episodes=0), 'episodes'), (dict(world='/none.yaml'), 'world'),
     (dict(mode='evaluate', model_path='/tmp/does-not-exist.npz'), 'model_path'),
+    (dict(epsilon=1.5), 'epsilon'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):
         _node(LearnerNode, ros, **params)
+
+
+@pytest.mark.parametrize('method, eps', [('rvmtd', 0.0), ('gptd', 0.1)])
+def test_exploration_defaults_match_the_headless_experiment(ros, method, eps):
+    learner = _node(LearnerNode, ros, method=method)
+    assert learner.schedule(0) == pytest.approx(eps)
+    learner = _node(LearnerNode, ros, method=method, epsilon=0.3)
+    assert learner.schedule(0) == pytest.approx(0.3)
 
 
 def test_a_corrupt_model_file_is_refused_and_left_alone(ros, tmp_path):

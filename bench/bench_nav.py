@@ -1,0 +1,123 @@
+"""Navigation learning curves on S1 and S2, RVMTD against GPTD, headless and over ROS.
+
+For every (world, method, seed) it trains for ``--episodes`` episodes with the task's preset
+(``rvmtd-experiment --env nav-<world>``'s settings), then rolls the greedy policy out from
+``--starts`` fixed starts and compares its steps with the fewest possible compass steps
+(``sim_bridge.planning``). It prints, per world and method: the mean return of the last 100
+episodes (the paper's Fig. 4 figure), goals reached in training, the share of starts the
+greedy policy reaches within 10% of the optimal steps, and episodes per second. With
+``--ros`` each seed also trains over ROS in lockstep (``rvmtd-train``: simulator, learner
+and recorder processes) and its saved model is evaluated the same way. Every row goes to
+``DIR/<world>_<method>_<mode>/results.csv`` so that ``rvmtd-plot fig4`` can draw the curves.
+
+    .venv/bin/python bench/bench_nav.py --worlds s1 s2 --seeds 5 --episodes 300 --jobs 2
+    .venv/bin/python bench/bench_nav.py --worlds s1 --seeds 1 --episodes 20 --ros
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from rvmtd_core import experiment as core
+from rvmtd_core.control import EpsilonSchedule
+from rvmtd_core.persistence import load_model
+from rvmtd_ros import experiment as nav
+from rvmtd_ros.evaluate import evaluate_greedy
+
+
+def _headless(world, method, seed, episodes, starts):
+    nav.register()
+    env_name = f'nav-{world}'
+    preset = core.get_preset(env_name)
+    opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
+    eps = 0.0 if method == 'rvmtd' else 0.1  # rvmtd-experiment's and the learner's default
+    t0 = time.perf_counter()
+    rows, learner = core.run_seed(
+        preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
+        state_variances=preset.state_variances,
+        schedule=EpsilonSchedule(eps, 0.9, 0.0), eval_every=0,
+        learner_opts=dict(optimistic_value=preset.optimistic_value if method == 'rvmtd'
+                          else None, forget=opts['forget'], refit_every=opts['refit_every']))
+    wall = time.perf_counter() - t0
+    ev = evaluate_greedy(learner, world, starts)
+    return rows, wall, ev
+
+
+def _ros(world, method, seed, episodes, starts, out):
+    d = os.path.join(out, f'{world}_{method}_ros', f'seed{seed}')
+    bindir = os.path.dirname(sys.executable)
+    t0 = time.perf_counter()
+    subprocess.run([os.path.join(bindir, 'rvmtd-train'), '--world', world, '--method',
+                    method, '--episodes', str(episodes), '--seed', str(seed), '--out', d],
+                   check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    rows = core.read_results(os.path.join(d, 'results.csv'))
+    learner, _ = load_model(os.path.join(d, 'model.npz'))
+    return rows, wall, evaluate_greedy(learner, world, starts)
+
+
+def _report(label, runs):
+    rows = [r for rs, _, _ in runs for r in rs]
+    by_seed = {}
+    for r in rows:
+        by_seed.setdefault(str(r['seed']), []).append(r)
+    last = [np.mean([float(r['return']) for r in v[-100:]]) for v in by_seed.values()]
+    goals = np.mean([np.mean([r['outcome'] == 'goal' for r in v]) for v in by_seed.values()])
+    within = [ev.within_10pct for _, _, ev in runs]
+    reached = [ev.reached_fraction for _, _, ev in runs]
+    eps_per_s = sum(len(rs) for rs, _, _ in runs) / sum(w for _, w, _ in runs)
+    steps_per_s = sum(int(r['steps']) for r in rows) / sum(w for _, w, _ in runs)
+    print(f'{label:22s} last-100 mean return {np.mean(last):8.1f} (seeds {min(last):.0f} .. '
+          f'{max(last):.0f}); goals in training {goals:4.0%}; greedy: reaches the goal from '
+          f'{np.mean(reached):4.0%} of starts, within 10% of optimal from {np.mean(within):4.0%}'
+          f' (best seed {max(within):.0%}); {eps_per_s:.2f} episodes/s, {steps_per_s:.1f} '
+          f'compass steps/s', flush=True)
+    return {'last100_return': float(np.mean(last)), 'goal_rate': float(goals),
+            'greedy_within_10pct': float(np.mean(within)),
+            'greedy_reached': float(np.mean(reached)), 'episodes_per_s': eps_per_s,
+            'steps_per_s': steps_per_s}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--worlds', nargs='+', default=['s1', 's2'])
+    ap.add_argument('--methods', nargs='+', default=['rvmtd', 'gptd'])
+    ap.add_argument('--seeds', type=int, default=5)
+    ap.add_argument('--episodes', type=int, default=300)
+    ap.add_argument('--starts', type=int, default=30)
+    ap.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    ap.add_argument('--ros', action='store_true', help='also train over ROS in lockstep')
+    ap.add_argument('--ros-seeds', type=int, default=None, help='seeds over ROS (default all)')
+    ap.add_argument('--out', default=None)
+    a = ap.parse_args()
+    out = a.out or tempfile.mkdtemp(prefix='bench_nav_')
+    summary = {}
+    for world in a.worlds:
+        for method in a.methods:
+            with ProcessPoolExecutor(a.jobs) as pool:
+                runs = list(pool.map(_headless, *zip(*[
+                    (world, method, s, a.episodes, a.starts) for s in range(a.seeds)])))
+            d = os.path.join(out, f'{world}_{method}_headless')
+            os.makedirs(d, exist_ok=True)
+            core.write_results(os.path.join(d, 'results.csv'), [r for rs, _, _ in runs
+                                                                 for r in rs])
+            summary[f'{world}/{method}/headless'] = _report(f'{world} {method} headless', runs)
+            if a.ros:
+                n = a.seeds if a.ros_seeds is None else a.ros_seeds
+                runs = [_ros(world, method, s, a.episodes, a.starts, out) for s in range(n)]
+                summary[f'{world}/{method}/ros'] = _report(f'{world} {method} ROS', runs)
+    with open(os.path.join(out, 'summary.json'), 'w') as f:
+        json.dump(summary, f, indent=1)
+    print(f'files in {out}')
+
+
+if __name__ == '__main__':
+    main()
