@@ -55,6 +55,20 @@ def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
     assert sim.world.time > 1.0
 
 
+def test_learner_against_a_free_running_simulator(ros, tmp_path):
+    """Real time: the simulator runs on by its clock and the learner acts on each scan."""
+    sim = _node(SimulatorNode, ros, lockstep=False, real_time_factor=5.0, seed=3)
+    learner = _node(LearnerNode, ros, episodes=2, max_steps=3, seed=4,
+                    results_path=str(tmp_path / 'results.csv'))
+    stats = ros.collect(String, 'episode_stats', 10)
+    assert ros.spin_until(lambda: learner.finished, 120)
+    assert ros.spin_until(lambda: len(stats) >= 2, 5)
+    got = [json.loads(m.data) for m in stats]
+    assert [g['episode'] for g in got] == [1, 2]
+    assert all(1 <= g['steps'] <= 3 for g in got)
+    assert sim.world.time > 1.0
+
+
 @pytest.mark.parametrize('params, name', [
     (dict(method='sarsa'), 'method'), (dict(nu=0.0), 'nu'), (dict(gamma=1.5), 'gamma'),
     (dict(episodes=0), 'episodes'), (dict(world='/none.yaml'), 'world'),
