@@ -55,8 +55,9 @@ class RVMTD(Learner):
     :param lam: lambda of the lambda-return targets (``rvmtd`` only), in [0, 1].
     :param forget: weight kept by older observations per step observed since (``rvmtd``
         only), (0, 1]; 0.999 keeps about 0.9 after 100 steps, whatever the refit schedule.
-    :param optimistic_value: value given to pairs the dictionary cannot represent, or
-        ``None`` for no optimism (``rvmtd`` only).
+    :param optimistic_value: an upper bound on the return (0 where rewards are never
+        positive): pairs the dictionary cannot represent are valued at it (``rvmtd`` only),
+        and bootstrapped values are capped at it; ``None`` for neither.
     :param refit_every: ``rvmtd`` also refits every this many steps within an episode
         (closing the steps so far by bootstrapping), so a greedy policy cannot circle for a
         whole episode on a frozen model; 0 refits at episode ends only.
@@ -65,6 +66,13 @@ class RVMTD(Learner):
         ``'sarsa'`` from the action actually taken next.
     :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
         (Eq. 25).
+    :param prior_mean: ``'zero'`` (default): the RVM models ``Q`` itself, so a region
+        without relevance vectors is valued 0; ``'mean'`` (``rvmtd`` only): it models
+        ``Q`` minus the running (forgotten) mean of the targets, so such a region is valued
+        at the mean return instead. With rewards that are never positive, the zero prior
+        makes every region the sparse model leaves uncovered look like the goal; where the
+        dictionary is large and the model sparse, the greedy policy then settles on such
+        regions instead of exploring (optimism is the ALD rule's job).
     :param rvm_max_iter: cap on fast-RVM iterations per refit; default 50 for ``rvmtd``,
         whose frequent warm-started refits carry the optimisation on from one to the next,
         and 1000 for ``rvmtd-paper``, which refits once per episode.
@@ -72,7 +80,7 @@ class RVMTD(Learner):
 
     def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.999,
                  optimistic_value=None, refit_every=100, max_dictionary=None,
-                 noise_var=None, bootstrap='max', rvm_max_iter=None):
+                 noise_var=None, bootstrap='max', rvm_max_iter=None, prior_mean='zero'):
         super().__init__(kernel, gamma)
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
@@ -95,6 +103,12 @@ class RVMTD(Learner):
         if bootstrap not in ('max', 'sarsa'):
             raise ValueError(f"bootstrap must be 'max' or 'sarsa', got {bootstrap!r}")
         self.bootstrap = bootstrap
+        if prior_mean not in ('zero', 'mean'):
+            raise ValueError(f"prior_mean must be 'zero' or 'mean', got {prior_mean!r}")
+        if prior_mean == 'mean' and variant != 'rvmtd':
+            raise ValueError("prior_mean='mean' needs variant 'rvmtd'")
+        self.prior_mean = prior_mean
+        self.offset_ = 0.0
         self.noise_var = None if noise_var is None else float(noise_var)
         self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
                            noise_var=noise_var)
@@ -110,6 +124,7 @@ class RVMTD(Learner):
         self.yy_ = 0.0
         self.n_ = 0.0
         self.ysum_ = 0.0
+        self.e_ = np.zeros(0)  # sum of the rows' ALD coefficients: Phi^T 1 = K e
         # rvmtd-paper: one target per dictionary entry (NaN until its episode ends)
         self.y_ = np.zeros(0)
         self._episode = None
@@ -138,6 +153,7 @@ class RVMTD(Learner):
             Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
         else:
             Q = np.zeros((S.shape[0], self.n_actions))
+        Q = Q + self.offset_
         if explore and self.optimistic_value is not None and self.variant == 'rvmtd':
             Q = np.where(self._novel(S), self.optimistic_value, Q)
         return Q
@@ -214,7 +230,15 @@ class RVMTD(Learner):
     def _bootstrap(self, ep):
         if ep['terminal'] or ep['last'] is None:
             return 0.0
-        return float(self.q_values(ep['last']).max())
+        return float(self._cap(self.q_values(ep['last']).max()))
+
+    def _cap(self, v):
+        """Bootstrapped values held at or under the optimistic bound, when one is given.
+
+        The bound is an upper bound on any return; a regression can overshoot it between
+        relevance vectors, and a max over actions bootstrapping from such an overshoot feeds
+        it back into the targets, where it grows from refit to refit."""
+        return v if self.optimistic_value is None else np.minimum(v, self.optimistic_value)
 
     def _accumulate(self, ep):
         R = np.asarray(ep['R'])
@@ -227,6 +251,7 @@ class RVMTD(Learner):
             else:
                 A = np.asarray(ep['A'])
                 V_next[:-1] = self.predict(S[1:], A[1:])
+        V_next = self._cap(V_next)
         V_next[-1] = self._bootstrap(ep)
         # lambda-return, backwards; the last step bootstraps fully.
         targets = np.empty(T)
@@ -250,6 +275,7 @@ class RVMTD(Learner):
         self.yy_ = f * self.yy_ + float(targets @ targets)
         self.n_ = f * self.n_ + T
         self.ysum_ = f * self.ysum_ + float(targets.sum())
+        self.e_ = f * self.e_ + Acoef.sum(axis=0)
 
     def _grow_stats(self, M):
         """Extend C, G = K C K and b = K d to new dictionary entries.
@@ -274,9 +300,19 @@ class RVMTD(Learner):
         b[m:] = K[m:, :m] @ self.d_[:m] if self.d_.size else 0.0
         self.C_, self.G_, self.b_ = C, G, b
         self.d_ = np.append(self.d_, np.zeros(M - self.d_.size))
+        self.e_ = np.append(self.e_, np.zeros(M - self.e_.size))
 
     def _refit_rows(self):
-        self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
+        if self.prior_mean == 'mean' and self.n_ > 0:
+            # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
+            m = self.ysum_ / self.n_
+            K = self.dictionary.K_
+            self.rvm.fit_gram(self.G_, self.b_ - m * (K @ self.e_),
+                              self.yy_ - 2 * m * self.ysum_ + m * m * self.n_, self.n_, 0.0,
+                              warm_start=True)
+            self.offset_ = float(m)
+        else:
+            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
         self._publish_model()
 
     def _close_segments(self, ep):
@@ -312,7 +348,10 @@ class RVMTD(Learner):
         :param S: states ``(m, d)``; :param A: actions ``(m,)``.
         """
         F = self.kernel(np.atleast_2d(S), np.atleast_1d(A), self.rv_states_, self.rv_actions_)
-        return self.rvm.predict_relevant(F, return_std)
+        out = self.rvm.predict_relevant(F, return_std)
+        if return_std:
+            return out[0] + self.offset_, out[1]
+        return out + self.offset_
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
@@ -322,6 +361,7 @@ class RVMTD(Learner):
             'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
             'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
             'refit_every': self.refit_every, 'bootstrap': self.bootstrap,
+            'prior_mean': self.prior_mean,
         }
 
     def get_arrays(self):
@@ -329,7 +369,9 @@ class RVMTD(Learner):
         arrays.update(self.rvm.get_state())
         arrays.update({
             'C': self.C_, 'd': self.d_, 'G': self.G_, 'b': self.b_, 'y': self.y_,
-            'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_], dtype=float),
+            'e': self.e_,
+            'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_, self.offset_],
+                                dtype=float),
         })
         return arrays
 
@@ -341,9 +383,15 @@ class RVMTD(Learner):
         self.G_ = np.asarray(arrays['G'], dtype=float)
         self.b_ = np.asarray(arrays['b'], dtype=float)
         self.y_ = np.asarray(arrays['y'], dtype=float)
-        yy, n, ysum, episodes = np.asarray(arrays['scalars'], dtype=float)
+        scalars = np.asarray(arrays['scalars'], dtype=float)
+        yy, n, ysum, episodes = scalars[:4]
         self.yy_, self.n_, self.ysum_, self.episodes_ = float(yy), float(n), float(ysum), int(
             episodes)
+        # files from before prior_mean have no 'e' and no offset: a zero prior mean
+        self.offset_ = float(scalars[4]) if scalars.size > 4 else 0.0
+        self.e_ = np.asarray(arrays.get('e', np.zeros(self.d_.size)), dtype=float)
+        if self.e_.size != self.d_.size:
+            raise ValueError(f'model file: e has {self.e_.size} entries, d {self.d_.size}')
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
         self._publish_model()

@@ -118,3 +118,68 @@ def test_incremental_sufficient_statistics_equal_their_definition():
     # G = Phi^T Phi with phi_t = K c_t, i.e. K C K; b = K d
     assert np.allclose(L.G_, K @ L.C_ @ K, rtol=1e-8, atol=1e-8 * np.abs(L.G_).max())
     assert np.allclose(L.b_, K @ L.d_, rtol=1e-8, atol=1e-8 * np.abs(L.b_).max())
+
+
+def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the_mean():
+    from rvmtd_core.sparse_bayes import FastRVM
+
+    gamma = 0.95
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=1.0, forget=1.0, refit_every=0,
+              prior_mean='mean')
+    R = np.array([-1.0, -2.0, -0.5, -3.0, -1.0])
+    L.begin_episode()
+    for t in range(5):
+        L.update([float(t)], 0, R[t], [float(t + 1)], None if t == 4 else 0, t == 4)
+    L.end_episode()
+    G = np.array([sum(gamma ** j * R[t + j] for j in range(5 - t)) for t in range(5)])
+    assert np.allclose(L.e_, np.ones(5))  # each pair its own entry: c_t = unit vectors
+    assert L.offset_ == pytest.approx(G.mean())
+    # the same fit from the design matrix itself, on the centred targets
+    ref = FastRVM(max_iter=L.rvm_max_iter).fit(L.dictionary.K_, G - G.mean())
+    S = np.arange(5.0).reshape(-1, 1)
+    want = G.mean() + ref.predict(L.dictionary.K_)
+    assert np.allclose(L.predict(S, np.zeros(5, dtype=int)), want, atol=1e-6)
+    # far from every relevance vector: the mean return, not 0
+    assert L.q_values([50.0], explore=False)[0] == pytest.approx(G.mean())
+
+
+def test_prior_mean_survives_save_and_load(tmp_path):
+    from rvmtd_core.persistence import load_model, save_model
+
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, prior_mean='mean', refit_every=0)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        run_episode(ChainEnv(8), L, rng, 0.0)
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    assert L2.prior_mean == 'mean' and L2.offset_ == L.offset_ != 0.0
+    S = np.linspace(0, 10, 7).reshape(-1, 1)
+    assert np.array_equal(L2.q_values_batch(S), L.q_values_batch(S))
+
+
+def test_prior_mean_is_checked():
+    with pytest.raises(ValueError, match='prior_mean'):
+        RVMTD(_chain_kernel(), nu=1e-3, prior_mean='median')
+    with pytest.raises(ValueError, match='prior_mean'):
+        RVMTD(_chain_kernel(), nu=1e-3, variant='rvmtd-paper', prior_mean='mean')
+
+
+@pytest.mark.parametrize('variant', ['rvmtd', 'rvmtd-paper'])
+def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
+    """A model that overshoots the bound (here: planted positive weights) must not pass the
+    overshoot into the targets: -1 rewards bootstrapped from it stay negative."""
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, variant=variant, optimistic_value=0.0,
+              lam=0.0, forget=1.0, refit_every=0)
+    L.rv_states_ = np.array([[float(t)] for t in range(6)])
+    L.rv_actions_ = np.zeros(6, dtype=int)
+    L.rv_weights_ = np.full(6, 50.0)
+    assert L.q_values([3.0], explore=False)[0] > 40  # the planted overshoot
+    L.begin_episode()
+    for t in range(4):  # cut off: the last step bootstraps too
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
+    L.end_episode()
+    if variant == 'rvmtd':
+        # lambda 0: targets -1 + 0.9 min(Q(s'), 0) = -1 exactly
+        assert np.allclose(L.d_, -1.0)
+    else:
+        assert np.all(L.y_[np.isfinite(L.y_)] < 0)
