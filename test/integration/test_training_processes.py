@@ -23,6 +23,10 @@ def _wait(cond, timeout):
     return cond()
 
 
+def _saved_episodes(path):
+    return load_model(path)[1]['episode'] if os.path.exists(path) else 0
+
+
 def _learner(tmp_path, episodes):
     return start('rvmtd_ros.learner_node', '-p', f'episodes:={episodes}', '-p', 'max_steps:=4',
                  '-p', f'model_path:={tmp_path / "model.npz"}',
@@ -34,7 +38,8 @@ def test_killed_learner_resumes_and_loses_no_completed_episode(tmp_path):
     sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true', '-p', 'idle_republish:=0.3')
     learner = _learner(tmp_path, 8)
     try:
-        assert _wait(lambda: len(_rows(results)) >= 2, 90)
+        # the row is written just before the checkpoint: wait for the checkpoint itself
+        assert _wait(lambda: _saved_episodes(tmp_path / 'model.npz') >= 2, 90)
         learner.send_signal(signal.SIGKILL)
         learner.wait()
         done = load_model(tmp_path / 'model.npz')[1]['episode']
