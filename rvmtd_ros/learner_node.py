@@ -123,6 +123,7 @@ class LearnerNode(Node):
         self.pose = None
         self.sonar = {}
         self.last_scan_wall = None
+        self._last_scan_t = None
         self.stalled = False
         self.waiting_reset = False
         self.ep = None
@@ -197,7 +198,7 @@ class LearnerNode(Node):
             i = int(msg.header.frame_id.rsplit('_', 1)[1])
         except (IndexError, ValueError):
             return
-        self.sonar[i] = msg.range
+        self.sonar[i] = (seconds(msg.header.stamp), msg.range)
 
     def _on_pose(self, msg):
         p = msg.pose.pose
@@ -207,6 +208,17 @@ class LearnerNode(Node):
         else:
             self.get_logger().warning(f'ignoring a non-finite pose {pose}',
                                       throttle_duration_sec=5.0)
+
+    def _fresh_sonar(self, t):
+        """Ranges and bearings of the transducers fired since the previous scan (the ring
+        fires in sequence; an older reading was taken facing another way, before a turn).
+        For a repeated observation or a restarted simulator's clock: those stamped ``t``."""
+        prev, self._last_scan_t = self._last_scan_t, t
+        lo = prev if prev is not None and prev < t else None
+        idx = [i for i in sorted(self.sonar) if i < len(SONAR_BEARINGS_DEG)
+               and (self.sonar[i][0] == t if lo is None else lo < self.sonar[i][0] <= t)]
+        return (np.array([self.sonar[i][1] for i in idx], dtype=float),
+                np.radians([SONAR_BEARINGS_DEG[i] for i in idx]))
 
     def _watch_sensors(self):
         now = time.monotonic()
@@ -233,9 +245,7 @@ class LearnerNode(Node):
         t = seconds(msg.header.stamp)
         ranges = np.asarray(msg.ranges, dtype=float)
         angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
-        idx = [i for i in sorted(self.sonar) if i < len(SONAR_BEARINGS_DEG)]
-        sonar_r = np.array([self.sonar[i] for i in idx], dtype=float)
-        sonar_a = np.radians([SONAR_BEARINGS_DEG[i] for i in idx])
+        sonar_r, sonar_a = self._fresh_sonar(t)
         if self.ep is None:
             self._begin_episode(t)
             return

@@ -119,3 +119,26 @@ def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
     assert ros.spin_until(lambda: len(cmds) > 5)
     assert all(np.isfinite([c.linear.x, c.angular.z]).all() for c in cmds)
     assert learner.ep is not None or learner.episode > 0
+
+
+def test_only_sonar_fired_since_the_last_scan_is_used(ros):
+    from sensor_msgs.msg import Range
+
+    learner = _node(LearnerNode, ros, reset_service='')
+
+    def ping(i, t, r):
+        m = Range()
+        m.header.frame_id = f'sonar_{i}'
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9))
+        m.range = r
+        learner._on_sonar(m)
+
+    ping(3, 1.0, 0.1)  # 10 degrees: dead ahead, an obstacle
+    r, a = learner._fresh_sonar(1.0)
+    assert list(r) == [pytest.approx(0.1)] and np.degrees(a[0]) == pytest.approx(10.0)
+    ping(4, 1.1, 2.0)
+    r, a = learner._fresh_sonar(1.1)  # sonar_3 fired before the previous scan: stale
+    assert list(r) == [pytest.approx(2.0)] and np.degrees(a[0]) == pytest.approx(-10.0)
+    assert learner._fresh_sonar(1.2)[0].size == 0  # nothing fired since
+    ping(5, 0.1, 1.5)  # a restarted simulator: its clock starts again
+    assert list(learner._fresh_sonar(0.1)[0]) == [pytest.approx(1.5)]
