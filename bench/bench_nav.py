@@ -38,14 +38,12 @@ def _headless(world, method, seed, episodes, starts):
     env_name = f'nav-{world}'
     preset = core.get_preset(env_name)
     opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
-    eps = 0.0 if method == 'rvmtd' else 0.1  # rvmtd-experiment's and the learner's default
     t0 = time.perf_counter()
     rows, learner = core.run_seed(
         preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
         state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(eps, 0.9, 0.0), eval_every=0,
-        learner_opts=dict(optimistic_value=preset.optimistic_value if method == 'rvmtd'
-                          else None, forget=opts['forget'], refit_every=opts['refit_every']))
+        schedule=EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0), eval_every=0,
+        learner_opts=dict(optimistic_value=preset.optimistic_value, **opts))
     wall = time.perf_counter() - t0
     ev = evaluate_greedy(learner, world, starts)
     return rows, wall, ev

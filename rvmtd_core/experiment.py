@@ -130,6 +130,12 @@ def get_preset(env_name):
     raise ValueError(f'unknown env {env_name!r}: use one of {sorted(PRESETS)} or gym:<id>')
 
 
+def default_epsilon(method):
+    """Initial exploration rate when none is given: 0 for ``rvmtd``, whose optimism
+    explores, 0.1 for the others."""
+    return 0.0 if method == 'rvmtd' else 0.1
+
+
 def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
                  forget=0.999, sigma=1.0, refit_every=100):
     """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``."""
@@ -356,7 +362,7 @@ def run_experiment(args):
     state_var = tuple(args.state_var) if args.state_var else preset.state_variances
     GaussianKernel(state_var)  # validates
     nu = preset.nu if args.nu is None else args.nu
-    eps0 = args.epsilon if args.epsilon is not None else (0.0 if args.method == 'rvmtd' else 0.1)
+    eps0 = args.epsilon if args.epsilon is not None else default_epsilon(args.method)
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)

@@ -76,6 +76,23 @@ class GreedyEvaluation:
                 f'steps/optimal {self.median_ratio:.2f}')
 
 
+def greedy_rollout(learner, env, rng, pose=None, seed=None):
+    """One episode of ``learner``'s greedy policy (posterior mean, no exploration) in the
+    headless ``env``, from ``pose`` or from a seeded random start.
+
+    :return: ``(path (n + 1, 2), outcome)``, outcome ``'goal'`` or ``'timeout'`` (or the
+        last step's label).
+    """
+    options = None if pose is None else {'pose': tuple(float(v) for v in pose)}
+    s, _ = env.reset(seed=seed, options=options)
+    path, term, trunc, info = [s], False, False, {}
+    while not (term or trunc):
+        a = argmax_random(learner.q_values(s, explore=False), rng)
+        s, _, term, trunc, info = env.step(a)
+        path.append(s)
+    return np.array(path), info.get('outcome', 'timeout')
+
+
 def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_paths=False):
     """Roll out ``learner``'s greedy policy (posterior mean, no exploration) headless.
 
@@ -91,13 +108,8 @@ def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_pat
     reached = np.zeros(len(pts), dtype=bool)
     paths = []
     for k, p in enumerate(pts):
-        s, _ = env.reset(options={'pose': (float(p[0]), float(p[1]), 0.0)})
-        path, term, trunc = [s], False, False
-        while not (term or trunc):
-            a = argmax_random(learner.q_values(s, explore=False), rng)
-            s, _, term, trunc, _ = env.step(a)
-            path.append(s)
-        steps[k], reached[k] = len(path) - 1, bool(term)
+        path, outcome = greedy_rollout(learner, env, rng, pose=(p[0], p[1], 0.0))
+        steps[k], reached[k] = len(path) - 1, outcome == 'goal'
         if keep_paths:
-            paths.append(np.array(path))
+            paths.append(path)
     return GreedyEvaluation(np.asarray(optimal), steps, reached, paths)

@@ -28,7 +28,13 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core.control import EpsilonSchedule, argmax_random
-from rvmtd_core.experiment import RESULT_COLUMNS, make_learner, read_results, write_results
+from rvmtd_core.experiment import (
+    RESULT_COLUMNS,
+    default_epsilon,
+    make_learner,
+    read_results,
+    write_results,
+)
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask, heading_angle
@@ -116,7 +122,7 @@ class LearnerNode(Node):
                                         refit_every=cfg['refit_every'])
         eps0 = cfg['epsilon']
         if math.isnan(eps0):
-            eps0 = 0.0 if self.learner.method == 'rvmtd' else 0.1
+            eps0 = default_epsilon(self.learner.method)
         self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'], 0.0)
         self.controller = HeadingController(ControllerConfig())
 

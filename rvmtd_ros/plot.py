@@ -75,26 +75,14 @@ def greedy_trajectories(model_path, world, starts=6, seed=0):
 
     :return: list of ``(xy array (n, 2), outcome)``.
     """
-    from rvmtd_core.control import argmax_random
     from rvmtd_core.persistence import load_model
+    from rvmtd_ros.evaluate import greedy_rollout
     from rvmtd_ros.nav_env import NavigationEnv
 
     learner, _ = load_model(model_path)
     env = NavigationEnv(world)
     rng = np.random.default_rng(seed)
-    out = []
-    for k in range(starts):
-        s, _ = env.reset(seed=seed + k)
-        path, outcome = [s], 'timeout'
-        for _ in range(env.task.max_steps):
-            a = argmax_random(learner.q_values(s, explore=False), rng)
-            s, _, term, trunc, info = env.step(a)
-            path.append(s)
-            if term or trunc:
-                outcome = info['outcome']
-                break
-        out.append((np.array(path), outcome))
-    return out
+    return [greedy_rollout(learner, env, rng, seed=seed + k) for k in range(starts)]
 
 
 def bag_trajectories(bag_path):

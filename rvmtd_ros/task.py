@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from sim_bridge.world import RobotSpec
 
 N_HEADINGS = 8
 
@@ -50,10 +51,11 @@ class ControllerConfig:
     step_length: float = 0.5
     safety_distance: float = 0.25
     turn_tolerance: float = 0.05
-    max_speed: float = 0.75
-    max_turn: float = 1.74
-    decel: float = 0.9
-    turn_decel: float = 3.6
+    # the simulated PeopleBot's limits; braking at 90% of its acceleration leaves a margin
+    max_speed: float = RobotSpec.max_speed
+    max_turn: float = RobotSpec.max_turn
+    decel: float = 0.9 * RobotSpec.max_accel
+    turn_decel: float = 0.9 * RobotSpec.max_turn_accel
     ahead_half_angle: float = math.radians(30.0)
     robot_front: float = 0.26
     step_timeout: float = 15.0
