@@ -83,7 +83,7 @@ class GPTD(Learner):
             k = np.append(k, self.kernel.diag(s[None, :], np.array([a]))[0])
         self._ep = {'a_prev': coef, 'k_prev': k, 'c': np.zeros(n), 'd': 0.0, 's_inv': 0.0}
 
-    def update(self, s, a, r, s_next, a_next, terminal):
+    def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         if self._ep is None:
             self._start(s, a)

@@ -11,8 +11,9 @@ class Learner:
 
     The control loop calls, per episode: :meth:`begin_episode`; then for each transition
     :meth:`update` with ``(s, a, r, s_next, a_next, terminal)`` (``a_next`` is ``None`` when
-    the episode ends there); then :meth:`end_episode`. :meth:`q_values` gives the action
-    values used to act.
+    the episode ends there; ``allowed_next``, optional, is the action mask of ``s_next``
+    for learners that bootstrap from a maximum over actions); then :meth:`end_episode`.
+    :meth:`q_values` gives the action values used to act.
 
     :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
     :param gamma: discount factor in [0, 1].
@@ -44,7 +45,7 @@ class Learner:
     def begin_episode(self):
         raise NotImplementedError
 
-    def update(self, s, a, r, s_next, a_next, terminal):
+    def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         raise NotImplementedError
 
     def end_episode(self):

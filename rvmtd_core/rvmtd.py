@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 from rvmtd_core._validation import check_finite, check_unit_interval
+from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
 from rvmtd_core.learner import Learner
 from rvmtd_core.sparse_bayes import FastRVM
@@ -174,9 +175,13 @@ class RVMTD(Learner):
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
         self._episode = {'S': [], 'A': [], 'R': [], 'coef': [], 'segments': [],
-                         'terminal': False, 'last': None}
+                         'terminal': False, 'last': None, 'allowed': []}
 
-    def update(self, s, a, r, s_next, a_next, terminal):
+    def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
+        """Observe one transition.
+
+        :param allowed_next: action mask of ``s_next`` (1 = allowed), or ``None`` for all:
+            the ``'max'`` bootstrap maximises over the allowed actions only."""
         if self._episode is None:
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
@@ -190,12 +195,13 @@ class RVMTD(Learner):
             ep['A'].append(a)
             ep['R'].append(r)
             ep['coef'].append(coef)
+            ep['allowed'].append(allowed_actions(allowed_next, self.n_actions))
             ep['last'] = s_next
             ep['terminal'] = bool(terminal)
             if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
                 self._accumulate(ep)
                 self._refit_rows()
-                ep['S'], ep['A'], ep['R'], ep['coef'] = [], [], [], []
+                ep['S'], ep['A'], ep['R'], ep['coef'], ep['allowed'] = [], [], [], [], []
             return
         else:
             if added:
@@ -207,6 +213,7 @@ class RVMTD(Learner):
                 seg[2] += 1
         ep['terminal'] = bool(terminal)
         ep['last'] = s_next
+        ep['last_allowed'] = allowed_actions(allowed_next, self.n_actions)
 
     def end_episode(self):
         """Close the episode's equations and refit the RVM (warm-started)."""
@@ -230,7 +237,11 @@ class RVMTD(Learner):
     def _bootstrap(self, ep):
         if ep['terminal'] or ep['last'] is None:
             return 0.0
-        return float(self._cap(self.q_values(ep['last']).max()))
+        allowed = ep['allowed'][-1] if ep.get('allowed') else ep.get('last_allowed')
+        q = self.q_values(ep['last'])
+        if allowed is not None:
+            q = q[allowed]
+        return float(self._cap(q.max()))
 
     def _cap(self, v):
         """Bootstrapped values held at or under the optimistic bound, when one is given.
@@ -247,7 +258,8 @@ class RVMTD(Learner):
         V_next = np.zeros(T)
         if T > 1:
             if self.bootstrap == 'max':
-                V_next[:-1] = self.q_values_batch(S[1:]).max(1)
+                allowed = np.asarray(ep['allowed'][:-1])  # masks of S[1:]
+                V_next[:-1] = np.where(allowed, self.q_values_batch(S[1:]), -np.inf).max(1)
             else:
                 A = np.asarray(ep['A'])
                 V_next[:-1] = self.predict(S[1:], A[1:])

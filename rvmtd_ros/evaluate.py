@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core.control import argmax_random
+from rvmtd_core.control import select_action
 from rvmtd_ros.nav_env import NavigationEnv
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
 
@@ -78,16 +78,17 @@ class GreedyEvaluation:
 
 def greedy_rollout(learner, env, rng, pose=None, seed=None):
     """One episode of ``learner``'s greedy policy (posterior mean, no exploration) in the
-    headless ``env``, from ``pose`` or from a seeded random start.
+    headless ``env``, from ``pose`` or from a seeded random start, among the headings the
+    environment's action mask allows.
 
     :return: ``(path (n + 1, 2), outcome)``, outcome ``'goal'`` or ``'timeout'`` (or the
         last step's label).
     """
     options = None if pose is None else {'pose': tuple(float(v) for v in pose)}
-    s, _ = env.reset(seed=seed, options=options)
-    path, term, trunc, info = [s], False, False, {}
+    s, info = env.reset(seed=seed, options=options)
+    path, term, trunc = [s], False, False
     while not (term or trunc):
-        a = argmax_random(learner.q_values(s, explore=False), rng)
+        a = select_action(learner, s, 0.0, rng, explore=False, mask=info.get('action_mask'))
         s, _, term, trunc, info = env.step(a)
         path.append(s)
     return np.array(path), info.get('outcome', 'timeout')

@@ -7,6 +7,8 @@ publishes ``cmd_vel`` and ``episode_stats`` (std_msgs/String, one JSON object pe
 and calls the simulator's reset service between episodes. Each observation (a scan, with
 the latest pose and sonar) drives the heading controller one control period, so it works
 against a lockstep simulator (one command per observation) and a free-running one alike.
+With ``action_mask`` (default) each step's heading is chosen among those the scan and the
+recent sonar readings show clear for the whole step (``rvmtd_ros.task.blocked_headings``).
 The model is saved atomically every ``checkpoint_every`` episodes and on shutdown, and an
 existing model file is resumed on start (episode count, dictionary, weights, exploration
 state, RNG), so a killed learner loses at most the episode in progress.
@@ -27,7 +29,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
-from rvmtd_core.control import EpsilonSchedule, argmax_random
+from rvmtd_core.control import EpsilonSchedule, select_action
 from rvmtd_core.experiment import (
     RESULT_COLUMNS,
     default_epsilon,
@@ -37,11 +39,27 @@ from rvmtd_core.experiment import (
 )
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
-from rvmtd_ros.task import ControllerConfig, HeadingController, NavigationTask, heading_angle
+from rvmtd_ros.task import (
+    ControllerConfig,
+    HeadingController,
+    NavigationTask,
+    blocked_headings,
+    drop_goal_points,
+    heading_angle,
+    sensor_points,
+)
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
 from sim_bridge.messages import quaternion_yaw, seconds
-from sim_bridge.params import Param, count, declare, one_of, positive, unit_interval
+from sim_bridge.params import (
+    Param,
+    count,
+    declare,
+    non_negative,
+    one_of,
+    positive,
+    unit_interval,
+)
 from sim_bridge.run_node import run_node
 from sim_bridge.sensors import SONAR_BEARINGS_DEG
 from sim_bridge.worlds import load_world
@@ -73,6 +91,11 @@ PARAMS = (
     Param('results_path', '', 'CSV file to append one row per episode to; empty: none'),
     Param('checkpoint_every', 1, 'save the model every this many episodes', count),
     Param('seed', 0, 'seed of exploration and tie-breaking'),
+    Param('action_mask', True, 'choose only among the headings whose next step the laser and '
+          'sonar show clear (all of them when none is)'),
+    Param('mask_sonar_window', 0.45, 'sim seconds of sonar readings before a step ends that '
+          'the action mask uses (the simulator fires the 16-transducer ring 4 per 0.1 s)',
+          non_negative),
     Param('state_source', 'ground_truth', 'pose topic for the state: ground_truth or odom',
           one_of('ground_truth', 'odom')),
     Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped on cmd_vel'),
@@ -253,7 +276,7 @@ class LearnerNode(Node):
         angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
         sonar_r, sonar_a = self._fresh_sonar(t)
         if self.ep is None:
-            self._begin_episode(t)
+            self._begin_episode(t, self._allowed(ranges, angles, t, recent=False))
             return
         blocked = (self.controller.phase == 'drive'
                    and self.controller.obstacle_ahead(ranges, angles, sonar_r, sonar_a))
@@ -261,38 +284,55 @@ class LearnerNode(Node):
         if outcome is None:
             self._command(v, w)
             return
-        self._finish_step(outcome == 'collision', t)
+        self._finish_step(outcome == 'collision', t, self._allowed(ranges, angles, t))
+
+    def _allowed(self, ranges, angles, t, recent=True):
+        """Action mask of the headings the scan and the sonar show clear, or ``None``
+        without ``action_mask``. Sonar readings count from the last ring's worth of
+        ``mask_sonar_window`` sim seconds (the robot ends a step braking straight, so their
+        bearings still hold); ``recent=False``: only those stamped with the scan (after a
+        reset)."""
+        if not self.cfg['action_mask']:
+            return None
+        n = len(SONAR_BEARINGS_DEG)
+        window = self.cfg['mask_sonar_window'] if recent else 0.0
+        idx = [i for i in sorted(self.sonar)
+               if i < n and t - window - 1e-9 <= self.sonar[i][0] <= t + 1e-9]
+        pts = sensor_points(ranges, angles, np.array([self.sonar[i][1] for i in idx], float),
+                            np.radians([SONAR_BEARINGS_DEG[i] for i in idx]))
+        pts = drop_goal_points(pts, self.pose, self.task)
+        return (~blocked_headings(pts, self.pose[2], self.controller.cfg)).astype(np.int8)
 
     # ------------------------------------------------------------------ episodes
     def _state(self):
         return np.array(self.pose[:2], dtype=float)
 
-    def _act(self, s):
+    def _act(self, s, mask=None):
         learn = self.cfg['mode'] == 'train'
         eps = self.schedule(self.episode) if learn else 0.0
-        if eps > 0 and self.rng.random() < eps:
-            return int(self.rng.integers(self.learner.n_actions))
-        return argmax_random(self.learner.q_values(s, explore=learn), self.rng)
+        return select_action(self.learner, s, eps, self.rng, explore=learn, mask=mask)
 
-    def _begin_episode(self, t):
+    def _begin_episode(self, t, mask=None):
         s = self._state()
-        self.ep = {'s': s, 'a': self._act(s), 'steps': 0, 'ret': 0.0, 'wall': time.monotonic()}
+        self.ep = {'s': s, 'a': self._act(s, mask), 'steps': 0, 'ret': 0.0,
+                   'wall': time.monotonic()}
         if self.cfg['mode'] == 'train':
             self.learner.begin_episode()
         self.controller.start(self.ep['a'], self.pose, t)
         v, w, _ = self.controller.update(self.pose, t)
         self._command(v, w)  # one command per observation: lockstep steps on it
 
-    def _finish_step(self, collided, t):
+    def _finish_step(self, collided, t, mask=None):
         ep = self.ep
         ep['steps'] += 1
         s_next = self._state()
         r, terminated, truncated, label = self.task.outcome(s_next, collided, ep['steps'])
         ep['ret'] += r
         done = terminated or truncated
-        a_next = None if done else self._act(s_next)
+        a_next = None if done else self._act(s_next, mask)
         if self.cfg['mode'] == 'train':
-            self.learner.update(ep['s'], ep['a'], r, s_next, a_next, terminated)
+            self.learner.update(ep['s'], ep['a'], r, s_next, a_next, terminated,
+                                allowed_next=mask)
         if done:
             self._end_episode('goal' if terminated else 'timeout')
             return

@@ -5,7 +5,14 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from rvmtd_ros.task import N_HEADINGS, HeadingController, NavigationTask
+from rvmtd_ros.task import (
+    N_HEADINGS,
+    HeadingController,
+    NavigationTask,
+    blocked_headings,
+    drop_goal_points,
+    sensor_points,
+)
 from sim_bridge.world import World
 from sim_bridge.worlds import load_world
 
@@ -26,7 +33,7 @@ class NavigationEnv(gym.Env):
     metadata = {'render_modes': []}
 
     def __init__(self, world='s1', control_period=0.1, state_source='ground_truth',
-                 controller=None, max_steps=100, **world_kwargs):
+                 controller=None, max_steps=100, action_mask=True, **world_kwargs):
         if state_source not in ('ground_truth', 'odom'):
             raise ValueError(f"state_source must be 'ground_truth' or 'odom', got "
                              f'{state_source!r}')
@@ -39,6 +46,7 @@ class NavigationEnv(gym.Env):
         self.controller = HeadingController(controller)
         self.control_period = float(control_period)
         self.state_source = state_source
+        self.action_mask = bool(action_mask)
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
                                             dtype=np.float64)
@@ -55,7 +63,21 @@ class NavigationEnv(gym.Env):
             self.world.rng = np.random.default_rng(seed)
         self.world.reset(pose=(options or {}).get('pose'), region=self.task_spec.start_region)
         self.steps = 0
-        return self._state(), {}
+        return self._state(), self._info()
+
+    def _info(self, **info):
+        if self.action_mask:
+            info['action_mask'] = self.allowed_headings()
+        return info
+
+    def allowed_headings(self):
+        """int8 mask of the 8 headings, 0 where the current sensors show the step blocked."""
+        w = self.world
+        pose = w.pose if self.state_source == 'ground_truth' else w.odom_pose
+        pts = sensor_points(w.laser(), w.laser_spec.angles, w.sonar(),
+                            np.radians(np.asarray(w.sonar_spec.bearings_deg, dtype=float)))
+        pts = drop_goal_points(pts, pose, self.task)
+        return (~blocked_headings(pts, pose[2], self.controller.cfg)).astype(np.int8)
 
     def step(self, action):
         if not self.action_space.contains(action):
@@ -81,4 +103,5 @@ class NavigationEnv(gym.Env):
         collided = outcome == 'collision' or touched
         reward, terminated, truncated, label = self.task.outcome(w.pose[:2], collided,
                                                                  self.steps)
-        return self._state(), reward, terminated, truncated, {'outcome': label}
+        info = {'outcome': label} if terminated or truncated else self._info(outcome=label)
+        return self._state(), reward, terminated, truncated, info

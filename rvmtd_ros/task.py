@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.world import RobotSpec
 
 N_HEADINGS = 8
@@ -141,6 +142,80 @@ def wrap_array(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def obstacle_points(ranges, angles, radial_offset=0.0, forward_offset=0.0):
+    """Obstacle points ``(n, 2)`` in the robot frame from one sensor's readings.
+
+    A reading ``r`` at bearing ``a`` from a sensor ``radial_offset`` out along that bearing
+    (a sonar ring) or ``forward_offset`` ahead of the centre (a laser) is a point at
+    ``offset + r (cos a, sin a)``. NaN readings and +inf (nothing in range) give no point;
+    -inf (too close to measure) a point at the sensor (REP 117).
+    """
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    a = np.asarray(angles, dtype=float).reshape(-1)
+    if r.size != a.size:
+        raise ValueError(f'{r.size} ranges but {a.size} angles')
+    keep = ~(np.isnan(r) | np.isposinf(r))
+    d = radial_offset + np.where(np.isneginf(r), 0.0, r)[keep]
+    a = a[keep]
+    return np.column_stack([forward_offset + d * np.cos(a), d * np.sin(a)])
+
+
+def blocked_headings(points, yaw, config=None, samples=6):
+    """Compass headings whose next step the sensors already show blocked.
+
+    A step along heading ``k`` counts as blocked when, at some point of its 0.5 m, one of
+    ``points`` (robot frame, see :func:`obstacle_points`) would lie ahead within
+    ``config.ahead_half_angle`` plus half a sonar cone and within the stopping distance
+    (``robot_front + safety_distance``) plus the sonar ring's radius of the robot centre:
+    the region where the controller's laser or sonar rule stops a step, slightly enlarged.
+    Readings are taken as they are: a heading the sensors cannot see (nothing in range, or
+    NaN) is clear.
+
+    :param points: ``(n, 2)`` obstacle points in the robot frame.
+    :param yaw: the robot's heading in the frame the compass headings are given in.
+    :return: boolean array of shape ``(8,)``, True where blocked.
+    """
+    cfg = config or ControllerConfig()
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
+    blocked = np.zeros(N_HEADINGS, dtype=bool)
+    if P.size == 0:
+        return blocked
+    reach = cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
+    half = cfg.ahead_half_angle + SonarSpec.cone / 2
+    beta = wrap_array(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
+    u = np.linspace(0.0, cfg.step_length, samples)
+    d = np.stack([np.cos(beta), np.sin(beta)], axis=1)  # (8, 2)
+    Q = P[None, None, :, :] - u[None, :, None, None] * d[:, None, None, :]  # (8, u, n, 2)
+    dist = np.hypot(Q[..., 0], Q[..., 1])
+    rel = wrap_array(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
+    hit = (dist < reach) & (np.abs(rel) <= half)
+    return hit.any(axis=(1, 2))
+
+
+def drop_goal_points(points, pose, task):
+    """The robot-frame ``points`` that are not within ``task``'s goal radius of the goal:
+    the landmark is what the robot looks for, not an obstacle to steer around."""
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    wx = x + c * P[:, 0] - s * P[:, 1]
+    wy = y + s * P[:, 0] + c * P[:, 1]
+    far = np.hypot(wx - task.goal[0], wy - task.goal[1]) > task.goal_radius
+    return P[far]
+
+
+def sensor_points(laser=None, laser_angles=None, sonar=None, sonar_bearings=None):
+    """Obstacle points of a laser scan and sonar readings together, robot frame, with the
+    simulated PeopleBot's sensor mounts."""
+    parts = [np.zeros((0, 2))]
+    if laser is not None:
+        parts.append(obstacle_points(laser, laser_angles, forward_offset=LaserSpec.offset))
+    if sonar is not None:
+        parts.append(obstacle_points(sonar, sonar_bearings,
+                                     radial_offset=SonarSpec.ring_radius))
+    return np.vstack(parts)
+
+
 @dataclass(frozen=True)
 class NavigationTask:
     """Rewards and episode ends of the navigation task.
@@ -167,10 +242,13 @@ class NavigationTask:
         return math.hypot(xy[0] - self.goal[0], xy[1] - self.goal[1]) <= self.goal_radius
 
     def outcome(self, xy, collided, steps):
-        """:return: ``(reward, terminated, truncated, label)`` after step number ``steps``."""
-        reward = self.collision_reward if collided else self.step_reward
+        """:return: ``(reward, terminated, truncated, label)`` after step number ``steps``.
+
+        A step that ends within the goal radius reaches the goal and costs one step, even
+        when the landmark itself stopped it short: the robot was looking for it."""
         if self.at_goal(xy):
-            return reward, True, False, 'goal'
+            return self.step_reward, True, False, 'goal'
+        reward = self.collision_reward if collided else self.step_reward
         if steps >= self.max_steps:
             return reward, False, True, 'timeout'
         return reward, False, False, 'collision' if collided else 'step'

@@ -37,6 +37,8 @@ def test_a_policy_straight_at_the_goal_is_optimal_and_a_wrong_one_is_not():
     east = evaluate_greedy(Heading(0), env=env, starts=(pts, opt))
     assert east.reached.all() and list(east.steps) == [4, 5]
     assert east.within_10pct == 1.0 and east.median_ratio == 1.0
-    west = evaluate_greedy(Heading(4), env=env, starts=(pts, opt))
+    # without the action mask: west presses into the interior wall until the step limit
+    west = evaluate_greedy(Heading(4), env=NavigationEnv('s1', action_mask=False),
+                           starts=(pts, opt))
     assert not west.reached.any() and west.within_10pct == 0.0
     assert list(west.steps) == [env.task.max_steps] * 2

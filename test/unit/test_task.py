@@ -86,3 +86,67 @@ def test_controller_profile_respects_limits_without_overshoot():
     # bang-bang bounds: pi at 1.74 rad/s with 4 rad/s^2, then 0.5 m at 0.75 m/s with 1 m/s^2
     assert periods <= 1.3 * (math.pi / 1.74 + 1.74 / 4 + 2 * math.sqrt(0.5 / 1.0)) / 0.1
     assert w.pose[0] == pytest.approx(2.5, abs=0.03)
+
+
+def test_obstacle_points_follow_rep_117_and_the_mounts():
+    from rvmtd_ros.task import obstacle_points
+
+    r = np.array([1.0, np.nan, np.inf, -np.inf])
+    a = np.radians([0.0, 90.0, 180.0, 90.0])
+    P = obstacle_points(r, a, radial_offset=0.2)
+    # NaN and +inf give no point; -inf one at the sensor, 0.2 m out along its bearing
+    assert np.allclose(P, [[1.2, 0.0], [0.0, 0.2]])
+    assert np.allclose(obstacle_points([1.0], [0.0], forward_offset=0.02), [[1.02, 0.0]])
+    with pytest.raises(ValueError, match='ranges'):
+        obstacle_points([1.0, 2.0], [0.0])
+
+
+def test_blocked_headings_from_points():
+    from rvmtd_ros.task import blocked_headings
+
+    wall_east = np.array([[0.9, y] for y in np.linspace(-1.0, 1.0, 21)])  # robot frame
+    b = blocked_headings(wall_east, yaw=0.0)
+    assert b[0] and b[1] and b[7]  # east, and the diagonals towards the wall
+    assert not b[2:7].any()  # north round to south
+    # the same wall seen by a robot facing north is north of the compass
+    b90 = blocked_headings(wall_east, yaw=math.pi / 2)
+    assert b90[2] and not b90[6]
+    far = wall_east + [2.0, 0.0]  # 2.9 m: a whole step still ends clear of it
+    assert not blocked_headings(far, 0.0).any()
+    assert not blocked_headings(np.zeros((0, 2)), 0.0).any()
+
+
+def test_the_landmark_blocks_nothing_and_reaching_it_costs_one_step():
+    from rvmtd_ros.task import drop_goal_points
+
+    task = NavigationTask(goal=(5.0, 0.0), goal_radius=1.0)
+    P = np.array([[4.8, 0.0], [1.0, 0.0]])  # robot frame, robot at the origin facing east
+    assert np.allclose(drop_goal_points(P, (0.0, 0.0, 0.0), task), [[1.0, 0.0]])
+    assert np.allclose(drop_goal_points(P, (0.0, 0.0, math.pi), task), P)  # facing west
+    # a step stopped short by the landmark inside the goal radius reaches the goal
+    assert task.outcome((4.2, 0.0), True, 3) == (-1.0, True, False, 'goal')
+    assert task.outcome((3.0, 0.0), True, 3) == (-100.0, False, False, 'collision')
+
+
+def test_the_action_mask_foresees_the_collisions_of_random_steps():
+    """The environment's mask against what the steps then do, from random starts in S1:
+    almost every collision is foreseen, and most headings it blocks would have collided."""
+    env = NavigationEnv('s1')
+    rng = np.random.default_rng(0)
+    foreseen = unforeseen = blocked = blocked_ok = 0
+    for ep in range(25):
+        s, info = env.reset(seed=ep)
+        for _ in range(6):
+            m, a = info['action_mask'], int(rng.integers(8))
+            assert m.dtype == np.int8 and m.shape == (8,)
+            s, r, term, trunc, info = env.step(a)
+            collided = r == -100.0
+            foreseen += collided and not m[a]
+            unforeseen += collided and bool(m[a])
+            blocked += not m[a]
+            blocked_ok += not m[a] and not collided
+            if term or trunc:
+                break
+    assert foreseen >= 20 and unforeseen <= 0.1 * (foreseen + unforeseen)
+    assert blocked_ok <= 0.3 * blocked
+    assert 'action_mask' not in NavigationEnv('s1', action_mask=False).reset(seed=0)[1]
