@@ -142,3 +142,36 @@ def test_only_sonar_fired_since_the_last_scan_is_used(ros):
     assert learner._fresh_sonar(1.2)[0].size == 0  # nothing fired since
     ping(5, 0.1, 1.5)  # a restarted simulator: its clock starts again
     assert list(learner._fresh_sonar(0.1)[0]) == [pytest.approx(1.5)]
+
+
+def test_the_learner_masks_the_headings_its_sensors_show_blocked(ros):
+    """The node's action mask, from a scan and sonar pings, is the headless environment's
+    at the same pose; stale sonar is left out, and action_mask:=false gives none."""
+    from rvmtd_ros.nav_env import NavigationEnv
+    from sensor_msgs.msg import Range
+
+    env = NavigationEnv('s1')
+    pose = (8.4, 8.5, 3.4)  # 0.55 m west of the interior wall, facing away from it
+    env.reset(options={'pose': pose})
+    expected = env.allowed_headings()
+    assert not expected[0] and expected[4]  # east blocked, west clear
+    w = env.world
+    learner = _node(LearnerNode, ros, reset_service='')
+    learner.pose = tuple(w.pose)
+    t = 5.0
+    for i, r in enumerate(w.sonar()):
+        m = Range()
+        m.header.frame_id = f'sonar_{i}'
+        m.header.stamp.sec = int(t)
+        m.range = float(r)
+        learner._on_sonar(m)
+    laser = w.laser()
+    got = learner._allowed(laser, w.laser_spec.angles, t)
+    assert got.dtype == np.int8 and list(got) == list(expected)
+    # a second later the pings are out of the sonar window; the laser, facing west, does
+    # not see the wall behind: east is no longer masked
+    later = learner._allowed(laser, w.laser_spec.angles, t + 1.0)
+    assert later[0] and later[4]
+    off = _node(LearnerNode, ros, reset_service='', action_mask=False)
+    off.pose = tuple(w.pose)
+    assert off._allowed(laser, w.laser_spec.angles, t) is None
