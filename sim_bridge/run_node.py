@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import rclpy
@@ -16,7 +17,19 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
     constructor) print one line naming them and give exit code 2; ``on_exit(node)`` runs
     before the node is destroyed, whatever ended it.
     :return: the process exit code.
+
+    Ctrl-C (SIGINT) and SIGTERM set a flag that the spin loop checks, rather than raising
+    ``KeyboardInterrupt`` wherever the signal lands: one landing while rclpy converts a
+    message raises a ``RuntimeError`` from inside its bindings instead, and the node would
+    die without saving.
     """
+    stop = []
+
+    def request_stop(signum, frame):
+        stop.append(signum)
+
+    # before rclpy.init, which chains its own handlers (shutting the context down) to these
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=args)
     node = None
     code = 0
@@ -24,8 +37,8 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # spin_once in a loop, not spin(): Ctrl-C interrupts it
-        while rclpy.ok() and not (until is not None and until(node)):
+        # spin_once in a loop, not spin(): the stop flag is checked between callbacks
+        while not stop and rclpy.ok() and not (until is not None and until(node)):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -42,4 +55,6 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
                     code = code or 1
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
