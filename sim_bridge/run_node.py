@@ -8,6 +8,7 @@ import sys
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 
 def run_node(prog, factory, args=None, *, until=None, on_exit=None):
@@ -19,18 +20,18 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
     :return: the process exit code.
 
     Ctrl-C (SIGINT) and SIGTERM set a flag that the spin loop checks, rather than raising
-    ``KeyboardInterrupt`` wherever the signal lands: one landing while rclpy converts a
-    message raises a ``RuntimeError`` from inside its bindings instead, and the node would
-    die without saving.
+    ``KeyboardInterrupt`` wherever the signal lands (one landing while rclpy converts a
+    message raises a ``RuntimeError`` from inside its bindings instead) or shutting the
+    context down under a running callback (rclpy's own handlers: the callback's next
+    publish fails). Either way the node would die without its shutdown save.
     """
     stop = []
 
     def request_stop(signum, frame):
         stop.append(signum)
 
-    # before rclpy.init, which chains its own handlers (shutting the context down) to these
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
