@@ -2,7 +2,8 @@
 
 The navigation task runs headless on the simulator core (no ROS), with the paper's
 settings for it (Sec. 4.2): Gaussian state kernel of variance 1 over ``(x, y)``, the
-compass action kernel, gamma 0.99.
+compass action kernel, gamma 0.99; the environment's action mask (headings the sensors
+show blocked) is on, as in the learner node.
 """
 
 from __future__ import annotations
