@@ -12,7 +12,9 @@ against the optimal steps of ``sim_bridge.planning``. Two cases:
   environment's and learner's default action mask).
 
 If the fitted ``Q*`` itself cannot reach the goal, no amount of learning with that
-kernel will.
+kernel will. A third line rolls out the step field itself (the heading whose 0.5 m lands
+on the fewest remaining steps, no fit), with and without the mask: what a policy that
+knows the map gets in this simulator against ``sim_bridge.planning``'s optima.
 
     .venv/bin/python bench/bench_nav_ceiling.py --world s1
     .venv/bin/python bench/bench_nav_ceiling.py --world s2 --variance 0.5
@@ -84,6 +86,24 @@ def optimal_q(env, field, P, gamma):
     return S, A, q, clear
 
 
+class FieldPolicy:
+    """Greedy on the step field: ``Q(s, a)`` = minus the steps left after heading ``a``."""
+
+    n_actions = 8
+
+    def __init__(self, env, field):
+        self.env, self.field = env, field
+
+    def q_values(self, s, explore=False):
+        occ, task = self.env.occ_map, self.env.task
+        H, W = self.field.shape
+        X = np.asarray(s, dtype=float)[None, :] + 0.5 * COMPASS
+        r, c = occ.world_to_cell(X[:, 0], X[:, 1])
+        n = self.field[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+        at = np.hypot(X[:, 0] - task.goal[0], X[:, 1] - task.goal[1]) <= task.goal_radius
+        return -np.where(at, 0.0, np.where(np.isfinite(n), n, 1e3))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--world', default='s1')
@@ -132,6 +152,11 @@ def main(argv=None):
               f'{learner.relevance_vectors}, rmse {rmse:.2f}, optimal heading chosen in '
               f'{best.mean():.0%} of states; greedy: {ev.summary()} '
               f'({time.perf_counter() - t0:.0f} s)', flush=True)
+    for mask in (False, True):
+        ev = evaluate_greedy(FieldPolicy(env, field), starts=starts,
+                             env=NavigationEnv(args.world, action_mask=mask))
+        print(f'  step field ({"masked" if mask else "no mask"}), no fit: {ev.summary()}',
+              flush=True)
     return 0
 
 
