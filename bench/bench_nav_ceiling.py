@@ -64,25 +64,29 @@ def step_field(env):
     return field, free
 
 
-def optimal_q(env, field, P, gamma):
-    """``Q*`` of every (point, heading) and whether the heading's step is clear."""
+def steps_left(env, field, X):
+    """Steps from points ``X (n, 2)`` to the goal on ``field``: 0 within the goal radius,
+    inf where blocked."""
     occ, task = env.occ_map, env.task
     H, W = field.shape
+    r, c = occ.world_to_cell(X[:, 0], X[:, 1])
+    n = field[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+    at = np.hypot(X[:, 0] - task.goal[0], X[:, 1] - task.goal[1]) <= task.goal_radius
+    return np.where(at, 0.0, n)
 
-    def steps(X):
-        r, c = occ.world_to_cell(X[:, 0], X[:, 1])
-        n = field[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
-        at = np.hypot(X[:, 0] - task.goal[0], X[:, 1] - task.goal[1]) <= task.goal_radius
-        return np.where(at, 0.0, np.minimum(n, task.max_steps))
 
-    def value(n):
+def optimal_q(env, field, P, gamma):
+    """``Q*`` of every (point, heading) and whether the heading's step is clear."""
+
+    def value(X):
+        n = np.minimum(steps_left(env, field, X), env.task.max_steps)
         return -(1 - gamma ** n) / (1 - gamma)
 
     S = np.repeat(P, 8, axis=0)
     A = np.tile(np.arange(8), len(P))
     S2 = S + 0.5 * COMPASS[A]
-    clear = segment_clear(occ, clearance(occ), S, S2, env.world.robot.radius)
-    q = np.where(clear, -1 + gamma * value(steps(S2)), -100 + gamma * value(steps(S)))
+    clear = segment_clear(env.occ_map, clearance(env.occ_map), S, S2, env.world.robot.radius)
+    q = np.where(clear, -1 + gamma * value(S2), -100 + gamma * value(S))
     return S, A, q, clear
 
 
@@ -95,13 +99,8 @@ class FieldPolicy:
         self.env, self.field = env, field
 
     def q_values(self, s, explore=False):
-        occ, task = self.env.occ_map, self.env.task
-        H, W = self.field.shape
-        X = np.asarray(s, dtype=float)[None, :] + 0.5 * COMPASS
-        r, c = occ.world_to_cell(X[:, 0], X[:, 1])
-        n = self.field[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
-        at = np.hypot(X[:, 0] - task.goal[0], X[:, 1] - task.goal[1]) <= task.goal_radius
-        return -np.where(at, 0.0, np.where(np.isfinite(n), n, 1e3))
+        n = steps_left(self.env, self.field, np.asarray(s, dtype=float)[None, :] + 0.5 * COMPASS)
+        return -np.where(np.isfinite(n), n, 1e3)
 
 
 def main(argv=None):
@@ -120,8 +119,7 @@ def main(argv=None):
     P = rng.uniform([x0, y0], [x1, y1], size=(20 * args.points, 2))
     r, c = env.occ_map.world_to_cell(P[:, 0], P[:, 1])
     H, W = free.shape
-    ok = free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
-    ok &= np.isfinite(field[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)])
+    ok = free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)] & np.isfinite(steps_left(env, field, P))
     P = P[ok][:args.points]
     S, A, q, clear = optimal_q(env, field, P, gamma)
     starts = evaluation_starts(env, args.starts)

@@ -186,6 +186,7 @@ class RVMTD(Learner):
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         ep = self._episode
+        ep['last_allowed'] = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
         if self.variant == 'rvmtd':
             if added:
@@ -195,7 +196,7 @@ class RVMTD(Learner):
             ep['A'].append(a)
             ep['R'].append(r)
             ep['coef'].append(coef)
-            ep['allowed'].append(allowed_actions(allowed_next, self.n_actions))
+            ep['allowed'].append(ep['last_allowed'])
             ep['last'] = s_next
             ep['terminal'] = bool(terminal)
             if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
@@ -213,7 +214,6 @@ class RVMTD(Learner):
                 seg[2] += 1
         ep['terminal'] = bool(terminal)
         ep['last'] = s_next
-        ep['last_allowed'] = allowed_actions(allowed_next, self.n_actions)
 
     def end_episode(self):
         """Close the episode's equations and refit the RVM (warm-started)."""
@@ -237,11 +237,7 @@ class RVMTD(Learner):
     def _bootstrap(self, ep):
         if ep['terminal'] or ep['last'] is None:
             return 0.0
-        allowed = ep['allowed'][-1] if ep.get('allowed') else ep.get('last_allowed')
-        q = self.q_values(ep['last'])
-        if allowed is not None:
-            q = q[allowed]
-        return float(self._cap(q.max()))
+        return float(self._cap(self.q_values(ep['last'])[ep['last_allowed']].max()))
 
     def _cap(self, v):
         """Bootstrapped values held at or under the optimistic bound, when one is given.

@@ -43,8 +43,7 @@ from rvmtd_ros.task import (
     ControllerConfig,
     HeadingController,
     NavigationTask,
-    blocked_headings,
-    drop_goal_points,
+    action_mask,
     heading_angle,
     sensor_points,
 )
@@ -243,9 +242,14 @@ class LearnerNode(Node):
         fires in sequence; an older reading was taken facing another way, before a turn).
         For a repeated observation or a restarted simulator's clock: those stamped ``t``."""
         prev, self._last_scan_t = self._last_scan_t, t
-        lo = prev if prev is not None and prev < t else None
-        idx = [i for i in sorted(self.sonar) if i < len(SONAR_BEARINGS_DEG)
-               and (self.sonar[i][0] == t if lo is None else lo < self.sonar[i][0] <= t)]
+        if prev is not None and prev < t:
+            return self._sonar_stamped(lambda st: prev < st <= t)
+        return self._sonar_stamped(lambda st: st == t)
+
+    def _sonar_stamped(self, keep):
+        """Ranges and bearings of the transducers whose last reading's stamp ``keep``s."""
+        idx = [i for i in sorted(self.sonar)
+               if i < len(SONAR_BEARINGS_DEG) and keep(self.sonar[i][0])]
         return (np.array([self.sonar[i][1] for i in idx], dtype=float),
                 np.radians([SONAR_BEARINGS_DEG[i] for i in idx]))
 
@@ -294,14 +298,10 @@ class LearnerNode(Node):
         reset)."""
         if not self.cfg['action_mask']:
             return None
-        n = len(SONAR_BEARINGS_DEG)
         window = self.cfg['mask_sonar_window'] if recent else 0.0
-        idx = [i for i in sorted(self.sonar)
-               if i < n and t - window - 1e-9 <= self.sonar[i][0] <= t + 1e-9]
-        pts = sensor_points(ranges, angles, np.array([self.sonar[i][1] for i in idx], float),
-                            np.radians([SONAR_BEARINGS_DEG[i] for i in idx]))
-        pts = drop_goal_points(pts, self.pose, self.task)
-        return (~blocked_headings(pts, self.pose[2], self.controller.cfg)).astype(np.int8)
+        sonar_r, sonar_a = self._sonar_stamped(lambda st: t - window - 1e-9 <= st <= t + 1e-9)
+        pts = sensor_points(ranges, angles, sonar_r, sonar_a)
+        return action_mask(pts, self.pose, self.task, self.controller.cfg)
 
     # ------------------------------------------------------------------ episodes
     def _state(self):

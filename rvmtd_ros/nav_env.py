@@ -9,8 +9,7 @@ from rvmtd_ros.task import (
     N_HEADINGS,
     HeadingController,
     NavigationTask,
-    blocked_headings,
-    drop_goal_points,
+    action_mask,
     sensor_points,
 )
 from sim_bridge.world import World
@@ -76,8 +75,7 @@ class NavigationEnv(gym.Env):
         pose = w.pose if self.state_source == 'ground_truth' else w.odom_pose
         pts = sensor_points(w.laser(), w.laser_spec.angles, w.sonar(),
                             np.radians(np.asarray(w.sonar_spec.bearings_deg, dtype=float)))
-        pts = drop_goal_points(pts, pose, self.task)
-        return (~blocked_headings(pts, pose[2], self.controller.cfg)).astype(np.int8)
+        return action_mask(pts, pose, self.task, self.controller.cfg)
 
     def step(self, action):
         if not self.action_space.contains(action):

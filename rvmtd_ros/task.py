@@ -204,6 +204,14 @@ def drop_goal_points(points, pose, task):
     return P[far]
 
 
+def action_mask(points, pose, task, config=None):
+    """Gymnasium-style action mask (int8, 1 = allowed) of the compass headings for a robot
+    at ``pose`` seeing ``points`` (robot frame): :func:`blocked_headings` once the
+    landmark's own readings are left out (:func:`drop_goal_points`)."""
+    pts = drop_goal_points(points, pose, task)
+    return (~blocked_headings(pts, pose[2], config)).astype(np.int8)
+
+
 def sensor_points(laser=None, laser_angles=None, sonar=None, sonar_bearings=None):
     """Obstacle points of a laser scan and sonar readings together, robot frame, with the
     simulated PeopleBot's sensor mounts."""

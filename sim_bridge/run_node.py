@@ -41,7 +41,7 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
         # spin_once in a loop, not spin(): the stop flag is checked between callbacks
         while not stop and rclpy.ok() and not (until is not None and until(node)):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except (ValueError, ParameterException) as exc:
         print(f'{prog}: {exc}', file=sys.stderr)

@@ -191,17 +191,19 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
     from rvmtd_core.kernels import GaussianKernel, StateActionKernel, discrete_action_kernel
 
     kernel = StateActionKernel(GaussianKernel((1.0,)), discrete_action_kernel(2))
-    L = RVMTD(kernel, nu=1e-3, gamma=0.9, lam=0.0, forget=1.0, refit_every=0)
-    L.rv_states_ = np.array([[5.0], [5.0]])
-    L.rv_actions_ = np.array([0, 1])
-    L.rv_weights_ = np.array([-10.0, -2.0])
-    q = L.q_values([5.0], explore=False)
+
+    def planted():
+        L = RVMTD(kernel, nu=1e-3, gamma=0.9, lam=0.0, forget=1.0, refit_every=0)
+        L.rv_states_ = np.array([[5.0], [5.0]])
+        L.rv_actions_ = np.array([0, 1])
+        L.rv_weights_ = np.array([-10.0, -2.0])
+        return L
+
+    q = planted().q_values([5.0], explore=False)
     assert q[1] > q[0]
     for mask, boot in ((None, q.max()), (np.array([1, 0], dtype=np.int8), q[0])):
-        L.C_, L.d_, L.G_, L.b_ = np.zeros((0, 0)), np.zeros(0), np.zeros((0, 0)), np.zeros(0)
-        L.dictionary = type(L.dictionary)(kernel, 1e-3)
+        L = planted()
         L.begin_episode()
         L.update([0.0], 0, -1.0, [5.0], 0, False, allowed_next=mask)
         L._accumulate(L._episode)
         assert L.d_ == pytest.approx([-1.0 + 0.9 * boot])
-        L.abort_episode()
