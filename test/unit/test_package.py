@@ -1,5 +1,6 @@
 """The ament_python package metadata others rely on."""
 
+import ast
 import configparser
 import pathlib
 import xml.etree.ElementTree as ET
@@ -27,3 +28,18 @@ def test_scripts_install_where_ros2_run_looks():
 def test_ros_wheels_stay_out_of_install_requires():
     text = (ROOT / 'setup.py').read_text()
     assert 'install_requires' in text and 'rclpy' not in text.split('install_requires')[1][:200]
+
+
+def _install_requires():
+    for node in ast.walk(ast.parse((ROOT / 'setup.py').read_text())):
+        if isinstance(node, ast.keyword) and node.arg == 'install_requires':
+            return {ast.literal_eval(e).lower() for e in node.value.elts}
+    raise AssertionError('setup.py has no install_requires')
+
+
+def test_every_pinned_runtime_requirement_is_also_an_install_requirement():
+    # a pip install of the package alone must bring what the nodes import
+    pinned = {line.split('==')[0].strip().lower()
+              for line in (ROOT / 'requirements.txt').read_text().splitlines()
+              if line.strip() and not line.startswith('#')}
+    assert pinned and pinned == _install_requires()
