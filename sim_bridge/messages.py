@@ -47,10 +47,11 @@ def laser_scan(ranges, spec, t, frame_id='laser'):
 
 
 def sonar_ranges(ranges, spec, t, frame_prefix='sonar_', only=None):
-    """One Range message per transducer, or per transducer index in ``only``."""
+    """One Range message per transducer; with ``only``, one per transducer index in
+    ``only``, ``ranges`` holding those transducers' ranges in the same order."""
     out = []
-    for i in range(len(ranges)) if only is None else only:
-        r = ranges[i]
+    index = range(len(ranges)) if only is None else only
+    for i, r in zip(index, ranges, strict=True):
         msg = Range()
         msg.header.stamp = stamp(t)
         msg.header.frame_id = f'{frame_prefix}{i}'

@@ -7,7 +7,8 @@ import sys
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
 
@@ -24,6 +25,10 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
     message raises a ``RuntimeError`` from inside its bindings instead) or shutting the
     context down under a running callback (rclpy's own handlers: the callback's next
     publish fails). Either way the node would die without its shutdown save.
+
+    The executor is rclpy's C++ ``EventsExecutor``: in lockstep every control period is a
+    round trip through two nodes, and it takes a message to its callback in a fraction of
+    the Python ``SingleThreadedExecutor``'s time (``bench/bench_train.py``).
     """
     stop = []
 
@@ -36,7 +41,7 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = EventsExecutor()
         executor.add_node(node)
         # spin_once in a loop, not spin(): the stop flag is checked between callbacks
         while not stop and rclpy.ok() and not (until is not None and until(node)):

@@ -114,10 +114,13 @@ class RayCaster:
         r = self.cast(np.repeat(origin[None, :], spec.beams, axis=0), angles, spec.range_max)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
 
-    def sonar(self, pose, spec, rng=None):
-        """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone."""
+    def sonar(self, pose, spec, rng=None, only=None):
+        """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone;
+        with ``only`` (transducer indices), those cones' alone, in that order."""
         x, y, th = pose
         bearings = np.radians(np.asarray(spec.bearings_deg, dtype=float))
+        if only is not None:
+            bearings = bearings[np.asarray(only, dtype=int)]
         n = spec.rays_per_cone
         spread = np.linspace(-spec.cone / 2, spec.cone / 2, n) if n > 1 else np.zeros(1)
         mounts = th + bearings

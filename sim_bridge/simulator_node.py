@@ -195,7 +195,7 @@ class SimulatorNode(Node):
         n, k = len(w.sonar_spec.bearings_deg), self.cfg['sonar_per_period']
         fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
         self._sonar_next = (self._sonar_next + k) % n
-        for m in conv.sonar_ranges(w.sonar(), w.sonar_spec, t, only=fire):
+        for m in conv.sonar_ranges(w.sonar(only=fire), w.sonar_spec, t, only=fire):
             self.pub_sonar.publish(m)
         self.pub_collision.publish(Bool(data=bool(collided)))
         self.pub_truth.publish(conv.odometry(w.pose, w.vel, t, 'map'))

@@ -252,8 +252,9 @@ class World:
     def laser(self):
         return self.caster.laser(self.pose, self.laser_spec, self.rng)
 
-    def sonar(self):
-        return self.caster.sonar(self.pose, self.sonar_spec, self.rng)
+    def sonar(self, only=None):
+        """The 16 sonar ranges, or those of the transducer indices ``only``."""
+        return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only)
 
 
 def _wrap(a):

@@ -70,6 +70,15 @@ def test_laser_and_sonar_ranges_in_a_box():
     assert np.isposinf(w2.sonar()[3])
 
 
+def test_a_subset_of_sonar_transducers_reads_as_in_the_whole_ring():
+    w = World(box_map())
+    w.reset((2.0, 1.5, 0.7))
+    ring = w.sonar()
+    assert len(set(np.round(ring, 3))) > 4  # the cones see different walls
+    for only in ([0], [3, 0, 15], [7, 8, 9, 10]):
+        np.testing.assert_array_equal(w.sonar(only=only), ring[only])
+
+
 def test_a_constant_command_drives_the_expected_arc():
     w = World(box_map(12.0, 12.0))
     w.reset((6.0, 4.0, 0.0))
