@@ -78,8 +78,12 @@ class RayCaster:
         self._grid = grid.ravel()
         self._stride = w + 2 * pad
 
-    def cast(self, origins, angles, max_range):
+    def cast(self, origins, angles, max_range, chunk=64):
         """Distance along each ray to the first blocking cell, ``inf`` if none within range.
+
+        Many rays are sampled in runs, the first ``chunk`` samples long and each next one
+        twice as long, and a ray stops being sampled after the run that ends it: indoors
+        most rays end within a few metres. The result does not depend on ``chunk``.
 
         :param origins: ``(n, 2)`` ray origins; :param angles: ``(n,)`` world headings.
         :return: ``(n,)`` distances.
@@ -93,16 +97,26 @@ class RayCaster:
         oy = ((origins[:, 1] - self.map.origin[1]) * inv + self._pad).astype(np.float32)
         cos = np.cos(angles).astype(np.float32)
         sin = np.sin(angles).astype(np.float32)
-        col = (ox[:, None] + cos[:, None] * steps).astype(np.int32)
-        row = (oy[:, None] + sin[:, None] * steps).astype(np.int32)
-        row *= self._stride
-        row += col
-        cells = self._grid[row]  # (n, samples): 0 free, 1 blocked, 2 outside
-        first = (cells > 0).argmax(axis=1)
-        hit = cells[np.arange(len(first)), first]
-        dist = np.full(len(first), np.inf)
-        blocked = hit == 1
-        dist[blocked] = np.maximum((first[blocked] - 0.5) * res, 0.0)
+        dist = np.full(len(ox), np.inf)
+        if len(ox) * steps.size <= 4096:
+            chunk = steps.size  # few rays: one run costs less than the bookkeeping
+        live = np.arange(len(ox))  # rays without a hit or an exit so far
+        start = 0
+        while live.size and start < steps.size:
+            run = steps[start:start + chunk]
+            col = (ox[live, None] + cos[live, None] * run).astype(np.int32)
+            row = (oy[live, None] + sin[live, None] * run).astype(np.int32)
+            row *= self._stride
+            row += col
+            cells = self._grid[row]  # (live, run): 0 free, 1 blocked, 2 outside
+            ended = cells > 0
+            done = ended.any(axis=1)
+            first = ended[done].argmax(axis=1)
+            blocked = cells[done][np.arange(first.size), first] == 1
+            dist[live[done][blocked]] = np.maximum((start + first[blocked] - 0.5) * res, 0.0)
+            live = live[~done]
+            start += run.size
+            chunk *= 2
         dist[dist > max_range] = np.inf
         return dist
 

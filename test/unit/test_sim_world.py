@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from sim_bridge.maps import FREE, OCCUPIED, OccupancyMap, load_map_yaml, load_task
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
-from sim_bridge.sensors import LaserSpec, SonarSpec
+from sim_bridge.sensors import LaserSpec, RayCaster, SonarSpec
 from sim_bridge.world import OdometryNoise, World, merged_rectangles
 
 MAPS = os.path.join(os.path.dirname(__file__), '..', '..', 'maps')
@@ -68,6 +68,26 @@ def test_laser_and_sonar_ranges_in_a_box():
     w2.reset((1.0, 6.0, 0.0))
     assert np.isposinf(w2.laser()[90])
     assert np.isposinf(w2.sonar()[3])
+
+
+@pytest.mark.parametrize('world', ['s1', 's2'])
+def test_ray_casting_in_runs_gives_the_ranges_of_one_full_march(world):
+    occ = load_map_yaml(os.path.join(MAPS, f'{world}.yaml'))
+    caster = RayCaster(occ)
+    w = World(occ, seed=3)
+    rng = np.random.default_rng(0)
+    hits = misses = 0
+    for _ in range(20):
+        x, y, _ = w.random_free_pose()
+        origins = np.repeat([[x, y]], 181, axis=0)
+        angles = rng.uniform(-np.pi, np.pi, 181)
+        for max_range in (2.0, 8.0):
+            whole = caster.cast(origins, angles, max_range, chunk=10_000)
+            hits, misses = hits + np.isfinite(whole).sum(), misses + np.isinf(whole).sum()
+            for chunk in (1, 7, 64):
+                np.testing.assert_array_equal(
+                    caster.cast(origins, angles, max_range, chunk=chunk), whole)
+    assert hits > 1000 and misses > 100  # both kinds of ray end were compared
 
 
 def test_a_subset_of_sonar_transducers_reads_as_in_the_whole_ring():
