@@ -70,6 +70,11 @@ PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd',
           one_of('rvmtd', 'rvmtd-paper', 'gptd')),
     Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', positive),
+    Param('action_kernel', [1.0, 0.6, 0.3, 0.0, 0.0], 'similarity of two compass headings '
+          '0, 45, 90, 135 and 180 degrees apart (paper: 1, 0.6, 0.3, 0, 0); it must make a '
+          'positive semi-definite kernel', lambda v: None if len(v) == 5 and all(
+              isinstance(x, float) and math.isfinite(x) for x in v)
+          else 'must be 5 finite numbers'),
     Param('nu', 0.1, 'ALD threshold of the dictionary', positive),
     Param('gamma', 0.99, 'discount factor', unit_interval),
     Param('epsilon', float('nan'), 'initial exploration rate; NaN: 0 for rvmtd (its '
@@ -137,8 +142,11 @@ class LearnerNode(Node):
             if cfg['mode'] == 'evaluate':
                 raise ValueError(f'parameter model_path: evaluate mode needs a saved model, '
                                  f'{cfg["model_path"]!r} does not exist')
-            kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2),
-                                       compass_action_kernel())
+            try:
+                headings = compass_action_kernel(values=list(cfg['action_kernel']))
+            except ValueError as exc:
+                raise ValueError(f'parameter action_kernel: {exc}') from exc
+            kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings)
             self.learner = make_learner(cfg['method'], kernel, cfg['nu'], cfg['gamma'],
                                         optimistic_value=0.0, forget=cfg['forget'],
                                         refit_every=cfg['refit_every'])

@@ -73,7 +73,8 @@ def test_learner_against_a_free_running_simulator(ros, tmp_path):
     (dict(method='sarsa'), 'method'), (dict(nu=0.0), 'nu'), (dict(gamma=1.5), 'gamma'),
     (dict(episodes=0), 'episodes'), (dict(world='/none.yaml'), 'world'),
     (dict(mode='evaluate', model_path='/tmp/does-not-exist.npz'), 'model_path'),
-    (dict(epsilon=1.5), 'epsilon'),
+    (dict(epsilon=1.5), 'epsilon'), (dict(action_kernel=[1.0, 0.6]), 'action_kernel'),
+    (dict(action_kernel=[1.0, 1.0, 1.0, 1.0, -1.0]), 'action_kernel'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):
@@ -86,6 +87,15 @@ def test_exploration_defaults_match_the_headless_experiment(ros, method, eps):
     assert learner.schedule(0) == pytest.approx(eps)
     learner = _node(LearnerNode, ros, method=method, epsilon=0.3)
     assert learner.schedule(0) == pytest.approx(0.3)
+
+
+def test_the_action_kernel_is_a_parameter(ros):
+    table = _node(LearnerNode, ros).learner.kernel.action_kernel.table
+    np.testing.assert_allclose(table[0, :5], [1.0, 0.6, 0.3, 0.0, 0.0])  # the paper's
+    table = _node(LearnerNode, ros, action_kernel=[1.0, 0.5, 0.1, 0.0, 0.0],
+                  method='gptd').learner.kernel.action_kernel.table
+    np.testing.assert_allclose(table[2], [0.1, 0.5, 1.0, 0.5, 0.1, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(table, table.T)
 
 
 def test_a_corrupt_model_file_is_refused_and_left_alone(ros, tmp_path):
