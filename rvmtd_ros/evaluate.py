@@ -21,14 +21,17 @@ from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
 
 
 def evaluation_starts(env, n=30, seed=123):
-    """``n`` starts drawn from a 0.5 m grid over the start region, each one the goal can be
-    reached from within the step limit, with its optimal number of compass steps.
+    """``n`` starts drawn from a 0.5 m grid over the start region, each one as clear of
+    obstacles as a training start (``env.start_clearance``) and the goal reachable from it
+    within the step limit, with its optimal number of compass steps.
 
     :return: ``(starts (n, 2), optimal steps (n,))``.
     """
     occ, task = env.occ_map, env.task_spec
     clear = clearance(occ)
-    cells = start_cells(occ, task, radius=env.world.robot.radius, clear=clear)
+    # start_cells keeps cells with clearance above radius + one cell
+    need = max(env.world.robot.radius, env.start_clearance - occ.resolution)
+    cells = start_cells(occ, task, radius=need, clear=clear)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(cells))
     starts, optimal = [], []

@@ -12,7 +12,7 @@ from rvmtd_ros.task import (
     action_mask,
     sensor_points,
 )
-from sim_bridge.world import World
+from sim_bridge.world import START_CLEARANCE, World
 from sim_bridge.worlds import load_world
 
 
@@ -23,16 +23,20 @@ class NavigationEnv(gym.Env):
     truth, or odometry with ``state_source='odom'``). **Actions** ``Discrete(8)``: compass
     headings, 0 = east, counter-clockwise. **Reward** -1 per step, -100 for a step stopped
     by an obstacle ahead. **Termination** within the goal radius of the landmark.
-    **Truncation** after 100 steps. **Start** a random free pose in the task's start region.
+    **Truncation** after 100 steps. **Start** a random pose in the task's start region at
+    least ``start_clearance`` from any obstacle (the simulator's ``reset_clearance``).
 
     :param world: ``'s1'``, ``'s2'`` or a task file path.
     :param control_period: sim seconds per controller update.
+    :param start_clearance: metres from the robot's centre to the nearest obstacle at a
+        random start.
     """
 
     metadata = {'render_modes': []}
 
     def __init__(self, world='s1', control_period=0.1, state_source='ground_truth',
-                 controller=None, max_steps=100, action_mask=True, **world_kwargs):
+                 controller=None, max_steps=100, action_mask=True,
+                 start_clearance=START_CLEARANCE, **world_kwargs):
         if state_source not in ('ground_truth', 'odom'):
             raise ValueError(f"state_source must be 'ground_truth' or 'odom', got "
                              f'{state_source!r}')
@@ -46,6 +50,7 @@ class NavigationEnv(gym.Env):
         self.control_period = float(control_period)
         self.state_source = state_source
         self.action_mask = bool(action_mask)
+        self.start_clearance = float(start_clearance)
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
                                             dtype=np.float64)
@@ -60,7 +65,8 @@ class NavigationEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
-        self.world.reset(pose=(options or {}).get('pose'), region=self.task_spec.start_region)
+        self.world.reset(pose=(options or {}).get('pose'), region=self.task_spec.start_region,
+                         clearance=self.start_clearance)
         self.steps = 0
         return self._state(), self._info()
 

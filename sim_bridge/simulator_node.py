@@ -6,7 +6,8 @@ Publishes ``scan`` (LaserScan), ``sonar`` (16 Range messages per cycle, frames
 ``sonar_<i>``), ``odom`` and ``ground_truth`` (Odometry), ``map`` (OccupancyGrid, transient
 local), ``/clock``, ``collision`` (Bool) and ``landmark`` (Marker); subscribes ``cmd_vel``
 (Twist, or TwistStamped with ``use_stamped_cmd_vel``) and ``initialpose``; serves
-``reset_robot`` (Trigger: a random free pose) and ``pause`` (SetBool: true pauses).
+``reset_robot`` (Trigger: a random pose ``reset_clearance`` from obstacles) and ``pause``
+(SetBool: true pauses).
 
 Lockstep mode advances one control period per command received and publishes the
 resulting observation stamped with the new sim time; free-running mode advances at
@@ -31,7 +32,7 @@ from sim_bridge.maps import MapError
 from sim_bridge.params import Param, count, declare, non_negative, positive
 from sim_bridge.run_node import run_node
 from sim_bridge.sensors import LaserSpec, SonarSpec
-from sim_bridge.world import OdometryNoise, World
+from sim_bridge.world import START_CLEARANCE, OdometryNoise, World
 from sim_bridge.worlds import load_world
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -56,6 +57,9 @@ PARAMS = (
     Param('odom_noise_distance', 0.0, 'relative odometry error on distance', non_negative),
     Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', non_negative),
     Param('seed', 0, 'seed of resets and noise; -1 for a random seed'),
+    Param('reset_clearance', START_CLEARANCE, 'least distance (m) from the robot centre to '
+          'an obstacle at a random reset pose, so the robot can turn and drive off',
+          non_negative),
     Param('use_stamped_cmd_vel', False, 'subscribe geometry_msgs/TwistStamped on cmd_vel'),
     Param('watchdog_timeout', 0.5, 'sim seconds without cmd_vel after which the robot stops',
           positive),
@@ -89,7 +93,7 @@ class SimulatorNode(Node):
             odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']),
             seed=seed)
         self.region = self.task.start_region if self.task else None
-        self.world.reset(region=self.region)
+        self.world.reset(region=self.region, clearance=cfg['reset_clearance'])
         self.paused = False
         self._sonar_next = 0
         self.last_cmd_time = -math.inf
@@ -156,7 +160,7 @@ class SimulatorNode(Node):
 
     def _on_reset(self, request, response):
         try:
-            pose = self.world.reset(region=self.region)
+            pose = self.world.reset(region=self.region, clearance=self.cfg['reset_clearance'])
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response

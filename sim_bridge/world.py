@@ -42,6 +42,12 @@ class RobotSpec:
         return math.hypot(self.length, self.width) / 2
 
 
+# Least distance from the robot's centre to an obstacle at a random start: room to turn and
+# drive off. Closer than the robot's front plus a navigation controller's safety distance
+# (0.26 + 0.25 m in rvmtd_ros), every heading is a collision and the robot cannot leave.
+START_CLEARANCE = 0.6
+
+
 @dataclass(frozen=True)
 class OdometryNoise:
     """Odometry drift: relative Gaussian errors on travelled distance and turned angle."""
@@ -163,26 +169,31 @@ class World:
         x, y = self.map.cell_to_world(r, c)
         return (float(x), float(y), 0.0)
 
-    def random_free_pose(self, region=None, rng=None, attempts=10000):
+    def random_free_pose(self, region=None, rng=None, attempts=10000, clearance=0.0):
         """A uniformly drawn pose whose footprint is clear, inside ``region`` if given.
 
         :param region: ``(x_min, y_min, x_max, y_max)`` or ``None`` for the whole map.
+        :param clearance: least distance (m) from the robot's centre to any obstacle; the
+            footprint's own (its circumscribed radius) applies when it is larger.
         """
         rng = self.rng if rng is None else rng
         x0, y0, x1, y1 = region if region is not None else self.map.extent
+        margin = max(0.0, float(clearance) - self.robot.radius - self.map.resolution)
         for _ in range(attempts):
             x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
-            if self.pose_is_free(x, y):
+            if self.pose_is_free(x, y, margin):
                 return (float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
-        raise ValueError(f'no free pose found in region {region} after {attempts} draws')
+        raise ValueError(f'no free pose with {clearance} m of clearance found in region '
+                         f'{region} after {attempts} draws')
 
-    def reset(self, pose=None, region=None):
-        """Place the robot at ``pose`` (checked free) or at a random free pose; stop it.
+    def reset(self, pose=None, region=None, clearance=0.0):
+        """Place the robot at ``pose`` (checked free) or at a random free pose (with
+        ``clearance``, see :meth:`random_free_pose`); stop it.
 
         Sim time is not reset: it only moves forward.
         """
         if pose is None:
-            pose = self.random_free_pose(region)
+            pose = self.random_free_pose(region, clearance=clearance)
         x, y, th = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, th)):
             raise ValueError(f'pose must be finite, got {pose!r}')

@@ -116,7 +116,7 @@ def test_same_seed_gives_the_same_lockstep_trajectory(ros):
 
 
 def test_clock_stays_monotonic_across_resets_and_teleports(ros):
-    make_sim(ros, lockstep=True)
+    sim = make_sim(ros, lockstep=True)
     clock = ros.collect(Clock, '/clock')
     cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
     pose_pub = ros.probe.create_publisher(PoseWithCovarianceStamped, 'initialpose', 10)
@@ -127,6 +127,8 @@ def test_clock_stays_monotonic_across_resets_and_teleports(ros):
             ros.spin_for(0.05)
         res = call(ros, Trigger, 'reset_robot', Trigger.Request())
         assert res.success, res.message
+        x, y, _ = sim.world.pose  # reset poses keep reset_clearance (default 0.6 m)
+        assert sim.world.clear[sim.map.world_to_cell(x, y)] > 0.6
     p = PoseWithCovarianceStamped()
     p.pose.pose.position.x, p.pose.pose.position.y, p.pose.pose.orientation.w = 2.0, 5.0, 1.0
     pose_pub.publish(p)
@@ -192,6 +194,7 @@ def test_pause_service_and_stamped_commands(ros):
     (dict(watchdog_timeout=0.0), 'watchdog_timeout'),
     (dict(sonar_per_period=0), 'sonar_per_period'),
     (dict(sonar_per_period=17), 'sonar_per_period'),
+    (dict(reset_clearance=-1.0), 'reset_clearance'),
 ])
 def test_invalid_parameters_are_refused_naming_the_parameter(ros, params, message):
     with pytest.raises(ValueError, match=message):

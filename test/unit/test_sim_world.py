@@ -147,6 +147,20 @@ def test_ten_thousand_resets_land_on_free_space_only():
     assert not w.space.shape_query(w.shape)
 
 
+def test_random_poses_keep_the_clearance_asked_for():
+    occ = load_map_yaml(os.path.join(MAPS, 's1.yaml'))
+    w = World(occ, seed=4)
+    near = 0
+    for _ in range(2000):
+        x, y, _ = w.reset(clearance=0.8)
+        assert w.clear[occ.world_to_cell(x, y)] > 0.8
+        x, y, _ = w.reset()
+        near += w.clear[occ.world_to_cell(x, y)] <= 0.8
+    assert near > 50  # without it, poses that close are common
+    with pytest.raises(ValueError, match='50.0 m of clearance'):
+        w.random_free_pose(clearance=50.0, attempts=100)
+
+
 def test_bad_poses_and_commands_are_refused_and_the_robot_is_untouched():
     w = World(box_map())
     w.reset((2.0, 2.0, 0.0))

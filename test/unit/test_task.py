@@ -150,3 +150,35 @@ def test_the_action_mask_foresees_the_collisions_of_random_steps():
     assert foreseen >= 20 and unforeseen <= 0.1 * (foreseen + unforeseen)
     assert blocked_ok <= 0.3 * blocked
     assert 'action_mask' not in NavigationEnv('s1', action_mask=False).reset(seed=0)[1]
+
+
+@pytest.mark.parametrize('world', ['s1', 's2'])
+def test_every_random_start_leaves_the_robot_a_heading_to_move_off(world):
+    """A start closer to a wall than the robot's front plus the safety distance can leave
+    every heading a collision, and a whole episode of -100 steps."""
+    from sim_bridge.world import START_CLEARANCE
+
+    cfg = HeadingController().cfg
+    assert START_CLEARANCE > cfg.robot_front + cfg.safety_distance
+    def can_move(env, seed):
+        for a in range(8):
+            env.reset(seed=seed)
+            if env.step(a)[1] == -1.0:
+                return True
+        return False
+
+    env = NavigationEnv(world)
+    masked = []  # starts where the mask blocks every heading (it then allows all)
+    for seed in range(300):
+        _, info = env.reset(seed=seed)
+        x, y, _ = env.world.pose
+        assert env.world.clear[env.occ_map.world_to_cell(x, y)] > START_CLEARANCE
+        if info['action_mask'].sum() == 0:
+            masked.append(seed)
+    assert len(masked) <= 3
+    assert all(can_move(env, seed) for seed in masked)
+    # with only the footprint kept clear, the robot cannot leave some starts at all
+    tight = NavigationEnv(world, start_clearance=0.0)
+    stuck = [seed for seed in range(300)
+             if tight.reset(seed=seed)[1]['action_mask'].sum() == 0]
+    assert stuck and not all(can_move(tight, seed) for seed in stuck)
