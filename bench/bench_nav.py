@@ -33,18 +33,24 @@ from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
-def _headless(world, method, seed, episodes, starts):
+def train_headless(world, method, seed, episodes, overrides=None, on_episode=None):
+    """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
+    (``overrides``: learner options to change); return ``(rows, learner, wall seconds)``."""
     nav.register()
     env_name = f'nav-{world}'
     preset = core.get_preset(env_name)
-    opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
     t0 = time.perf_counter()
     rows, learner = core.run_seed(
         preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
         state_variances=preset.state_variances,
         schedule=EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0), eval_every=0,
-        learner_opts=dict(optimistic_value=preset.optimistic_value, **opts))
-    wall = time.perf_counter() - t0
+        learner_opts={**core.preset_learner_opts(preset), **(overrides or {})},
+        on_episode=on_episode)
+    return rows, learner, time.perf_counter() - t0
+
+
+def _headless(world, method, seed, episodes, starts):
+    rows, learner, wall = train_headless(world, method, seed, episodes)
     ev = evaluate_greedy(learner, world, starts)
     return rows, wall, ev
 

@@ -75,6 +75,18 @@ def steps_left(env, field, X):
     return np.where(at, 0.0, n)
 
 
+def sample_states(env, field, free, n, rng, oversample=20):
+    """``n`` free states of the start region from which the goal can be reached, from
+    ``oversample * n`` uniform draws."""
+    x0, y0, x1, y1 = env.task_spec.start_region
+    P = rng.uniform([x0, y0], [x1, y1], size=(oversample * n, 2))
+    r, c = env.occ_map.world_to_cell(P[:, 0], P[:, 1])
+    H, W = free.shape
+    ok = free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+    ok &= np.isfinite(steps_left(env, field, P))
+    return P[ok][:n]
+
+
 def optimal_q(env, field, P, gamma):
     """``Q*`` of every (point, heading) and whether the heading's step is clear."""
 
@@ -114,13 +126,7 @@ def main(argv=None):
     gamma = 0.99
     env = NavigationEnv(args.world, action_mask=False)
     field, free = step_field(env)
-    rng = np.random.default_rng(0)
-    x0, y0, x1, y1 = env.task_spec.start_region
-    P = rng.uniform([x0, y0], [x1, y1], size=(20 * args.points, 2))
-    r, c = env.occ_map.world_to_cell(P[:, 0], P[:, 1])
-    H, W = free.shape
-    ok = free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)] & np.isfinite(steps_left(env, field, P))
-    P = P[ok][:args.points]
+    P = sample_states(env, field, free, args.points, np.random.default_rng(0))
     S, A, q, clear = optimal_q(env, field, P, gamma)
     starts = evaluation_starts(env, args.starts)
     kernel = StateActionKernel(GaussianKernel((args.variance, args.variance)),

@@ -16,26 +16,11 @@ fails is let down by the shape of its values or by their detail. Run from the re
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
-from bench_nav_ceiling import optimal_q, step_field, steps_left
-from rvmtd_core import experiment as core
-from rvmtd_core.control import EpsilonSchedule, run_episode
-from rvmtd_core.kernels import GaussianKernel, StateActionKernel
-from rvmtd_ros import experiment as nav
+from bench_nav import train_headless
+from bench_nav_ceiling import optimal_q, sample_states, step_field
 from rvmtd_ros.nav_env import NavigationEnv
-
-
-def sample_states(env, field, free, n, rng):
-    """``n`` free states of the start region from which the goal can be reached."""
-    x0, y0, x1, y1 = env.task_spec.start_region
-    P = rng.uniform([x0, y0], [x1, y1], size=(40 * n, 2))
-    r, c = env.occ_map.world_to_cell(P[:, 0], P[:, 1])
-    H, W = free.shape
-    ok = free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
-    ok &= np.isfinite(steps_left(env, field, P))
-    return P[ok][:n]
 
 
 def value_report(learner, P, qstar, clear):
@@ -49,29 +34,19 @@ def value_report(learner, P, qstar, clear):
 
 
 def train(world, method, seed, episodes, every, P, qstar, clear, overrides):
-    nav.register()
-    preset = core.get_preset(f'nav-{world}')
-    env = preset.make_env()
-    kernel = StateActionKernel(GaussianKernel(preset.state_variances),
-                               preset.action_kernel(env))
-    opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
-    if method != 'gptd':
-        opts.update(overrides)
-    learner = core.make_learner(method, kernel, preset.nu, 0.99,
-                                optimistic_value=preset.optimistic_value, **opts)
-    schedule = EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0)
-    rng = np.random.default_rng(seed)
     goals, out = [], []
-    t0 = time.perf_counter()
-    for ep in range(episodes):
-        res = run_episode(env, learner, rng, schedule(ep), learn=True,
-                          seed=seed * 100003 + ep)
+
+    def checkpoint(ep, learner, res):
         goals.append(res.terminated)
-        if (ep + 1) % every == 0:
+        if ep % every == 0:
             corr, bias, best = value_report(learner, P, qstar, clear)
-            out.append((ep + 1, corr, bias, best, float(np.mean(goals[-every:])),
+            out.append((ep, corr, bias, best, float(np.mean(goals[-every:])),
                         learner.relevance_vectors))
-    return out, time.perf_counter() - t0
+
+    _, _, wall = train_headless(world, method, seed, episodes,
+                                overrides=None if method == 'gptd' else overrides,
+                                on_episode=checkpoint)
+    return out, wall
 
 
 def main(argv=None):
@@ -88,7 +63,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     probe = NavigationEnv(args.world, action_mask=False)
     field, free = step_field(probe)
-    P = sample_states(probe, field, free, args.states, np.random.default_rng(0))
+    P = sample_states(probe, field, free, args.states, np.random.default_rng(0),
+                      oversample=40)
     _, _, q, clear = optimal_q(probe, field, P, 0.99)
     qstar, clear = q.reshape(-1, 8), clear.reshape(-1, 8)
     print(f'world {args.world}: {len(P)} states; per checkpoint, means over {args.seeds} '

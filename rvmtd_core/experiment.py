@@ -151,9 +151,21 @@ def outcome_of(result):
     return 'goal' if result.terminated else ('timeout' if result.truncated else 'stopped')
 
 
+def preset_learner_opts(preset):
+    """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
+    on the command line: its optimistic value and its options over the defaults
+    (forgetting 0.999, a refit every 100 steps)."""
+    return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
+            **preset.learner_opts}
+
+
 def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_variances,
-             schedule, eval_every, learner_opts, progress=None):
-    """Train one seed; return one result row per episode."""
+             schedule, eval_every, learner_opts, progress=None, on_episode=None):
+    """Train one seed; return one result row per episode.
+
+    :param on_episode: optional ``on_episode(episode, learner, result)``, called after each
+        episode (numbered from 1) with its :class:`~rvmtd_core.control.EpisodeResult`.
+    """
     env = preset.make_env()
     eval_env = preset.make_env()
     kernel = StateActionKernel(GaussianKernel(state_variances), preset.action_kernel(env))
@@ -177,6 +189,8 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_varia
                             seed=seed)
             row['greedy_steps'], row['greedy_return'] = g.steps, round(g.ret, 6)
         rows.append(row)
+        if on_episode is not None:
+            on_episode(ep + 1, learner, res)
         if progress is not None:
             progress.update(1)
             progress.set_postfix(seed=seed, steps=res.steps, dict=learner.dictionary_size)
@@ -366,7 +380,7 @@ def run_experiment(args):
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)
-    task_opts = {'forget': 0.999, 'refit_every': 100, **preset.learner_opts}
+    task_opts = preset_learner_opts(preset)
     opts = dict(optimistic_value=optimistic, lam=args.lam,
                 forget=task_opts['forget'] if args.forget is None else args.forget,
                 sigma=args.sigma,

@@ -29,9 +29,8 @@ def evaluation_starts(env, n=30, seed=123):
     """
     occ, task = env.occ_map, env.task_spec
     clear = clearance(occ)
-    # start_cells keeps cells with clearance above radius + one cell
-    need = max(env.world.robot.radius, env.start_clearance - occ.resolution)
-    cells = start_cells(occ, task, radius=need, clear=clear)
+    cells = start_cells(occ, task, radius=env.world.robot.radius, clear=clear,
+                        clearance=env.start_clearance)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(cells))
     starts, optimal = [], []

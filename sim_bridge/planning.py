@@ -76,8 +76,10 @@ def compass_steps_to_goal(occ_map, start, goal, goal_radius, radius=0.34, step=0
     return None
 
 
-def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None):
-    """Grid of candidate starts in the task's start region whose disc is clear, ``(n, 2)``."""
+def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None, clearance=0.0):
+    """Grid of candidate starts in the task's start region whose disc is clear, ``(n, 2)``,
+    each also at least ``clearance`` (m) from any obstacle, as
+    :meth:`sim_bridge.world.World.random_free_pose` draws them."""
     clear = clearance(occ_map) if clear is None else clear
     x0, y0, x1, y1 = task.start_region
     xs = np.arange(x0, x1 + 1e-9, spacing)
@@ -86,5 +88,5 @@ def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None):
     row, col = occ_map.world_to_cell(P[:, 0], P[:, 1])
     inside = (row >= 0) & (row < occ_map.height) & (col >= 0) & (col < occ_map.width)
     ok = np.zeros(len(P), dtype=bool)
-    ok[inside] = clear[row[inside], col[inside]] > radius + occ_map.resolution
+    ok[inside] = clear[row[inside], col[inside]] > max(radius + occ_map.resolution, clearance)
     return P[ok]
