@@ -137,11 +137,13 @@ def default_epsilon(method):
 
 
 def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
-                 forget=0.999, sigma=1.0, refit_every=100):
-    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``."""
+                 forget=0.999, sigma=1.0, refit_every=100, targets='lambda'):
+    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``; ``targets`` is
+    :class:`~rvmtd_core.rvmtd.RVMTD`'s (``rvmtd`` only)."""
     if method in ('rvmtd', 'rvmtd-paper'):
         return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
-                     optimistic_value=optimistic_value, refit_every=refit_every)
+                     optimistic_value=optimistic_value, refit_every=refit_every,
+                     targets=targets if method == 'rvmtd' else 'lambda')
     if method == 'gptd':
         return GPTD(kernel, nu, gamma, sigma=sigma)
     raise ValueError(f'method must be one of {METHODS}, got {method!r}')
@@ -154,9 +156,9 @@ def outcome_of(result):
 def preset_learner_opts(preset):
     """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
     on the command line: its optimistic value and its options over the defaults
-    (forgetting 0.999, a refit every 100 steps)."""
+    (forgetting 0.999, a refit every 100 steps, lambda-return targets)."""
     return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
-            **preset.learner_opts}
+            'targets': 'lambda', **preset.learner_opts}
 
 
 def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_variances,
@@ -350,6 +352,10 @@ def build_parser():
                         "or the task's)")
     p.add_argument('--refit-every', type=int, default=None,
                    help="rvmtd: steps between refits (default 100, or the task's)")
+    p.add_argument('--targets', choices=('lambda', 'joint'), default=None,
+                   help="rvmtd: 'lambda' (bootstrapped lambda-returns) or 'joint' (partial "
+                        "returns to the episode's last pair, fitted jointly); default the "
+                        "task's (joint for the robot tasks, lambda otherwise)")
     p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
     p.add_argument('--optimistic-value', type=float, default=None,
                    help='rvmtd: value of pairs the dictionary cannot represent, an upper '
@@ -385,7 +391,8 @@ def run_experiment(args):
                 forget=task_opts['forget'] if args.forget is None else args.forget,
                 sigma=args.sigma,
                 refit_every=task_opts['refit_every'] if args.refit_every is None
-                else args.refit_every)
+                else args.refit_every,
+                targets=task_opts['targets'] if args.targets is None else args.targets)
     os.makedirs(args.out, exist_ok=True)
     results_path = os.path.join(args.out, 'results.csv')
     old = read_results(results_path)

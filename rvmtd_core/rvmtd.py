@@ -31,6 +31,17 @@ optimistic bound, when one is given (0 for tasks whose rewards are never positiv
 optimism is what drives exploration before the goal has ever been reached, since returns
 carry no gradient until then. The RVM refit warm-starts from the previous relevance
 vectors and noise level.
+
+``rvmtd`` with ``targets='joint'`` keeps every visited pair as a row but bootstraps from
+nothing: each row equates the observed partial discounted return from pair ``x_t`` to the
+episode's last pair ``x_L``, ``sum_{j<L-t} gamma^j r_{t+j}``, with
+``Q(x_t) - gamma^{L-t} Q(x_L)``, so ``x_L``'s value is a parameter of the same fit (the
+paper's ``R = H V + N`` of Eq. 14 with ``V = Phi w`` solved jointly, the noise on the
+values rather than on the rewards). In an episode that reached a terminal state the rows
+are ``Q(x_t) = G_t``, its observed discounted returns: the paper's ``y = H^{-1} R`` for every
+visited pair rather than for the dictionary entries only. The model's own fit errors never
+come back as targets; within an episode the rows so far, anchored at the latest pair, are
+refitted every ``refit_every`` steps without being committed, and committed at its end.
 """
 
 from __future__ import annotations
@@ -44,6 +55,7 @@ from rvmtd_core.sparse_bayes import FastRVM
 from scipy.linalg import solve_banded
 
 VARIANTS = ('rvmtd', 'rvmtd-paper')
+TARGETS = ('lambda', 'joint')
 
 
 class RVMTD(Learner):
@@ -74,6 +86,9 @@ class RVMTD(Learner):
         makes every region the sparse model leaves uncovered look like the goal; where the
         dictionary is large and the model sparse, the greedy policy then settles on such
         regions instead of exploring (optimism is the ALD rule's job).
+    :param targets: ``rvmtd`` only: ``'lambda'`` (default), bootstrapped lambda-returns;
+        ``'joint'``, partial returns to the episode's last pair with its value fitted jointly
+        (see the module docstring; ``lam`` and ``bootstrap`` do not apply).
     :param rvm_max_iter: cap on fast-RVM iterations per refit; default 50 for ``rvmtd``,
         whose frequent warm-started refits carry the optimisation on from one to the next,
         and 1000 for ``rvmtd-paper``, which refits once per episode.
@@ -81,7 +96,8 @@ class RVMTD(Learner):
 
     def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.999,
                  optimistic_value=None, refit_every=100, max_dictionary=None,
-                 noise_var=None, bootstrap='max', rvm_max_iter=None, prior_mean='zero'):
+                 noise_var=None, bootstrap='max', rvm_max_iter=None, prior_mean='zero',
+                 targets='lambda'):
         super().__init__(kernel, gamma)
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
@@ -109,6 +125,13 @@ class RVMTD(Learner):
         if prior_mean == 'mean' and variant != 'rvmtd':
             raise ValueError("prior_mean='mean' needs variant 'rvmtd'")
         self.prior_mean = prior_mean
+        if targets not in TARGETS:
+            raise ValueError(f'targets must be one of {TARGETS}, got {targets!r}')
+        if targets == 'joint' and variant != 'rvmtd':
+            raise ValueError("targets='joint' needs variant 'rvmtd'")
+        if targets == 'joint' and prior_mean != 'zero':
+            raise ValueError("targets='joint' needs prior_mean='zero'")
+        self.targets = targets
         self.offset_ = 0.0
         self.noise_var = None if noise_var is None else float(noise_var)
         self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
@@ -199,6 +222,10 @@ class RVMTD(Learner):
             ep['allowed'].append(ep['last_allowed'])
             ep['last'] = s_next
             ep['terminal'] = bool(terminal)
+            if self.targets == 'joint':
+                if self.refit_every and len(ep['R']) % self.refit_every == 0 and not terminal:
+                    self._refit_joint(ep, commit=False)
+                return
             if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
                 self._accumulate(ep)
                 self._refit_rows()
@@ -221,7 +248,9 @@ class RVMTD(Learner):
         if ep is None:
             raise RuntimeError('end_episode() called outside an episode')
         if self.variant == 'rvmtd':
-            if ep['R']:
+            if ep['R'] and self.targets == 'joint':
+                self._refit_joint(ep, commit=True)
+            elif ep['R']:
                 self._accumulate(ep)
                 self._refit_rows()
         elif ep['segments']:
@@ -246,6 +275,48 @@ class RVMTD(Learner):
         relevance vectors, and a max over actions bootstrapping from such an overshoot feeds
         it back into the targets, where it grows from refit to refit."""
         return v if self.optimistic_value is None else np.minimum(v, self.optimistic_value)
+
+    def _joint_rows(self, ep):
+        """The episode's ``'joint'`` rows in ALD coordinates ``(T', M)`` and their targets.
+
+        Terminal: row ``c_t``, target ``G_t`` (the observed discounted return). Otherwise,
+        anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
+        ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
+        """
+        M = len(self.dictionary)
+        R = np.asarray(ep['R'], dtype=float)
+        T = R.size
+        coef = np.zeros((T, M))
+        for t, c in enumerate(ep['coef']):
+            coef[t, :c.size] = c
+        G = np.empty(T)
+        g = 0.0
+        for t in range(T - 1, -1, -1):
+            g = R[t] + self.gamma * g
+            G[t] = g
+        if ep['terminal']:
+            return coef, G
+        disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
+        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+
+    def _refit_joint(self, ep, commit):
+        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
+        A, y = self._joint_rows(ep)
+        self._grow_stats(A.shape[1])
+        P = A @ self.dictionary.K_
+        part = (A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
+                float(y.sum()), A.sum(axis=0))
+        if commit:
+            f = self.forget ** len(ep['R'])
+            (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_,
+             self.e_) = (f * old + new for old, new in zip(
+                 (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_),
+                 part))
+            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
+        else:
+            self.rvm.fit_gram(self.G_ + part[2], self.b_ + part[3], self.yy_ + part[4],
+                              self.n_ + part[5], self.ysum_ + part[6], warm_start=True)
+        self._publish_model()
 
     def _accumulate(self, ep):
         R = np.asarray(ep['R'])
@@ -369,7 +440,7 @@ class RVMTD(Learner):
             'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
             'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
             'refit_every': self.refit_every, 'bootstrap': self.bootstrap,
-            'prior_mean': self.prior_mean,
+            'prior_mean': self.prior_mean, 'targets': self.targets,
         }
 
     def get_arrays(self):

@@ -23,8 +23,10 @@ def _nav(world):
         nu=0.1,
         optimistic_value=0.0,
         note=f'robot navigation in world {world}',
-        # a compass step is slow and a repeated collision costly: refit after every step
-        learner_opts={'refit_every': 1},
+        # a compass step is slow and a repeated collision costly: refit after every step.
+        # Joint targets: bootstrapped lambda-returns left the values shapeless here
+        # (README, "Why RVMTD's navigation values were shapeless")
+        learner_opts={'refit_every': 1, 'targets': 'joint'},
     )
 
 

@@ -83,6 +83,9 @@ PARAMS = (
     Param('epsilon_decay', 0.9, 'exploration decay per episode', unit_interval),
     Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode', count),
     Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', unit_interval),
+    Param('targets', 'joint', "rvmtd: 'joint' (partial returns to the episode's last pair, "
+          "fitted jointly) or 'lambda' (bootstrapped lambda-returns), as rvmtd-experiment's "
+          '--targets', one_of('joint', 'lambda')),
     Param('episodes', 300, 'episodes to run; the node exits after the last', count),
     Param('max_steps', 100, 'compass steps per episode', count),
     Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
@@ -149,7 +152,8 @@ class LearnerNode(Node):
             kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings)
             self.learner = make_learner(cfg['method'], kernel, cfg['nu'], cfg['gamma'],
                                         optimistic_value=0.0, forget=cfg['forget'],
-                                        refit_every=cfg['refit_every'])
+                                        refit_every=cfg['refit_every'],
+                                        targets=cfg['targets'])
         eps0 = cfg['epsilon']
         if math.isnan(eps0):
             eps0 = default_epsilon(self.learner.method)

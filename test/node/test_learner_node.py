@@ -75,6 +75,7 @@ def test_learner_against_a_free_running_simulator(ros, tmp_path):
     (dict(mode='evaluate', model_path='/tmp/does-not-exist.npz'), 'model_path'),
     (dict(epsilon=1.5), 'epsilon'), (dict(action_kernel=[1.0, 0.6]), 'action_kernel'),
     (dict(action_kernel=[1.0, 1.0, 1.0, 1.0, -1.0]), 'action_kernel'),
+    (dict(targets='td'), 'targets'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):
@@ -87,6 +88,16 @@ def test_exploration_defaults_match_the_headless_experiment(ros, method, eps):
     assert learner.schedule(0) == pytest.approx(eps)
     learner = _node(LearnerNode, ros, method=method, epsilon=0.3)
     assert learner.schedule(0) == pytest.approx(0.3)
+
+
+def test_learner_targets_match_the_headless_navigation_preset(ros):
+    from rvmtd_core.experiment import get_preset, preset_learner_opts
+    from rvmtd_ros.experiment import register
+
+    register()
+    assert _node(LearnerNode, ros).learner.targets == preset_learner_opts(
+        get_preset('nav-s1'))['targets'] == 'joint'
+    assert _node(LearnerNode, ros, targets='lambda').learner.targets == 'lambda'
 
 
 def test_the_action_kernel_is_a_parameter(ros):

@@ -36,3 +36,27 @@ def test_experiment_refuses_bad_arguments(tmp_path, capsys):
     assert 'unknown env' in capsys.readouterr().err
     assert main(['--episodes', '0', '--out', str(tmp_path), '--no-progress']) == 2
     assert main(['--state-var', '-1', '1', '--out', str(tmp_path), '--no-progress']) == 2
+
+
+def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
+    import pytest
+    from rvmtd_core import experiment as core
+    from rvmtd_ros.experiment import register
+
+    register()
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_seed(*args, learner_opts, **kwargs):
+        seen.append(learner_opts['targets'])
+        raise Stop
+
+    monkeypatch.setattr(core, 'run_seed', fake_run_seed)
+    for argv, want in ((['--env', 'mountain-car'], 'lambda'), (['--env', 'nav-s1'], 'joint'),
+                       (['--env', 'nav-s2', '--targets', 'lambda'], 'lambda')):
+        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
+        with pytest.raises(Stop):
+            core.run_experiment(args)
+        assert seen[-1] == want

@@ -207,3 +207,84 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L.update([0.0], 0, -1.0, [5.0], 0, False, allowed_next=mask)
         L._accumulate(L._episode)
         assert L.d_ == pytest.approx([-1.0 + 0.9 * boot])
+
+
+def _joint_episode(L, R, terminal):
+    L.begin_episode()
+    T = len(R)
+    for t in range(T):
+        last = t == T - 1
+        L.update([float(t)], 0, R[t], [float(t + 1)], None if last and terminal else 0,
+                 last and terminal)
+
+
+def test_joint_targets_of_a_terminal_episode_are_its_observed_discounted_returns():
+    gamma = 0.95
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0)
+    R = np.array([-1.0, 2.0, 0.5, -3.0])
+    _joint_episode(L, R, terminal=True)
+    L.end_episode()
+    G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
+    # every pair is its own dictionary entry (ALD coefficients e_t): C = I, d = G
+    assert np.allclose(L.C_, np.eye(4))
+    assert np.allclose(L.d_, G)
+    assert L.n_ == 4
+
+
+def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
+    gamma = 0.9
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0)
+    R = np.array([-1.0, -2.0, 4.0, -1.0])
+    _joint_episode(L, R, terminal=False)
+    L.end_episode()
+    # rows e_t - gamma^(3-t) e_3 with targets sum_{j<3-t} gamma^j r_{t+j}, t = 0, 1, 2
+    A = np.zeros((3, 4))
+    y = np.zeros(3)
+    for t in range(3):
+        A[t, t] = 1.0
+        A[t, 3] = -gamma ** (3 - t)
+        y[t] = sum(gamma ** j * R[t + j] for j in range(3 - t))
+    assert np.allclose(L.C_, A.T @ A)
+    assert np.allclose(L.d_, A.T @ y)
+    K = L.dictionary.K_
+    assert np.allclose(L.G_, K @ L.C_ @ K)
+    assert np.allclose(L.b_, K @ L.d_)
+
+
+def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', refit_every=1)
+    _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
+    assert L.n_ == 0 and L.relevance_vectors > 0  # fitted on the provisional rows only
+    L.abort_episode()
+    assert L.n_ == 0
+    _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
+    L.end_episode()
+    assert L.n_ == pytest.approx(2.0)  # three pairs anchored at the last: two rows
+
+
+def test_joint_chain_mdp_value_is_recovered():
+    n, gamma = 12, 0.9
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0)
+    env = ChainEnv(n)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        run_episode(env, L, rng, 0.0)
+    V = np.array([L.q_values([float(i)], explore=False)[0] for i in range(n)])
+    truth = _closed_form(n, gamma)
+    assert np.max(np.abs(V - truth)) < 0.05 * np.ptp(truth)
+
+
+def test_joint_targets_are_checked_and_saved(tmp_path):
+    from rvmtd_core.persistence import load_model, save_model
+
+    with pytest.raises(ValueError, match='targets'):
+        RVMTD(_chain_kernel(), nu=0.1, targets='td')
+    with pytest.raises(ValueError, match='targets'):
+        RVMTD(_chain_kernel(), nu=0.1, variant='rvmtd-paper', targets='joint')
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint')
+    _joint_episode(L, [-1.0, -1.0, -1.0], terminal=True)
+    L.end_episode()
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    assert L2.targets == 'joint'
+    assert np.allclose(L2.q_values([1.0]), L.q_values([1.0]))
