@@ -60,6 +60,8 @@ def main(argv=None):
     ap.add_argument('--refit-every', type=int, default=None,
                     help='rvmtd: refit period in steps (preset: 1; 0: at episode ends)')
     ap.add_argument('--lam', type=float, default=None, help='rvmtd: lambda (default 0.9)')
+    ap.add_argument('--targets', choices=('lambda', 'joint'), default=None,
+                    help='rvmtd: the targets (preset: joint)')
     args = ap.parse_args(argv)
     probe = NavigationEnv(args.world, action_mask=False)
     field, free = step_field(probe)
@@ -69,8 +71,8 @@ def main(argv=None):
     qstar, clear = q.reshape(-1, 8), clear.reshape(-1, 8)
     print(f'world {args.world}: {len(P)} states; per checkpoint, means over {args.seeds} '
           f'seed(s): corr(V, V*), mean V - V*, greedy heading optimal, training goals')
-    overrides = {k: v for k, v in (('refit_every', args.refit_every), ('lam', args.lam))
-                 if v is not None}
+    overrides = {k: v for k, v in (('refit_every', args.refit_every), ('lam', args.lam),
+                                   ('targets', args.targets)) if v is not None}
     for method in args.methods:
         runs, wall = [], 0.0
         for seed in range(args.seeds):
