@@ -283,12 +283,9 @@ class RVMTD(Learner):
         anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
         ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
         """
-        M = len(self.dictionary)
         R = np.asarray(ep['R'], dtype=float)
         T = R.size
-        coef = np.zeros((T, M))
-        for t, c in enumerate(ep['coef']):
-            coef[t, :c.size] = c
+        coef = self._coef_matrix(ep)
         G = np.empty(T)
         g = 0.0
         for t in range(T - 1, -1, -1):
@@ -303,15 +300,9 @@ class RVMTD(Learner):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
         A, y = self._joint_rows(ep)
         self._grow_stats(A.shape[1])
-        P = A @ self.dictionary.K_
-        part = (A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
-                float(y.sum()), A.sum(axis=0))
+        part = self._row_stats(A, y)
         if commit:
-            f = self.forget ** len(ep['R'])
-            (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_,
-             self.e_) = (f * old + new for old, new in zip(
-                 (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_),
-                 part))
+            self._commit(part, len(ep['R']))
             self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
         else:
             self.rvm.fit_gram(self.G_ + part[2], self.b_ + part[3], self.yy_ + part[4],
@@ -339,22 +330,32 @@ class RVMTD(Learner):
             boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
             g = R[t] + self.gamma * boot
             targets[t] = g
-        M = len(self.dictionary)
-        Acoef = np.zeros((T, M))
+        Acoef = self._coef_matrix(ep)
+        self._grow_stats(Acoef.shape[1])
+        self._commit(self._row_stats(Acoef, targets), T)
+
+    def _coef_matrix(self, ep):
+        """The episode's ALD coefficients as rows ``(T, M)``, zero-padded to the dictionary."""
+        coef = np.zeros((len(ep['coef']), len(self.dictionary)))
         for t, c in enumerate(ep['coef']):
-            Acoef[t, :c.size] = c
-        self._grow_stats(M)
-        K = self.dictionary.K_
-        P = Acoef @ K  # the rows' features phi_t = K c_t
-        f = self.forget ** T  # per step, so the refit schedule does not change it
-        self.C_ = f * self.C_ + Acoef.T @ Acoef
-        self.d_ = f * self.d_ + Acoef.T @ targets
-        self.G_ = f * self.G_ + P.T @ P
-        self.b_ = f * self.b_ + P.T @ targets
-        self.yy_ = f * self.yy_ + float(targets @ targets)
-        self.n_ = f * self.n_ + T
-        self.ysum_ = f * self.ysum_ + float(targets.sum())
-        self.e_ = f * self.e_ + Acoef.sum(axis=0)
+            coef[t, :c.size] = c
+        return coef
+
+    def _row_stats(self, A, y):
+        """Sufficient statistics of rows ``A`` (ALD coordinates) with targets ``y``, in the
+        order of ``(C, d, G, b, yy, n, ysum, e)``; the rows' features are ``phi = K c``."""
+        P = A @ self.dictionary.K_
+        return (A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
+                float(y.sum()), A.sum(axis=0))
+
+    def _commit(self, stats, steps):
+        """Add rows' statistics, the old ones down-weighted by ``forget`` per step observed
+        (per step, so the refit schedule does not change it)."""
+        f = self.forget ** steps
+        (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_) = (
+            f * old + new for old, new in zip(
+                (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_),
+                stats))
 
     def _grow_stats(self, M):
         """Extend C, G = K C K and b = K d to new dictionary entries.

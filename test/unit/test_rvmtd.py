@@ -67,10 +67,11 @@ def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
     assert L.yy_ == pytest.approx(G @ G)
 
 
-@pytest.mark.parametrize('variant', ['rvmtd', 'rvmtd-paper'])
-def test_chain_mdp_value_is_recovered(variant):
+@pytest.mark.parametrize('opts', [dict(variant='rvmtd'), dict(variant='rvmtd-paper'),
+                                  dict(variant='rvmtd', targets='joint')])
+def test_chain_mdp_value_is_recovered(opts):
     n, gamma = 12, 0.9
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, variant=variant, lam=0.9, forget=1.0)
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=0.9, forget=1.0, **opts)
     env = ChainEnv(n)
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -260,18 +261,6 @@ def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
     L.end_episode()
     assert L.n_ == pytest.approx(2.0)  # three pairs anchored at the last: two rows
-
-
-def test_joint_chain_mdp_value_is_recovered():
-    n, gamma = 12, 0.9
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0)
-    env = ChainEnv(n)
-    rng = np.random.default_rng(0)
-    for _ in range(40):
-        run_episode(env, L, rng, 0.0)
-    V = np.array([L.q_values([float(i)], explore=False)[0] for i in range(n)])
-    truth = _closed_form(n, gamma)
-    assert np.max(np.abs(V - truth)) < 0.05 * np.ptp(truth)
 
 
 def test_joint_targets_are_checked_and_saved(tmp_path):
