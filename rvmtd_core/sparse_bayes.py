@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from rvmtd_core._validation import check_finite
+from scipy.linalg import lapack
 
 _ALIGN_TOL = 1e-3  # skip adding a basis with |cos| > 1 - tol to one in the model
 _MIN_DELTA_LOG_ALPHA = 1e-3
@@ -55,6 +56,20 @@ class _GramColumns:
 
     def column(self, j):
         return self.G[:, j] / (self._safe * self._safe[j])
+
+
+def _spd_inverse(H):
+    """Inverse of the symmetric positive definite ``H`` from its Cholesky factor (LAPACK
+    potrf + potri: a third of the work of inverting the factor and multiplying it out);
+    the pseudo-inverse when ``H`` is not numerically positive definite."""
+    c, info = lapack.dpotrf(H, lower=True, clean=False)
+    if info == 0:
+        inv, info = lapack.dpotri(c, lower=True)
+    if info != 0:
+        inv = np.linalg.pinv(H)
+        return 0.5 * (inv + inv.T)
+    low = np.tril(inv)
+    return low + np.tril(low, -1).T
 
 
 @dataclass
@@ -233,13 +248,7 @@ class FastRVM:
         A = st.active
         G_AA = st.GA[:, A]
         H = st.beta * G_AA + np.diag(st.alpha)
-        try:
-            L = np.linalg.cholesky(H)
-            Li = np.linalg.inv(L)
-            st.Sigma = Li.T @ Li
-        except np.linalg.LinAlgError:
-            st.Sigma = np.linalg.pinv(H)
-        st.Sigma = 0.5 * (st.Sigma + st.Sigma.T)
+        st.Sigma = _spd_inverse(H)
         st.mu = st.beta * st.Sigma @ cols.b[A]
         BPhi = st.beta * st.GA
         st.S = st.beta - np.einsum('im,im->m', BPhi, st.Sigma @ BPhi)

@@ -81,3 +81,18 @@ def test_bad_inputs_name_what_is_wrong():
         FastRVM().fit(np.eye(3), [1.0, np.nan, 0.0])
     with pytest.raises(ValueError, match='Phi'):
         FastRVM().fit(np.eye(3), [1.0, 2.0])
+
+
+def test_spd_inverse_is_the_symmetric_inverse_and_falls_back_when_singular():
+    from rvmtd_core.sparse_bayes import _spd_inverse
+
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((40, 60))
+    H = X @ X.T + 0.1 * np.eye(40)
+    inv = _spd_inverse(H)
+    assert np.array_equal(inv, inv.T)
+    np.testing.assert_allclose(inv @ H, np.eye(40), atol=1e-8)
+    # Rank 2 of 5: no Cholesky factor; the pseudo-inverse instead of garbage or an error.
+    Y = rng.standard_normal((5, 2))
+    P = Y @ Y.T
+    np.testing.assert_allclose(_spd_inverse(P), np.linalg.pinv(P), atol=1e-10)
