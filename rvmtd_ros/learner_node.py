@@ -342,16 +342,19 @@ class LearnerNode(Node):
         ep['ret'] += r
         done = terminated or truncated
         a_next = None if done else self._act(s_next, mask)
+        s, a = ep['s'], ep['a']
+        if not done:
+            # The next step's first command goes out before the model update, which does not
+            # change it: in lockstep the simulator computes the next observation while the
+            # learner refits, and in real time the robot does not wait out the refit.
+            ep['s'], ep['a'] = s_next, a_next
+            self.controller.start(a_next, self.pose, t)
+            v, w, _ = self.controller.update(self.pose, t)
+            self._command(v, w)
         if self.cfg['mode'] == 'train':
-            self.learner.update(ep['s'], ep['a'], r, s_next, a_next, terminated,
-                                allowed_next=mask)
+            self.learner.update(s, a, r, s_next, a_next, terminated, allowed_next=mask)
         if done:
             self._end_episode('goal' if terminated else 'timeout')
-            return
-        ep['s'], ep['a'] = s_next, a_next
-        self.controller.start(a_next, self.pose, t)
-        v, w, _ = self.controller.update(self.pose, t)
-        self._command(v, w)
 
     def _end_episode(self, outcome):
         ep = self.ep

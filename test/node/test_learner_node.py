@@ -196,3 +196,23 @@ def test_the_learner_masks_the_headings_its_sensors_show_blocked(ros):
     off = _node(LearnerNode, ros, reset_service='', action_mask=False)
     off.pose = tuple(w.pose)
     assert off._allowed(laser, w.laser_spec.angles, t) is None
+
+
+def test_the_next_step_is_commanded_before_the_model_update(ros):
+    """The update that closes a compass step comes after the first command of the next one
+    (chosen by the model before the update, as headless), so the simulator steps meanwhile."""
+    learner = _node(LearnerNode, ros, reset_service='', max_steps=3)
+    events = []
+    command, update = learner._command, learner.learner.update
+    learner._command = lambda v, w: (events.append('cmd'), command(v, w))
+    learner.learner.update = lambda *a, **k: (events.append('update'), update(*a, **k))
+    learner.pose = (3.0, 4.6, 0.0)
+    learner._begin_episode(1.0)
+    learner.pose = (3.5, 4.6, 0.0)
+    events.clear()
+    learner._finish_step(False, 2.0)
+    assert events == ['cmd', 'update']
+    assert learner.ep['steps'] == 1 and np.allclose(learner.ep['s'], (3.5, 4.6))
+    for k in (3.0, 4.0):  # the last step: the update, then the episode's stop command
+        learner._finish_step(False, k)
+    assert events[-2:] == ['update', 'cmd'] and learner.episode == 1 and learner.ep is None
