@@ -1,7 +1,9 @@
 """Simulator speed: headless steps per second, and lockstep round trips over ROS.
 
 Headless (one process, world S1, 100 Hz physics): physics alone (the baseline), physics
-plus laser and sonar every step, and sensors at 10 Hz. Over ROS: command -> observation
+plus laser and sonar every step, and sensors at 10 Hz. The messages of one lockstep
+observation (scan, four sonar ranges, two odometries), built fresh against refilled as the
+simulator node does. Over ROS: command -> observation
 round trips per second against a lockstep simulator process, beside a bare DDS ping-pong
 between two processes measured in the same run (the floor). Run from the repo root:
 
@@ -43,6 +45,36 @@ def headless(steps, laser_range):
                 w.laser()
                 w.sonar()
         out[name] = steps / (time.perf_counter() - t0)
+    return out
+
+
+def message_building(n, laser_range):
+    """Microseconds to build one period's observation messages: fresh, and refilled."""
+    from sim_bridge import messages as conv
+    from sim_bridge.sensors import SonarSpec
+
+    laser, sonar = LaserSpec(range_max=laser_range), SonarSpec()
+    ranges = np.random.default_rng(0).uniform(0.1, laser_range, laser.beams)
+    reuse = conv.ObservationMessages(laser, sonar)
+
+    def fresh(t, only):
+        conv.laser_scan(ranges, laser, t)
+        conv.sonar_ranges(ranges[:4], sonar, t, only=only)
+        conv.odometry((1.0, 2.0, 0.3), (0.5, 0.1), t, 'map')
+        conv.odometry((1.0, 2.0, 0.3), (0.5, 0.1), t, 'odom')
+
+    def refill(t, only):
+        reuse.laser_scan(ranges, t)
+        reuse.sonar_ranges(ranges[:4], t, only=only)
+        reuse.odometry((1.0, 2.0, 0.3), (0.5, 0.1), t, 'map')
+        reuse.odometry((1.0, 2.0, 0.3), (0.5, 0.1), t, 'odom')
+
+    out = {}
+    for name, build in (('built fresh', fresh), ('refilled', refill)):
+        t0 = time.perf_counter()
+        for i in range(n):
+            build(0.1 * i, [(4 * i + j) % 16 for j in range(4)])
+        out[name] = (time.perf_counter() - t0) / n * 1e6
     return out
 
 
@@ -124,6 +156,10 @@ def main():
     for name, v in res.items():
         print(f'  {name:22s} {v:10.0f} steps/s  ({v / base:.3f} of physics alone; '
               f'{v * 0.05:.0f}x real time at 20 Hz)')
+    msgs = message_building(a.steps, a.laser_range)
+    print('the messages of one observation (scan, 4 sonar, 2 odometry):')
+    for name, us in msgs.items():
+        print(f'  {name:22s} {us:10.1f} us  ({us / msgs["built fresh"]:.2f} of built fresh)')
     print('over ROS, two processes:')
     for name, v in over_ros(a.round_trips).items():
         if isinstance(v, float):

@@ -15,8 +15,16 @@ from visualization_msgs.msg import Marker
 
 def stamp(t):
     """``builtin_interfaces/Time`` of ``t`` seconds (never negative)."""
-    ns = max(int(round(t * 1e9)), 0)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = _sec_nanosec(t)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _sec_nanosec(t):
+    return divmod(max(int(round(t * 1e9)), 0), 1_000_000_000)
+
+
+def _restamp(header, t):
+    header.stamp.sec, header.stamp.nanosec = _sec_nanosec(t)
 
 
 def seconds(msg_stamp):
@@ -108,3 +116,47 @@ def landmark_marker(task, t, frame_id='map'):
     msg.scale.z = 0.5
     msg.color.r, msg.color.g, msg.color.b, msg.color.a = 1.0, 0.5, 0.0, 1.0
     return msg
+
+
+class ObservationMessages:
+    """The messages of one simulator's observations, built once and refilled each control
+    period: building a message field by field costs several times more than setting the
+    few fields that change, and ``publish`` serialises the message before it returns, so
+    reusing it is safe. Each method returns what the matching function above would build.
+    """
+
+    def __init__(self, laser_spec, sonar_spec):
+        self.laser_spec, self.sonar_spec = laser_spec, sonar_spec
+        self._scan = laser_scan(np.zeros(laser_spec.beams), laser_spec, 0.0)
+        self._sonar = sonar_ranges(np.zeros(len(sonar_spec.bearings_deg)), sonar_spec, 0.0)
+        self._odom = {}
+
+    def laser_scan(self, ranges, t):
+        msg = self._scan
+        _restamp(msg.header, t)
+        msg.ranges = array.array('f', np.asarray(ranges, dtype=np.float32).tobytes())
+        return msg
+
+    def sonar_ranges(self, ranges, t, only=None):
+        index = range(len(ranges)) if only is None else only
+        out = []
+        for i, r in zip(index, ranges, strict=True):
+            msg = self._sonar[i]
+            _restamp(msg.header, t)
+            msg.range = float(r)
+            out.append(msg)
+        return out
+
+    def odometry(self, pose, vel, t, frame_id):
+        msg = self._odom.get(frame_id)
+        if msg is None:
+            msg = self._odom[frame_id] = odometry(pose, vel, t, frame_id)
+            return msg
+        _restamp(msg.header, t)
+        p = msg.pose.pose
+        p.position.x, p.position.y = float(pose[0]), float(pose[1])
+        yaw = float(pose[2])
+        p.orientation.z, p.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+        msg.twist.twist.linear.x = float(vel[0])
+        msg.twist.twist.angular.z = float(vel[1])
+        return msg

@@ -98,6 +98,7 @@ class SimulatorNode(Node):
         self._sonar_next = 0
         self.last_cmd_time = -math.inf
         self.last_obs_wall = time.monotonic()
+        self.msgs = conv.ObservationMessages(self.world.laser_spec, self.world.sonar_spec)
 
         self.pub_scan = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
         self.pub_sonar = self.create_publisher(Range, 'sonar', QoSProfile(
@@ -199,12 +200,13 @@ class SimulatorNode(Node):
         n, k = len(w.sonar_spec.bearings_deg), self.cfg['sonar_per_period']
         fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
         self._sonar_next = (self._sonar_next + k) % n
-        for m in conv.sonar_ranges(w.sonar(only=fire), w.sonar_spec, t, only=fire):
+        msgs = self.msgs
+        for m in msgs.sonar_ranges(w.sonar(only=fire), t, only=fire):
             self.pub_sonar.publish(m)
         self.pub_collision.publish(Bool(data=bool(collided)))
-        self.pub_truth.publish(conv.odometry(w.pose, w.vel, t, 'map'))
-        self.pub_odom.publish(conv.odometry(w.odom_pose, w.vel, t, 'odom'))
-        self.pub_scan.publish(conv.laser_scan(w.laser(), w.laser_spec, t))  # last: a full set
+        self.pub_truth.publish(msgs.odometry(w.pose, w.vel, t, 'map'))
+        self.pub_odom.publish(msgs.odometry(w.odom_pose, w.vel, t, 'odom'))
+        self.pub_scan.publish(msgs.laser_scan(w.laser(), t))  # last: a full set
         self.last_obs_wall = time.monotonic()
 
 

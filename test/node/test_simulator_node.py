@@ -9,7 +9,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan, Range
+from sim_bridge import messages as conv
 from sim_bridge.messages import seconds
+from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.simulator_node import SimulatorNode
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -81,6 +83,22 @@ def _lockstep_run(ros, n=8, seed=4):
         poses.append((p.x, p.y))
     assert len(truth) - start == n  # one observation per command, no more
     return sim, np.array(stamps), np.array(poses)
+
+
+def test_reused_observation_messages_equal_freshly_built_ones():
+    laser, sonar = LaserSpec(range_max=8.0), SonarSpec()
+    msgs = conv.ObservationMessages(laser, sonar)
+    rng = np.random.default_rng(3)
+    for k, t in enumerate([0.1, 0.2, 12.345678901, 3e4]):
+        scan = np.where(rng.random(laser.beams) < 0.1, np.inf, rng.uniform(0.1, 8, laser.beams))
+        assert msgs.laser_scan(scan, t) == conv.laser_scan(scan, laser, t)
+        only = [(4 * k + j) % 16 for j in range(4)]
+        ranges = rng.uniform(0.1, 5.0, 4)
+        assert msgs.sonar_ranges(ranges, t, only=only) == conv.sonar_ranges(
+            ranges, sonar, t, only=only)
+        for frame in ('map', 'odom'):
+            pose, vel = rng.uniform(-5, 5, 3), rng.uniform(-1, 1, 2)
+            assert msgs.odometry(pose, vel, t, frame) == conv.odometry(pose, vel, t, frame)
 
 
 def test_lockstep_advances_one_control_period_per_command(ros):
