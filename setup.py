@@ -23,7 +23,7 @@ setup(
     # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their
     # own rclpy; requirements-ros.txt pins the PyPI wheels for a venv.
     install_requires=['numpy', 'scipy', 'gymnasium', 'matplotlib', 'tqdm', 'pymunk', 'PyYAML',
-                      'pillow', 'rosbags'],
+                      'pillow', 'rosbags', 'threadpoolctl'],
     zip_safe=True,
     maintainer='rvmtd_ros maintainers',
     maintainer_email='maintainers@rvmtd-ros.invalid',

@@ -25,6 +25,7 @@ from rvmtd_core.experiment import (
     summarise,
     write_results,
 )
+from rvmtd_core.threads import limit_blas_threads
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
 
@@ -109,4 +110,5 @@ def report(summary, envs):
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     main()

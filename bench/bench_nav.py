@@ -29,6 +29,7 @@ import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.persistence import load_model
+from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
 
@@ -124,4 +125,5 @@ def main():
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     main()

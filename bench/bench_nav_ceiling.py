@@ -29,6 +29,7 @@ import numpy as np
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.rvmtd import RVMTD
 from rvmtd_core.sparse_bayes import FastRVM
+from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
 from scipy.sparse import coo_matrix
@@ -165,4 +166,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     raise SystemExit(main())

@@ -28,6 +28,7 @@ from bench_nav_ceiling import optimal_q, sample_states, step_field
 from rvmtd_core.dictionary import ALDDictionary
 from rvmtd_core.gptd import GPTD
 from rvmtd_core.sparse_bayes import FastRVM
+from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.nav_env import NavigationEnv
 
 
@@ -141,4 +142,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     raise SystemExit(main())

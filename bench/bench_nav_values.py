@@ -20,6 +20,7 @@ import argparse
 import numpy as np
 from bench_nav import train_headless
 from bench_nav_ceiling import optimal_q, sample_states, step_field
+from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.nav_env import NavigationEnv
 
 
@@ -91,4 +92,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     raise SystemExit(main())

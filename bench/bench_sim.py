@@ -23,6 +23,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
 import numpy as np  # noqa: E402
+from rvmtd_core.threads import limit_blas_threads  # noqa: E402
 from sim_bridge.maps import load_map_yaml  # noqa: E402
 from sim_bridge.sensors import LaserSpec  # noqa: E402
 from sim_bridge.world import World  # noqa: E402
@@ -170,4 +171,5 @@ def main():
 
 
 if __name__ == '__main__':
+    limit_blas_threads()
     main()

@@ -29,6 +29,7 @@ from rvmtd_core.kernels import (
 )
 from rvmtd_core.persistence import atomic_write_bytes
 from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.threads import limit_blas_threads
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
 RESULT_COLUMNS = ('method', 'env', 'seed', 'episode', 'steps', 'return', 'dictionary_size',
@@ -429,6 +430,7 @@ def run_experiment(args):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    limit_blas_threads()
     try:
         _, summary = run_experiment(args)
     except (ValueError, FileNotFoundError) as exc:

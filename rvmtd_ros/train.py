@@ -23,6 +23,7 @@ import time
 
 from rvmtd_core.experiment import METHODS, read_results, summarise
 from rvmtd_core.persistence import atomic_write_bytes
+from rvmtd_core.threads import limit_blas_threads
 
 
 def _node(module, params, log_path, env):
@@ -70,6 +71,7 @@ def main(argv=None):
     if args.episodes < 1:
         print('rvmtd-train: error: --episodes must be >= 1', file=sys.stderr)
         return 2
+    limit_blas_threads()
     out = os.path.abspath(args.out)
     os.makedirs(os.path.join(out, 'logs'), exist_ok=True)
     env = dict(os.environ)

@@ -10,6 +10,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+from rvmtd_core.threads import limit_blas_threads
 
 
 def run_node(prog, factory, args=None, *, until=None, on_exit=None):
@@ -30,6 +31,7 @@ def run_node(prog, factory, args=None, *, until=None, on_exit=None):
     round trip through two nodes, and it takes a message to its callback in a fraction of
     the Python ``SingleThreadedExecutor``'s time (``bench/bench_train.py``).
     """
+    limit_blas_threads()
     stop = []
 
     def request_stop(signum, frame):
