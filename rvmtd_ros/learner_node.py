@@ -40,9 +40,11 @@ from rvmtd_core.experiment import (
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_ros.task import (
+    MASK_SONAR_WINDOW,
     ControllerConfig,
     HeadingController,
     NavigationTask,
+    SonarReadings,
     action_mask,
     heading_angle,
     sensor_points,
@@ -60,7 +62,6 @@ from sim_bridge.params import (
     unit_interval,
 )
 from sim_bridge.run_node import run_node
-from sim_bridge.sensors import SONAR_BEARINGS_DEG
 from sim_bridge.worlds import load_world
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -100,8 +101,9 @@ PARAMS = (
     Param('seed', 0, 'seed of exploration and tie-breaking'),
     Param('action_mask', True, 'choose only among the headings whose next step the laser and '
           'sonar show clear (all of them when none is)'),
-    Param('mask_sonar_window', 0.45, 'sim seconds of sonar readings before a step ends that '
-          'the action mask uses (the simulator fires the 16-transducer ring 4 per 0.1 s)',
+    Param('mask_sonar_window', MASK_SONAR_WINDOW, 'sim seconds of sonar readings before a '
+          'step ends that the action mask uses (the simulator fires the 16-transducer ring 4 '
+          'per 0.1 s)',
           non_negative),
     Param('state_source', 'ground_truth', 'pose topic for the state: ground_truth or odom',
           one_of('ground_truth', 'odom')),
@@ -161,7 +163,7 @@ class LearnerNode(Node):
         self.controller = HeadingController(ControllerConfig())
 
         self.pose = None
-        self.sonar = {}
+        self.sonar = SonarReadings()
         self.last_scan_wall = None
         self._last_scan_t = None
         self.stalled = False
@@ -238,7 +240,7 @@ class LearnerNode(Node):
             i = int(msg.header.frame_id.rsplit('_', 1)[1])
         except (IndexError, ValueError):
             return
-        self.sonar[i] = (seconds(msg.header.stamp), msg.range)
+        self.sonar.record(i, seconds(msg.header.stamp), msg.range)
 
     def _on_pose(self, msg):
         p = msg.pose.pose
@@ -255,15 +257,8 @@ class LearnerNode(Node):
         For a repeated observation or a restarted simulator's clock: those stamped ``t``."""
         prev, self._last_scan_t = self._last_scan_t, t
         if prev is not None and prev < t:
-            return self._sonar_stamped(lambda st: prev < st <= t)
-        return self._sonar_stamped(lambda st: st == t)
-
-    def _sonar_stamped(self, keep):
-        """Ranges and bearings of the transducers whose last reading's stamp ``keep``s."""
-        idx = [i for i in sorted(self.sonar)
-               if i < len(SONAR_BEARINGS_DEG) and keep(self.sonar[i][0])]
-        return (np.array([self.sonar[i][1] for i in idx], dtype=float),
-                np.radians([SONAR_BEARINGS_DEG[i] for i in idx]))
+            return self.sonar.stamped(lambda st: prev < st <= t)
+        return self.sonar.stamped(lambda st: st == t)
 
     def _watch_sensors(self):
         now = time.monotonic()
@@ -311,8 +306,7 @@ class LearnerNode(Node):
         if not self.cfg['action_mask']:
             return None
         window = self.cfg['mask_sonar_window'] if recent else 0.0
-        sonar_r, sonar_a = self._sonar_stamped(lambda st: t - window - 1e-9 <= st <= t + 1e-9)
-        pts = sensor_points(ranges, angles, sonar_r, sonar_a)
+        pts = sensor_points(ranges, angles, *self.sonar.within(t, window))
         return action_mask(pts, self.pose, self.task, self.controller.cfg)
 
     # ------------------------------------------------------------------ episodes

@@ -15,10 +15,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from sim_bridge.sensors import LaserSpec, SonarSpec
+from sim_bridge.sensors import SONAR_BEARINGS_DEG, LaserSpec, SonarSpec
 from sim_bridge.world import RobotSpec
 
 N_HEADINGS = 8
+#: Seconds of sonar readings before a step's end that the action mask uses: a ring's worth
+#: at 4 transducers per 0.1 s (the robot ends a step braking straight, so their bearings
+#: still hold).
+MASK_SONAR_WINDOW = 0.45
 
 
 def heading_angle(action):
@@ -222,6 +226,38 @@ def sensor_points(laser=None, laser_angles=None, sonar=None, sonar_bearings=None
         parts.append(obstacle_points(sonar, sonar_bearings,
                                      radial_offset=SonarSpec.ring_radius))
     return np.vstack(parts)
+
+
+class SonarReadings:
+    """The latest reading of each transducer of the sonar ring, with its time stamp.
+
+    A real ring fires its transducers in sequence (the simulator: ``sonar_per_period`` of
+    them per control period), so the readings at hand were taken at different times, most
+    of them before the robot last turned. The learner node and the headless environment
+    keep them here and use the same ones: for the obstacle check while driving, those fired
+    since the previous scan; for the action mask at a step's end, those of the last
+    ``mask_sonar_window`` seconds.
+    """
+
+    def __init__(self, bearings_deg=SONAR_BEARINGS_DEG):
+        self.bearings = np.radians(np.asarray(bearings_deg, dtype=float))
+        self._last = {}  # transducer index -> (stamp, range)
+
+    def record(self, index, stamp, value):
+        """Keep transducer ``index``'s reading ``value`` taken at ``stamp`` (seconds);
+        an index outside the ring is ignored."""
+        if 0 <= index < self.bearings.size:
+            self._last[int(index)] = (float(stamp), float(value))
+
+    def stamped(self, keep):
+        """Ranges and bearings (radians) of the transducers, in ring order, whose latest
+        reading's stamp ``keep(stamp)`` accepts."""
+        idx = [i for i in sorted(self._last) if keep(self._last[i][0])]
+        return (np.array([self._last[i][1] for i in idx], dtype=float), self.bearings[idx])
+
+    def within(self, t, window, tol=1e-9):
+        """Those taken in the ``window`` seconds up to ``t`` (0: those stamped ``t``)."""
+        return self.stamped(lambda st: t - window - tol <= st <= t + tol)
 
 
 @dataclass(frozen=True)

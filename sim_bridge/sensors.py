@@ -11,6 +11,8 @@ from sim_bridge.planning import clearance
 SONAR_BEARINGS_DEG = (90, 50, 30, 10, -10, -30, -50, -90, -90, -130, -150, -170, 170, 150, 130,
                       90)
 SONAR_RADIUS = 0.2
+#: Transducers fired per 0.1 s control period: a real ring fires in sequence, about 4 per 100 ms.
+SONAR_PER_PERIOD = 4
 
 
 @dataclass(frozen=True)

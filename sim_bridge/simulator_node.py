@@ -31,7 +31,7 @@ from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
 from sim_bridge.params import Param, count, declare, non_negative, positive
 from sim_bridge.run_node import run_node
-from sim_bridge.sensors import LaserSpec, SonarSpec
+from sim_bridge.sensors import SONAR_PER_PERIOD, LaserSpec, SonarSpec
 from sim_bridge.world import START_CLEARANCE, OdometryNoise, World
 from sim_bridge.worlds import load_world
 from std_msgs.msg import Bool
@@ -49,9 +49,9 @@ PARAMS = (
     Param('lockstep', False, 'advance one control period per cmd_vel message received'),
     Param('laser_range_max', 8.0, 'laser range in metres (LMS200: up to 32.767)', positive),
     Param('laser_noise_std', 0.0, 'Gaussian laser range noise, metres', non_negative),
-    Param('sonar_per_period', 4, 'sonar transducers fired per control period, in ring order '
-          '(a real ring fires in sequence, about 4 per 100 ms); 16: the whole ring each '
-          'period', lambda v: None if count(v) is None and v <= 16
+    Param('sonar_per_period', SONAR_PER_PERIOD, 'sonar transducers fired per control '
+          'period, in ring order (a real ring fires in sequence, about 4 per 100 ms); 16: the '
+          'whole ring each period', lambda v: None if count(v) is None and v <= 16
           else 'must be an integer in 1..16'),
     Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', non_negative),
     Param('odom_noise_distance', 0.0, 'relative odometry error on distance', non_negative),

@@ -171,7 +171,7 @@ def test_the_learner_masks_the_headings_its_sensors_show_blocked(ros):
     from rvmtd_ros.nav_env import NavigationEnv
     from sensor_msgs.msg import Range
 
-    env = NavigationEnv('s1')
+    env = NavigationEnv('s1', sonar_per_period=16)  # the whole ring, as pinged below
     pose = (8.4, 8.5, 3.4)  # 0.55 m west of the interior wall, facing away from it
     env.reset(options={'pose': pose})
     expected = env.allowed_headings()

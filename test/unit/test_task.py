@@ -177,8 +177,63 @@ def test_every_random_start_leaves_the_robot_a_heading_to_move_off(world):
             masked.append(seed)
     assert len(masked) <= 3
     assert all(can_move(env, seed) for seed in masked)
-    # with only the footprint kept clear, the robot cannot leave some starts at all
-    tight = NavigationEnv(world, start_clearance=0.0)
+    # with only the footprint kept clear, the robot cannot leave some starts at all (seen
+    # with the whole sonar ring at the start)
+    tight = NavigationEnv(world, start_clearance=0.0, sonar_per_period=16)
     stuck = [seed for seed in range(300)
              if tight.reset(seed=seed)[1]['action_mask'].sum() == 0]
     assert stuck and not all(can_move(tight, seed) for seed in stuck)
+
+
+def test_sonar_readings_keep_the_latest_per_transducer_with_its_stamp():
+    from rvmtd_ros.task import SonarReadings
+
+    s = SonarReadings()
+    s.record(3, 1.0, 2.0)
+    s.record(1, 1.1, 1.5)
+    s.record(3, 1.2, 0.7)  # replaces transducer 3's older reading
+    s.record(16, 1.2, 0.1)  # not on the ring
+    s.record(-1, 1.2, 0.1)
+    r, a = s.within(1.2, 0.0)
+    assert list(r) == [0.7] and np.degrees(a) == pytest.approx([10.0])
+    r, a = s.within(1.2, 0.15)
+    assert list(r) == [1.5, 0.7] and np.degrees(a) == pytest.approx([50.0, 10.0])
+    assert s.within(2.0, 0.5)[0].size == 0
+
+
+def test_the_headless_env_fires_the_sonar_ring_in_sequence_as_the_simulator_does():
+    from sim_bridge.sensors import SONAR_BEARINGS_DEG
+
+    env = NavigationEnv('s1')
+    env.reset(options={'pose': (3.0, 4.6, 0.0)})
+    w = env.world
+
+    def fired_now():
+        return sorted(i for i, (st, _) in env.sonar._last.items() if st == w.time)
+
+    assert fired_now() == [0, 1, 2, 3]
+    periods = 0
+    c = env.controller
+    c.start(2, w.pose, w.time)
+    while c.update(w.pose, w.time)[2] is None:
+        periods += 1
+        w.step(env.control_period)
+        env._observe()
+        first = 4 * periods % 16
+        assert fired_now() == sorted((first + j) % 16 for j in range(4))
+    # the mask reads the last mask_sonar_window seconds: a ring's worth of transducers
+    window = env.sonar.within(w.time, env.mask_sonar_window)[1]
+    assert window.size == len(SONAR_BEARINGS_DEG)
+    whole = NavigationEnv('s1', sonar_per_period=16)
+    whole.reset(options={'pose': (3.0, 4.6, 0.0)})
+    assert whole.sonar.within(whole.world.time, 0.0)[0].size == 16
+
+
+@pytest.mark.parametrize('kwargs, name', [
+    ({'sonar_per_period': 0}, 'sonar_per_period'), ({'sonar_per_period': 17}, 'sonar_per_period'),
+    ({'sonar_per_period': 2.5}, 'sonar_per_period'),
+    ({'mask_sonar_window': -0.1}, 'mask_sonar_window'),
+    ({'mask_sonar_window': float('nan')}, 'mask_sonar_window')])
+def test_bad_sensing_parameters_are_refused_naming_them(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        NavigationEnv('s1', **kwargs)
