@@ -76,7 +76,6 @@ class NavigationEnv(gym.Env):
                              f'{mask_sonar_window!r}')
         self.mask_sonar_window = float(mask_sonar_window)
         self.sonar = SonarReadings(self.world.sonar_spec.bearings_deg)
-        self._sonar_next = 0
         self._laser_now = None
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
@@ -104,10 +103,7 @@ class NavigationEnv(gym.Env):
         ``sonar_per_period`` transducers fire, stamped with the sim time; the laser scan is
         cast when first read."""
         w = self.world
-        n = len(w.sonar_spec.bearings_deg)
-        fire = [(self._sonar_next + j) % n for j in range(self.sonar_per_period)]
-        self._sonar_next = (self._sonar_next + self.sonar_per_period) % n
-        for i, r in zip(fire, w.sonar(only=fire)):
+        for i, r in zip(*w.fire_sonar(self.sonar_per_period)):
             self.sonar.record(i, w.time, r)
         self._laser_now = None
 

@@ -126,7 +126,6 @@ class ObservationMessages:
     """
 
     def __init__(self, laser_spec, sonar_spec):
-        self.laser_spec, self.sonar_spec = laser_spec, sonar_spec
         self._scan = laser_scan(np.zeros(laser_spec.beams), laser_spec, 0.0)
         self._sonar = sonar_ranges(np.zeros(len(sonar_spec.bearings_deg)), sonar_spec, 0.0)
         self._odom = {}

@@ -95,7 +95,6 @@ class SimulatorNode(Node):
         self.region = self.task.start_region if self.task else None
         self.world.reset(region=self.region, clearance=cfg['reset_clearance'])
         self.paused = False
-        self._sonar_next = 0
         self.last_cmd_time = -math.inf
         self.last_obs_wall = time.monotonic()
         self.msgs = conv.ObservationMessages(self.world.laser_spec, self.world.sonar_spec)
@@ -197,11 +196,9 @@ class SimulatorNode(Node):
     def _publish_observation(self, collided):
         w, t = self.world, self.world.time
         self.pub_clock.publish(Clock(clock=conv.stamp(t)))
-        n, k = len(w.sonar_spec.bearings_deg), self.cfg['sonar_per_period']
-        fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
-        self._sonar_next = (self._sonar_next + k) % n
+        fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
         msgs = self.msgs
-        for m in msgs.sonar_ranges(w.sonar(only=fire), t, only=fire):
+        for m in msgs.sonar_ranges(ranges, t, only=fire):
             self.pub_sonar.publish(m)
         self.pub_collision.publish(Bool(data=bool(collided)))
         self.pub_truth.publish(msgs.odometry(w.pose, w.vel, t, 'map'))

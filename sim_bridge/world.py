@@ -97,6 +97,7 @@ class World:
         self.robot = robot = robot or RobotSpec()
         self.laser_spec = laser = laser or LaserSpec()
         self.sonar_spec = sonar = sonar or SonarSpec()
+        self._sonar_next = 0  # the transducer the ring fires next (fire_sonar)
         odometry_noise = odometry_noise or OdometryNoise()
         self.physics_dt = float(physics_dt)
         self.odometry_noise = odometry_noise
@@ -266,6 +267,17 @@ class World:
     def sonar(self, only=None):
         """The 16 sonar ranges, or those of the transducer indices ``only``."""
         return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only)
+
+    def fire_sonar(self, k):
+        """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in
+        sequence; the order runs on across resets.
+
+        :return: ``(indices, ranges)`` of those fired.
+        """
+        n = len(self.sonar_spec.bearings_deg)
+        fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
+        self._sonar_next = (self._sonar_next + k) % n
+        return fire, self.sonar(only=fire)
 
 
 def _wrap(a):
