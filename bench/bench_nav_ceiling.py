@@ -79,7 +79,7 @@ def steps_left(env, field, X):
 def sample_states(env, field, free, n, rng, oversample=20):
     """``n`` free states of the start region from which the goal can be reached, from
     ``oversample * n`` uniform draws."""
-    x0, y0, x1, y1 = env.task_spec.start_region
+    x0, y0, x1, y1 = env.world_task.start_region
     P = rng.uniform([x0, y0], [x1, y1], size=(oversample * n, 2))
     r, c = env.occ_map.world_to_cell(P[:, 0], P[:, 1])
     H, W = free.shape

@@ -73,44 +73,101 @@ class EpisodeResult:
     wall_s: float
 
 
-def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None):
-    """Run one episode.
+class Episode:
+    """One on-policy episode, driven by events: the loop that :func:`run_episode` and the
+    navigation agent (``rvmtd_ros.agent``) both run.
 
-    :param env: Gymnasium environment with a Box observation space and Discrete actions.
+    :meth:`begin` takes the first state and returns the first action; :meth:`step` takes
+    each action's reward and next state and returns the next action (``None`` once the
+    episode has ended); :meth:`learn` then feeds the transition to the learner (and ends
+    its episode after the last). The split lets a robot act on the next action before the
+    learner's update, which does not change it.
+
+    :param learner: a :class:`~rvmtd_core.learner.Learner`.
+    :param rng: ``numpy.random.Generator`` for exploration and tie-breaking.
+    :param epsilon: exploration rate of this episode.
+    :param learn: update the learner (``False`` evaluates without changing it, acting on
+        its values without exploration bonuses).
+
+    Action masks (Gymnasium's ``info['action_mask']``, 1 = allowed) restrict the actions
+    chosen, and the learner's bootstrap with them.
+    """
+
+    def __init__(self, learner, rng, epsilon=0.0, learn=True):
+        self.learner = learner
+        self.rng = rng
+        self.epsilon = epsilon
+        self.learn_enabled = learn
+        self.steps = 0
+        self.ret = 0.0
+        self.discounted_return = 0.0
+        self.terminated = self.truncated = False
+        self._discount = 1.0
+        self._pending = None
+        self._t0 = time.perf_counter()
+
+    @property
+    def done(self):
+        return self.terminated or self.truncated
+
+    def _select(self, s, mask):
+        return select_action(self.learner, s, self.epsilon, self.rng,
+                             explore=self.learn_enabled, mask=mask)
+
+    def begin(self, s, mask=None):
+        """Start at state ``s`` (with its action mask); return the first action."""
+        self.s = np.asarray(s, dtype=float)
+        self.a = self._select(self.s, mask)
+        if self.learn_enabled:
+            self.learner.begin_episode()
+        return self.a
+
+    def step(self, r, s_next, terminated, truncated, mask=None):
+        """The last action gave reward ``r`` and led to ``s_next`` (with its action mask);
+        return the next action, or ``None`` when the episode ended there."""
+        s_next = np.asarray(s_next, dtype=float)
+        self.steps += 1
+        self.ret += r
+        self.discounted_return += self._discount * r
+        self._discount *= self.learner.gamma
+        self.terminated, self.truncated = bool(terminated), bool(truncated)
+        a_next = None if self.done else self._select(s_next, mask)
+        self._pending = (self.s, self.a, r, s_next, a_next, terminated, mask)
+        self.s, self.a = s_next, a_next
+        return a_next
+
+    def learn(self):
+        """Feed the last transition to the learner, and end its episode after the last."""
+        if self._pending is None:
+            return
+        s, a, r, s_next, a_next, terminated, mask = self._pending
+        self._pending = None
+        if self.learn_enabled:
+            self.learner.update(s, a, r, s_next, a_next, terminated, allowed_next=mask)
+            if self.done:
+                self.learner.end_episode()
+
+    def result(self):
+        return EpisodeResult(self.steps, self.ret, self.discounted_return, self.terminated,
+                             self.truncated, time.perf_counter() - self._t0)
+
+
+def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None):
+    """Run one episode (see :class:`Episode`).
+
+    :param env: Gymnasium environment with a Box observation space and Discrete actions;
+        one that puts an ``action_mask`` in its info dicts restricts the actions chosen.
     :param learner: a :class:`~rvmtd_core.learner.Learner`.
     :param rng: ``numpy.random.Generator`` for exploration and tie-breaking.
     :param epsilon: exploration rate for this episode.
     :param learn: update the learner (``False`` evaluates without changing it).
     :param seed: passed to ``env.reset``.
-
-    An environment that puts an ``action_mask`` in its info dicts (as Gymnasium's do)
-    restricts the actions chosen to the allowed ones, and the learner's bootstrap with them.
     """
-    t0 = time.perf_counter()
+    episode = Episode(learner, rng, epsilon, learn)
     s, info = env.reset(seed=seed)
-    s = np.asarray(s, dtype=float)
-    a = select_action(learner, s, epsilon, rng, explore=learn, mask=info.get('action_mask'))
-    if learn:
-        learner.begin_episode()
-    steps, ret, disc, g = 0, 0.0, 0.0, 1.0
-    terminated = truncated = False
-    while True:
-        s_next, r, terminated, truncated, info = env.step(a)
-        mask = info.get('action_mask')
-        s_next = np.asarray(s_next, dtype=float)
-        steps += 1
-        ret += r
-        disc += g * r
-        g *= learner.gamma
-        done = terminated or truncated
-        a_next = None if done else select_action(learner, s_next, epsilon, rng, explore=learn,
-                                                 mask=mask)
-        if learn:
-            learner.update(s, a, r, s_next, a_next, terminated, allowed_next=mask)
-        if done:
-            break
-        s, a = s_next, a_next
-    if learn:
-        learner.end_episode()
-    return EpisodeResult(steps, ret, disc, bool(terminated), bool(truncated),
-                         time.perf_counter() - t0)
+    a = episode.begin(s, info.get('action_mask'))
+    while a is not None:
+        s, r, terminated, truncated, info = env.step(a)
+        a = episode.step(r, s, terminated, truncated, info.get('action_mask'))
+        episode.learn()
+    return episode.result()

@@ -27,7 +27,7 @@ def evaluation_starts(env, n=30, seed=123):
 
     :return: ``(starts (n, 2), optimal steps (n,))``.
     """
-    occ, task = env.occ_map, env.task_spec
+    occ, task = env.occ_map, env.world_task
     clear = clearance(occ)
     cells = start_cells(occ, task, radius=env.world.robot.radius, clear=clear,
                         clearance=env.start_clearance)

@@ -29,7 +29,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
-from rvmtd_core.control import EpsilonSchedule, select_action
+from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.experiment import (
     RESULT_COLUMNS,
     default_epsilon,
@@ -39,16 +39,8 @@ from rvmtd_core.experiment import (
 )
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
-from rvmtd_ros.task import (
-    MASK_SONAR_WINDOW,
-    ControllerConfig,
-    HeadingController,
-    NavigationTask,
-    SonarReadings,
-    action_mask,
-    heading_angle,
-    sensor_points,
-)
+from rvmtd_ros.agent import CompassStepper, NavigationAgent
+from rvmtd_ros.task import MASK_SONAR_WINDOW, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
 from sim_bridge.messages import quaternion_yaw, seconds
@@ -137,12 +129,12 @@ class LearnerNode(Node):
             raise ValueError(f'parameters goal_x/goal_y/goal_radius: {exc}') from exc
 
         self.rng = np.random.default_rng(cfg['seed'])
-        self.episode = 0
         self.learner = None
         self._snapshot = None
         self._snapshot_saved = True
+        episode = 0
         if cfg['model_path'] and os.path.exists(cfg['model_path']):
-            self._resume(cfg['model_path'])
+            episode = self._resume(cfg['model_path'])
         if self.learner is None:
             if cfg['mode'] == 'evaluate':
                 raise ValueError(f'parameter model_path: evaluate mode needs a saved model, '
@@ -160,15 +152,15 @@ class LearnerNode(Node):
         if math.isnan(eps0):
             eps0 = default_epsilon(self.learner.method)
         self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'], 0.0)
-        self.controller = HeadingController(ControllerConfig())
+        stepper = CompassStepper(self.task, action_mask=cfg['action_mask'],
+                                 mask_sonar_window=cfg['mask_sonar_window'])
+        self.agent = NavigationAgent(self.learner, stepper, self.schedule, self.rng,
+                                     learn=cfg['mode'] == 'train', episode=episode)
 
         self.pose = None
-        self.sonar = SonarReadings()
         self.last_scan_wall = None
-        self._last_scan_t = None
         self.stalled = False
         self.waiting_reset = False
-        self.ep = None
         self.finished = False
 
         cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
@@ -197,22 +189,28 @@ class LearnerNode(Node):
         except (ValueError, OSError) as exc:
             raise ValueError(f'parameter model_path: {exc}') from exc
         self.learner = learner
-        self.episode = int(extra.get('episode', learner.episodes_))
+        episode = int(extra.get('episode', learner.episodes_))
         state = extra.get('rng')
         if state:
             self.rng.bit_generator.state = state
-        self._trim_results()
-        self.get_logger().info(f'resumed {path}: {self.episode} episodes done, dictionary '
+        self._trim_results(episode)
+        self.get_logger().info(f'resumed {path}: {episode} episodes done, dictionary '
                                f'{learner.dictionary_size}')
+        return episode
 
-    def _trim_results(self):
+    @property
+    def episode(self):
+        """Episodes done, those of a resumed model included."""
+        return self.agent.episode
+
+    def _trim_results(self, episode):
         """Drop result rows of episodes the model does not hold (written just before a
         crash that came ahead of the checkpoint)."""
         path = self.cfg['results_path']
         if not path or not os.path.exists(path):
             return
         rows = read_results(path)
-        keep = [r for r in rows if int(r['episode']) <= self.episode]
+        keep = [r for r in rows if int(r['episode']) <= episode]
         if len(keep) != len(rows):
             write_results(path, keep)
             self.get_logger().info(f'{path}: dropped {len(rows) - len(keep)} row(s) past the '
@@ -240,7 +238,7 @@ class LearnerNode(Node):
             i = int(msg.header.frame_id.rsplit('_', 1)[1])
         except (IndexError, ValueError):
             return
-        self.sonar.record(i, seconds(msg.header.stamp), msg.range)
+        self.agent.record_sonar(i, seconds(msg.header.stamp), msg.range)
 
     def _on_pose(self, msg):
         p = msg.pose.pose
@@ -250,15 +248,6 @@ class LearnerNode(Node):
         else:
             self.get_logger().warning(f'ignoring a non-finite pose {pose}',
                                       throttle_duration_sec=5.0)
-
-    def _fresh_sonar(self, t):
-        """Ranges and bearings of the transducers fired since the previous scan (the ring
-        fires in sequence; an older reading was taken facing another way, before a turn).
-        For a repeated observation or a restarted simulator's clock: those stamped ``t``."""
-        prev, self._last_scan_t = self._last_scan_t, t
-        if prev is not None and prev < t:
-            return self.sonar.stamped(lambda st: prev < st <= t)
-        return self.sonar.stamped(lambda st: st == t)
 
     def _watch_sensors(self):
         now = time.monotonic()
@@ -285,83 +274,21 @@ class LearnerNode(Node):
         t = seconds(msg.header.stamp)
         ranges = np.asarray(msg.ranges, dtype=float)
         angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
-        sonar_r, sonar_a = self._fresh_sonar(t)
-        if self.ep is None:
-            self._begin_episode(t, self._allowed(ranges, angles, t, recent=False))
-            return
-        blocked = (self.controller.phase == 'drive'
-                   and self.controller.obstacle_ahead(ranges, angles, sonar_r, sonar_a))
-        v, w, outcome = self.controller.update(self.pose, t, blocked)
-        if outcome is None:
-            self._command(v, w)
-            return
-        self._finish_step(outcome == 'collision', t, self._allowed(ranges, angles, t))
+        cmd = self.agent.observe(self.pose, t, ranges, angles)
+        if cmd is not None:
+            self._command(*cmd)  # one command per observation: lockstep steps on it
+        ended = self.agent.learn()  # after the command: the simulator steps meanwhile
+        if ended is not None:
+            self._end_episode(ended)
 
-    def _allowed(self, ranges, angles, t, recent=True):
-        """Action mask of the headings the scan and the sonar show clear, or ``None``
-        without ``action_mask``. Sonar readings count from the last ring's worth of
-        ``mask_sonar_window`` sim seconds (the robot ends a step braking straight, so their
-        bearings still hold); ``recent=False``: only those stamped with the scan (after a
-        reset)."""
-        if not self.cfg['action_mask']:
-            return None
-        window = self.cfg['mask_sonar_window'] if recent else 0.0
-        pts = sensor_points(ranges, angles, *self.sonar.within(t, window))
-        return action_mask(pts, self.pose, self.task, self.controller.cfg)
-
-    # ------------------------------------------------------------------ episodes
-    def _state(self):
-        return np.array(self.pose[:2], dtype=float)
-
-    def _act(self, s, mask=None):
-        learn = self.cfg['mode'] == 'train'
-        eps = self.schedule(self.episode) if learn else 0.0
-        return select_action(self.learner, s, eps, self.rng, explore=learn, mask=mask)
-
-    def _begin_episode(self, t, mask=None):
-        s = self._state()
-        self.ep = {'s': s, 'a': self._act(s, mask), 'steps': 0, 'ret': 0.0,
-                   'wall': time.monotonic()}
-        if self.cfg['mode'] == 'train':
-            self.learner.begin_episode()
-        self.controller.start(self.ep['a'], self.pose, t)
-        v, w, _ = self.controller.update(self.pose, t)
-        self._command(v, w)  # one command per observation: lockstep steps on it
-
-    def _finish_step(self, collided, t, mask=None):
-        ep = self.ep
-        ep['steps'] += 1
-        s_next = self._state()
-        r, terminated, truncated, label = self.task.outcome(s_next, collided, ep['steps'])
-        ep['ret'] += r
-        done = terminated or truncated
-        a_next = None if done else self._act(s_next, mask)
-        s, a = ep['s'], ep['a']
-        if not done:
-            # The next step's first command goes out before the model update, which does not
-            # change it: in lockstep the simulator computes the next observation while the
-            # learner refits, and in real time the robot does not wait out the refit.
-            ep['s'], ep['a'] = s_next, a_next
-            self.controller.start(a_next, self.pose, t)
-            v, w, _ = self.controller.update(self.pose, t)
-            self._command(v, w)
-        if self.cfg['mode'] == 'train':
-            self.learner.update(s, a, r, s_next, a_next, terminated, allowed_next=mask)
-        if done:
-            self._end_episode('goal' if terminated else 'timeout')
-
-    def _end_episode(self, outcome):
-        ep = self.ep
-        if self.cfg['mode'] == 'train':
-            self.learner.end_episode()
-        self.episode += 1
+    def _end_episode(self, ended):
         stats = {
             'method': self.learner.method, 'env': f'nav-{self.cfg["world"]}',
-            'seed': self.cfg['seed'], 'episode': self.episode, 'steps': ep['steps'],
-            'return': ep['ret'], 'outcome': outcome,
+            'seed': self.cfg['seed'], 'episode': ended.episode, 'steps': ended.steps,
+            'return': ended.ret, 'outcome': ended.outcome,
             'dictionary_size': self.learner.dictionary_size,
             'relevance_vectors': self.learner.relevance_vectors,
-            'wall_s': round(time.monotonic() - ep['wall'], 6),
+            'wall_s': ended.wall_s,
         }
         self.pub_stats.publish(String(data=json.dumps(stats)))
         # The row first, then the model: on resume, rows past the model's count are dropped,
@@ -369,11 +296,11 @@ class LearnerNode(Node):
         self._append_result(stats)
         self._snapshot_now()
         self.pub_markers.publish(self._markers())
-        self.get_logger().info(f'episode {self.episode}: {outcome} in {ep["steps"]} steps, '
-                               f'return {ep["ret"]:.0f}, dictionary {stats["dictionary_size"]}')
+        self.get_logger().info(f'episode {ended.episode}: {ended.outcome} in {ended.steps} '
+                               f'steps, return {ended.ret:.0f}, dictionary '
+                               f'{stats["dictionary_size"]}')
         if self.episode % self.cfg['checkpoint_every'] == 0:
             self.save()
-        self.ep = None
         self._command(0.0, 0.0)
         if self.episode >= self.cfg['episodes']:
             self.finished = True

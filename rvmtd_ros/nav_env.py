@@ -5,15 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from rvmtd_ros.task import (
-    MASK_SONAR_WINDOW,
-    N_HEADINGS,
-    HeadingController,
-    NavigationTask,
-    SonarReadings,
-    action_mask,
-    sensor_points,
-)
+from rvmtd_ros.agent import CompassStepper
+from rvmtd_ros.task import MASK_SONAR_WINDOW, N_HEADINGS, NavigationTask
 from sim_bridge.sensors import SONAR_PER_PERIOD
 from sim_bridge.world import START_CLEARANCE, World
 from sim_bridge.worlds import load_world
@@ -31,10 +24,11 @@ class NavigationEnv(gym.Env):
 
     It senses as the learner node does over the simulator node: each control period the
     laser scans and the next ``sonar_per_period`` transducers of the sonar ring fire, in
-    ring order across steps and episodes. While driving, the obstacle check reads the laser
-    and the transducers just fired; the action mask at a step's end reads the laser and the
-    transducers fired in the last ``mask_sonar_window`` seconds (after a reset, those fired
-    at the reset).
+    ring order across steps and episodes, and the same
+    :class:`~rvmtd_ros.agent.CompassStepper` as the node's turns each action into commands:
+    while driving, the obstacle check reads the laser and the transducers just fired; the
+    action mask at a step's end reads the laser and the transducers fired in the last
+    ``mask_sonar_window`` seconds (after a reset, those fired at the reset).
 
     :param world: ``'s1'``, ``'s2'`` or a task file path.
     :param control_period: sim seconds per controller update.
@@ -57,10 +51,9 @@ class NavigationEnv(gym.Env):
         self.occ_map, task = load_world(world)
         if task is None:
             raise ValueError(f'world {world!r} has no task (landmark); use a task file')
-        self.task_spec = task
+        self.world_task = task  # the world's landmark and start region
         self.task = NavigationTask(task.landmark, task.goal_radius, max_steps)
         self.world = World(self.occ_map, **world_kwargs)
-        self.controller = HeadingController(controller)
         self.control_period = float(control_period)
         self.state_source = state_source
         self.action_mask = bool(action_mask)
@@ -75,7 +68,9 @@ class NavigationEnv(gym.Env):
             raise ValueError(f'mask_sonar_window must be a finite number >= 0, got '
                              f'{mask_sonar_window!r}')
         self.mask_sonar_window = float(mask_sonar_window)
-        self.sonar = SonarReadings(self.world.sonar_spec.bearings_deg)
+        self.stepper = CompassStepper(self.task, controller, self.action_mask,
+                                      self.mask_sonar_window,
+                                      self.world.sonar_spec.bearings_deg)
         self._laser_now = None
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
@@ -91,12 +86,16 @@ class NavigationEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
-        self.world.reset(pose=(options or {}).get('pose'), region=self.task_spec.start_region,
-                         clearance=self.start_clearance)
+        self.world.reset(pose=(options or {}).get('pose'),
+                         region=self.world_task.start_region, clearance=self.start_clearance)
         self.steps = 0
-        self.sonar = SonarReadings(self.world.sonar_spec.bearings_deg)  # taken elsewhere
+        self.stepper.clear_sonar()  # taken elsewhere
         self._observe()
         return self._state(), self._info()
+
+    @property
+    def controller(self):
+        return self.stepper.controller
 
     def _observe(self):
         """What the simulator node publishes after each control period: the next
@@ -104,8 +103,9 @@ class NavigationEnv(gym.Env):
         cast when first read."""
         w = self.world
         for i, r in zip(*w.fire_sonar(self.sonar_per_period)):
-            self.sonar.record(i, w.time, r)
+            self.stepper.record_sonar(i, w.time, r)
         self._laser_now = None
+        return self.stepper.fresh_sonar(w.time)
 
     def _laser(self):
         if self._laser_now is None:
@@ -122,28 +122,22 @@ class NavigationEnv(gym.Env):
         ``mask_sonar_window`` seconds show the step blocked."""
         w = self.world
         pose = w.pose if self.state_source == 'ground_truth' else w.odom_pose
-        pts = sensor_points(self._laser(), w.laser_spec.angles,
-                            *self.sonar.within(w.time, self.mask_sonar_window))
-        return action_mask(pts, pose, self.task, self.controller.cfg)
+        return self.stepper.mask(pose, w.time, self._laser(), w.laser_spec.angles)
 
     def step(self, action):
         if not self.action_space.contains(action):
             raise ValueError(f'action must be an integer in 0..7, got {action!r}')
         w = self.world
-        self.controller.start(action, w.pose, w.time)
-        angles_l = w.laser_spec.angles
+        v, om = self.stepper.start(action, w.pose, w.time)
         touched = False
         while True:
-            blocked = False
-            if self.controller.phase == 'drive':
-                blocked = self.controller.obstacle_ahead(self._laser(), angles_l,
-                                                         *self.sonar.within(w.time, 0.0))
-            v, om, outcome = self.controller.update(w.pose, w.time, blocked)
-            if outcome is not None:
-                break
             w.command(v, om)
             touched |= w.step(self.control_period)
-            self._observe()
+            fresh = self._observe()
+            v, om, outcome = self.stepper.tick(w.pose, w.time, self._laser,
+                                               w.laser_spec.angles, fresh)
+            if outcome is not None:
+                break
         w.command(0.0, 0.0)
         w.vel = (0.0, 0.0)  # a step ends at rest, as a stopped robot would
         self.steps += 1

@@ -209,7 +209,7 @@ def test_the_headless_env_fires_the_sonar_ring_in_sequence_as_the_simulator_does
     w = env.world
 
     def fired_now():
-        return sorted(i for i, (st, _) in env.sonar._last.items() if st == w.time)
+        return sorted(i for i, (st, _) in env.stepper.sonar._last.items() if st == w.time)
 
     assert fired_now() == [0, 1, 2, 3]
     periods = 0
@@ -222,11 +222,11 @@ def test_the_headless_env_fires_the_sonar_ring_in_sequence_as_the_simulator_does
         first = 4 * periods % 16
         assert fired_now() == sorted((first + j) % 16 for j in range(4))
     # the mask reads the last mask_sonar_window seconds: a ring's worth of transducers
-    window = env.sonar.within(w.time, env.mask_sonar_window)[1]
+    window = env.stepper.sonar.within(w.time, env.mask_sonar_window)[1]
     assert window.size == len(SONAR_BEARINGS_DEG)
     whole = NavigationEnv('s1', sonar_per_period=16)
     whole.reset(options={'pose': (3.0, 4.6, 0.0)})
-    assert whole.sonar.within(whole.world.time, 0.0)[0].size == 16
+    assert whole.stepper.sonar.within(whole.world.time, 0.0)[0].size == 16
 
 
 @pytest.mark.parametrize('kwargs, name', [

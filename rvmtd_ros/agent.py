@@ -1,0 +1,207 @@
+"""The navigation agent, ROS-free: what the robot senses in, commands and learning out.
+
+Two layers, shared by the headless environment and the learner node so that both run the
+same task by construction:
+
+- :class:`CompassStepper` turns compass actions into velocity commands one control period
+  at a time, from the pose, the laser scan and the sonar readings: the heading controller,
+  the obstacle check while driving (the laser and the transducers fired since the previous
+  observation) and the action mask at a step's end. :class:`~rvmtd_ros.nav_env.NavigationEnv`
+  runs it against the simulator core.
+- :class:`NavigationAgent` adds the learner: it chooses each step's heading, scores the
+  step with the task's rewards and feeds the learner through
+  :class:`~rvmtd_core.control.Episode`, the episode loop that headless training
+  (:func:`~rvmtd_core.control.run_episode`) runs too. The learner node only wires it to
+  topics: each scan calls :meth:`NavigationAgent.observe`, whose command it publishes, then
+  :meth:`NavigationAgent.learn`, so the next step's first command goes out before the model
+  update (in lockstep the simulator computes the next observation while the learner refits).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from rvmtd_core.control import Episode
+from rvmtd_ros.task import (
+    MASK_SONAR_WINDOW,
+    HeadingController,
+    SonarReadings,
+    action_mask,
+    sensor_points,
+)
+from sim_bridge.sensors import SONAR_BEARINGS_DEG
+
+
+class CompassStepper:
+    """Executes compass steps from sensor readings, one control period per observation.
+
+    :param task: the :class:`~rvmtd_ros.task.NavigationTask` (its goal is left out of the
+        action mask: the landmark is what the robot looks for).
+    :param controller: a :class:`~rvmtd_ros.task.ControllerConfig`, or ``None`` for the
+        default.
+    :param action_mask: give an action mask at each step's end (``None`` without).
+    :param mask_sonar_window: sim seconds of sonar readings before a step's end that the
+        mask reads (after a reset: those stamped with the observation only).
+    :param sonar_bearings_deg: bearings of the sonar ring's transducers.
+    """
+
+    def __init__(self, task, controller=None, action_mask=True,
+                 mask_sonar_window=MASK_SONAR_WINDOW, sonar_bearings_deg=SONAR_BEARINGS_DEG):
+        self.task = task
+        self.controller = HeadingController(controller)
+        self.action_mask = bool(action_mask)
+        self.mask_sonar_window = float(mask_sonar_window)
+        self.sonar = SonarReadings(sonar_bearings_deg)
+        self._last_t = None
+
+    def clear_sonar(self):
+        """Forget every sonar reading (a teleport: they were taken somewhere else)."""
+        self.sonar = SonarReadings(np.degrees(self.sonar.bearings))
+
+    def record_sonar(self, index, stamp, value):
+        self.sonar.record(index, stamp, value)
+
+    def fresh_sonar(self, t):
+        """Call once per observation: ranges and bearings of the transducers fired since the
+        previous observation (the ring fires in sequence; an older reading was taken facing
+        another way, before a turn). For a repeated observation or a restarted simulator's
+        clock: those stamped ``t``."""
+        prev, self._last_t = self._last_t, t
+        if prev is not None and prev < t:
+            return self.sonar.stamped(lambda st: prev < st <= t)
+        return self.sonar.stamped(lambda st: st == t)
+
+    def start(self, action, pose, t):
+        """Begin compass step ``action`` at ``pose``; return its first command ``(v, w)``."""
+        self.controller.start(action, pose, t)
+        v, w, _ = self.controller.update(pose, t)
+        return v, w
+
+    def tick(self, pose, t, laser, laser_angles, fresh):
+        """One control period of the step in progress.
+
+        :param laser: the laser ranges, or a function returning them (called only while
+            driving, when the obstacle check reads them).
+        :param fresh: :meth:`fresh_sonar` of this observation.
+        :return: ``(v, w, outcome)``: outcome ``None`` while the step runs, else ``'done'``
+            or ``'collision'`` (an obstacle ahead stopped it, or it timed out).
+        """
+        blocked = False
+        if self.controller.phase == 'drive':
+            ranges = laser() if callable(laser) else laser
+            blocked = self.controller.obstacle_ahead(ranges, laser_angles, *fresh)
+        return self.controller.update(pose, t, blocked)
+
+    def mask(self, pose, t, laser, laser_angles, recent=True):
+        """Action mask (int8, 1 = allowed) of the headings the laser and the sonar show
+        clear for a whole step, or ``None`` without ``action_mask``. ``recent``: the sonar of
+        the last ``mask_sonar_window`` seconds (the robot ends a step braking straight, so
+        their bearings still hold); otherwise only those stamped ``t`` (after a reset)."""
+        if not self.action_mask:
+            return None
+        window = self.mask_sonar_window if recent else 0.0
+        pts = sensor_points(laser, laser_angles, *self.sonar.within(t, window))
+        return action_mask(pts, pose, self.task, self.controller.cfg)
+
+
+@dataclass(frozen=True)
+class EpisodeEnd:
+    """What :meth:`NavigationAgent.learn` reports when an episode has ended.
+
+    :param episode: its number, from 1. :param outcome: ``'goal'`` or ``'timeout'``.
+    """
+
+    episode: int
+    steps: int
+    ret: float
+    outcome: str
+    wall_s: float
+
+
+class NavigationAgent:
+    """Learns the navigation task from observations, one control period at a time.
+
+    :param learner: a :class:`~rvmtd_core.learner.Learner` over ``(x, y)`` states and the
+        8 compass headings.
+    :param stepper: a :class:`CompassStepper` (its task gives the rewards and episode ends).
+    :param schedule: exploration rate per episode, e.g. an
+        :class:`~rvmtd_core.control.EpsilonSchedule`.
+    :param rng: ``numpy.random.Generator`` for exploration and tie-breaking.
+    :param learn: update the learner; ``False`` acts greedily on it without exploring.
+    :param episode: episodes already done (a resumed run counts on from there).
+    """
+
+    def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0):
+        self.learner = learner
+        self.stepper = stepper
+        self.task = stepper.task
+        self.schedule = schedule
+        self.rng = rng
+        self.learn_enabled = bool(learn)
+        self.episode = int(episode)
+        self.current = None  # the Episode in progress
+        self._wall0 = None
+        self._finished_step = False
+
+    @property
+    def in_episode(self):
+        return self.current is not None
+
+    def record_sonar(self, index, stamp, value):
+        self.stepper.record_sonar(index, stamp, value)
+
+    def observe(self, pose, t, laser, laser_angles):
+        """Take one observation (the pose, the laser ranges and their angles, at sim time
+        ``t``); return the command ``(v, w)`` to send now, or ``None`` when the episode has
+        just ended (the robot is to stop). Call :meth:`learn` after sending it."""
+        fresh = self.stepper.fresh_sonar(t)
+        if self.current is None:
+            return self._begin(pose, t, self.stepper.mask(pose, t, laser, laser_angles,
+                                                          recent=False))
+        v, w, outcome = self.stepper.tick(pose, t, laser, laser_angles, fresh)
+        if outcome is None:
+            return v, w
+        ep = self.current
+        s_next = np.array(pose[:2], dtype=float)
+        r, terminated, truncated, _ = self.task.outcome(s_next, outcome == 'collision',
+                                                        ep.steps + 1)
+        mask = self.stepper.mask(pose, t, laser, laser_angles)
+        a_next = ep.step(r, s_next, terminated, truncated, mask)
+        self._finished_step = True
+        if a_next is None:
+            return None
+        return self.stepper.start(a_next, pose, t)
+
+    def learn(self):
+        """Apply the learning the last observation made due (the update of a finished step,
+        and the episode's end); return an :class:`EpisodeEnd` when the episode ended."""
+        if not self._finished_step:
+            return None
+        self._finished_step = False
+        ep = self.current
+        ep.learn()
+        if not ep.done:
+            return None
+        self.current = None
+        self.episode += 1
+        return EpisodeEnd(self.episode, ep.steps, ep.ret,
+                          'goal' if ep.terminated else 'timeout',
+                          round(time.monotonic() - self._wall0, 6))
+
+    def abort(self):
+        """Drop the episode in progress without learning from it."""
+        if self.current is not None and self.learn_enabled:
+            abort = getattr(self.learner, 'abort_episode', None)
+            if abort is not None:
+                abort()
+        self.current = None
+        self._finished_step = False
+
+    def _begin(self, pose, t, mask):
+        eps = self.schedule(self.episode) if self.learn_enabled else 0.0
+        self.current = Episode(self.learner, self.rng, eps, learn=self.learn_enabled)
+        self._wall0 = time.monotonic()
+        a = self.current.begin(np.array(pose[:2], dtype=float), mask)
+        return self.stepper.start(a, pose, t)
