@@ -17,17 +17,10 @@ import time
 from multiprocessing import Pool
 
 from rvmtd_core.control import EpsilonSchedule
-from rvmtd_core.experiment import (
-    PRESETS,
-    merge_rows,
-    read_results,
-    run_seed,
-    summarise,
-    write_results,
-)
+from rvmtd_core.experiment import run_seed
+from rvmtd_core.presets import METHODS, PRESETS
+from rvmtd_core.results import merge_rows, read_results, summarise, write_results
 from rvmtd_core.threads import limit_blas_threads
-
-METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
 
 
 def _job(args):

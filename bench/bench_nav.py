@@ -27,6 +27,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from rvmtd_core import experiment as core
+from rvmtd_core import presets, results
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
@@ -37,15 +38,14 @@ from rvmtd_ros.evaluate import evaluate_greedy
 def train_headless(world, method, seed, episodes, overrides=None, on_episode=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
     (``overrides``: learner options to change); return ``(rows, learner, wall seconds)``."""
-    nav.register()
     env_name = f'nav-{world}'
-    preset = core.get_preset(env_name)
+    preset = nav.get_preset(env_name)
     t0 = time.perf_counter()
     rows, learner = core.run_seed(
         preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
         state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0), eval_every=0,
-        learner_opts={**core.preset_learner_opts(preset), **(overrides or {})},
+        schedule=EpsilonSchedule(presets.default_epsilon(method), 0.9, 0.0), eval_every=0,
+        learner_opts={**presets.preset_learner_opts(preset), **(overrides or {})},
         on_episode=on_episode)
     return rows, learner, time.perf_counter() - t0
 
@@ -64,7 +64,7 @@ def _ros(world, method, seed, episodes, starts, out):
                     method, '--episodes', str(episodes), '--seed', str(seed), '--out', d],
                    check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
-    rows = core.read_results(os.path.join(d, 'results.csv'))
+    rows = results.read_results(os.path.join(d, 'results.csv'))
     learner, _ = load_model(os.path.join(d, 'model.npz'))
     return rows, wall, evaluate_greedy(learner, world, starts)
 
@@ -112,7 +112,7 @@ def main():
                     (world, method, s, a.episodes, a.starts) for s in range(a.seeds)])))
             d = os.path.join(out, f'{world}_{method}_headless')
             os.makedirs(d, exist_ok=True)
-            core.write_results(os.path.join(d, 'results.csv'), [r for rs, _, _ in runs
+            results.write_results(os.path.join(d, 'results.csv'), [r for rs, _, _ in runs
                                                                  for r in rs])
             summary[f'{world}/{method}/headless'] = _report(f'{world} {method} headless', runs)
             if a.ros:

@@ -17,7 +17,7 @@ import sys
 import tempfile
 
 import numpy as np
-from rvmtd_core.experiment import read_results
+from rvmtd_core.results import read_results
 
 
 def _rate(rows):

@@ -24,6 +24,7 @@ import tempfile
 
 import numpy as np
 from rvmtd_core import experiment as core
+from rvmtd_core import presets, results
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
@@ -68,13 +69,12 @@ def _print(name, rows, learner, states):
 def run_case(name, env_name, method, episodes, overrides, seed=3):
     from rvmtd_ros import experiment as nav
 
-    nav.register()
-    preset = core.get_preset(env_name)
-    opts = {**core.preset_learner_opts(preset), **overrides}
+    preset = nav.get_preset(env_name)
+    opts = {**presets.preset_learner_opts(preset), **overrides}
     rows, learner = core.run_seed(
         preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
         state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0), eval_every=0,
+        schedule=EpsilonSchedule(presets.default_epsilon(method), 0.9, 0.0), eval_every=0,
         learner_opts=opts)
     _print(name, rows, learner, _grid(learner, preset.make_env()))
 
@@ -85,7 +85,7 @@ def run_ros(episodes=3, seed=3):
     subprocess.run([os.path.join(bindir, 'rvmtd-train'), '--world', 's1', '--method', 'rvmtd',
                     '--episodes', str(episodes), '--seed', str(seed), '--out', out,
                     '--no-bag'], check=True, stdout=subprocess.DEVNULL)
-    rows = core.read_results(os.path.join(out, 'results.csv'))
+    rows = results.read_results(os.path.join(out, 'results.csv'))
     learner, _ = load_model(os.path.join(out, 'model.npz'))
     from rvmtd_ros.nav_env import NavigationEnv
 

@@ -1,165 +1,40 @@
-"""Experiments on the paper's tasks: presets, the episode loop over seeds, results files.
+"""``rvmtd-experiment``: train on a benchmark task over several seeds.
 
 ``rvmtd-experiment --env mountain-car --method rvmtd --episodes 100 --seeds 10 --out DIR``
-writes ``DIR/results.csv`` (one row per episode), ``DIR/summary.json`` and the plots
-``DIR/steps.png`` and ``DIR/return.png`` (the paper's Figs. 1 and 2: mean and spread over
-seeds). Running another method into the same folder adds its rows and overlays it.
+writes ``DIR/results.csv`` (one row per episode, :mod:`rvmtd_core.results`),
+``DIR/summary.json`` and the plots ``DIR/steps.png`` and ``DIR/return.png`` (the paper's
+Figs. 1 and 2: mean and spread over seeds, :mod:`rvmtd_core.plots`). Running another
+method into the same folder adds its rows and overlays it. Tasks come from
+:mod:`rvmtd_core.presets`; ``rvmtd_ros.experiment`` adds the robot worlds.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from rvmtd_core.control import EpsilonSchedule, run_episode
-from rvmtd_core.envs import CartPoleEnv, MountainCarEnv
-from rvmtd_core.gptd import GPTD
-from rvmtd_core.kernels import (
-    GaussianKernel,
-    StateActionKernel,
-    discrete_action_kernel,
-    gaussian_action_kernel,
-)
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel
 from rvmtd_core.persistence import atomic_write_bytes
-from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.plots import plot_results
+from rvmtd_core.presets import (
+    METHODS,
+    PRESETS,
+    default_epsilon,
+    get_preset,
+    make_learner,
+    preset_learner_opts,
+)
+from rvmtd_core.results import merge_rows, read_results, summarise, write_results
 from rvmtd_core.threads import limit_blas_threads
-
-METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
-RESULT_COLUMNS = ('method', 'env', 'seed', 'episode', 'steps', 'return', 'dictionary_size',
-                  'relevance_vectors', 'wall_s', 'epsilon', 'outcome', 'greedy_steps',
-                  'greedy_return')
-
-
-@dataclass(frozen=True)
-class TaskPreset:
-    """A task with the paper's settings for it (Sec. 4.1).
-
-    :param make_env: builds a fresh environment.
-    :param state_variances: Gaussian state-kernel variances.
-    :param action_kernel: builds the action kernel for the environment.
-    :param nu: ALD threshold.
-    :param optimistic_value: bound on the return, for RVMTD's optimism; ``None`` for none.
-    :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
-        within the benchmark's reach of the optimum.
-    :param learner_opts: learner options this task needs other than the defaults.
-    """
-
-    make_env: object
-    state_variances: tuple
-    action_kernel: object
-    nu: float
-    optimistic_value: float | None
-    solved: object = field(default=None)
-    note: str = ''
-    learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
-
-
-def _mountain_car_solved(steps, ret):
-    return steps <= 1.1 * MountainCarEnv.OPTIMAL_STEPS[0.999]
-
-
-def _cart_pole_solved(steps, ret):
-    return steps >= 1000
-
-
-PRESETS = {
-    'mountain-car': TaskPreset(
-        make_env=MountainCarEnv,
-        state_variances=(5e-2, 5e-4),
-        action_kernel=lambda env: discrete_action_kernel(env.action_space.n),
-        nu=0.001,
-        optimistic_value=0.0,
-        solved=_mountain_car_solved,
-        note='optimum 104 steps from (-0.5, 0) with the 0.999 velocity factor',
-    ),
-    'cart-pole': TaskPreset(
-        make_env=CartPoleEnv,
-        state_variances=(2.0, 0.5, 0.008, 0.1),
-        action_kernel=lambda env: gaussian_action_kernel(env.FORCES, 1.0),
-        nu=0.1,
-        optimistic_value=None,
-        solved=_cart_pole_solved,
-        note='solved = 1000 steps balanced',
-    ),
-}
-
-
-def register_preset(name, preset):
-    """Make a task available to :func:`get_preset` and ``--env`` under ``name``."""
-    PRESETS[name] = preset
-
-
-def gym_preset(env_id):
-    """Preset for any Gymnasium environment with a Box observation and Discrete actions.
-
-    State variances default to ``((high - low) / 10)^2`` per bounded dimension (1 where
-    unbounded); the action kernel is the discrete 1 / 0.5 / 0 kernel over action indices.
-    """
-    import gymnasium as gym
-
-    probe = gym.make(env_id)
-    space = probe.observation_space
-    if not isinstance(space, gym.spaces.Box) or not isinstance(probe.action_space,
-                                                               gym.spaces.Discrete):
-        raise ValueError(f'environment {env_id!r} needs a Box observation space and Discrete '
-                         f'actions, it has {space} and {probe.action_space}')
-    span = np.where(np.isfinite(space.high - space.low), space.high - space.low, 10.0)
-    span = np.where(span > 1e6, 10.0, span)
-    probe.close()
-    return TaskPreset(
-        make_env=lambda: gym.make(env_id),
-        state_variances=tuple(float(v) for v in (span / 10.0) ** 2),
-        action_kernel=lambda env: discrete_action_kernel(env.action_space.n),
-        nu=0.01,
-        optimistic_value=None,
-        note=f'Gymnasium {env_id}',
-    )
-
-
-def get_preset(env_name):
-    if env_name in PRESETS:
-        return PRESETS[env_name]
-    if env_name.startswith('gym:'):
-        return gym_preset(env_name[4:])
-    raise ValueError(f'unknown env {env_name!r}: use one of {sorted(PRESETS)} or gym:<id>')
-
-
-def default_epsilon(method):
-    """Initial exploration rate when none is given: 0 for ``rvmtd``, whose optimism
-    explores, 0.1 for the others."""
-    return 0.0 if method == 'rvmtd' else 0.1
-
-
-def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
-                 forget=0.999, sigma=1.0, refit_every=100, targets='lambda'):
-    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``; ``targets`` is
-    :class:`~rvmtd_core.rvmtd.RVMTD`'s (``rvmtd`` only)."""
-    if method in ('rvmtd', 'rvmtd-paper'):
-        return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
-                     optimistic_value=optimistic_value, refit_every=refit_every,
-                     targets=targets if method == 'rvmtd' else 'lambda')
-    if method == 'gptd':
-        return GPTD(kernel, nu, gamma, sigma=sigma)
-    raise ValueError(f'method must be one of {METHODS}, got {method!r}')
 
 
 def outcome_of(result):
     return 'goal' if result.terminated else ('timeout' if result.truncated else 'stopped')
-
-
-def preset_learner_opts(preset):
-    """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
-    on the command line: its optimistic value and its options over the defaults
-    (forgetting 0.999, a refit every 100 steps, lambda-return targets)."""
-    return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
-            'targets': 'lambda', **preset.learner_opts}
 
 
 def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_variances,
@@ -198,131 +73,6 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_varia
             progress.update(1)
             progress.set_postfix(seed=seed, steps=res.steps, dict=learner.dictionary_size)
     return rows, learner
-
-
-def read_results(path):
-    if not os.path.exists(path):
-        return []
-    with open(path, newline='') as f:
-        reader = csv.DictReader(f)
-        missing = set(RESULT_COLUMNS[:9]) - set(reader.fieldnames or ())
-        if missing:
-            raise ValueError(f'{path}: not a results file, missing columns {sorted(missing)}')
-        return list(reader)
-
-
-def write_results(path, rows):
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS, extrasaction='ignore')
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_bytes(path, lambda f: f.write(buf.getvalue().encode()))
-
-
-def merge_rows(old, new):
-    """Replace the old rows of every (method, env, seed) present in ``new``."""
-    keys = {(r['method'], r['env'], str(r['seed'])) for r in new}
-    kept = [r for r in old if (r['method'], r['env'], str(r['seed'])) not in keys]
-    return kept + new
-
-
-def _first_solved(episodes_rows, solved):
-    for r in episodes_rows:
-        if r['greedy_steps'] not in ('', None):
-            if solved(int(r['greedy_steps']), float(r['greedy_return'])):
-                return int(r['episode'])
-    return None
-
-
-def summarise(rows, presets=None):
-    """Per (env, method): final figures and episodes until the greedy policy is solved."""
-    out = {}
-    groups = {}
-    for r in rows:
-        groups.setdefault((r['env'], r['method']), {}).setdefault(str(r['seed']), []).append(r)
-    for (env, method), seeds in sorted(groups.items()):
-        try:
-            preset = (presets or {}).get(env) or get_preset(env)
-        except Exception:  # an env name from an older file that no longer resolves
-            preset = None
-        per_seed = []
-        for seed, rs in sorted(seeds.items()):
-            rs = sorted(rs, key=lambda r: int(r['episode']))
-            last = rs[-min(10, len(rs)):]
-            solved_at = _first_solved(rs, preset.solved) if preset and preset.solved else None
-            evals = [r for r in rs if r['greedy_steps'] not in ('', None)][-10:]
-            stable = (float(np.mean([preset.solved(int(r['greedy_steps']),
-                                                   float(r['greedy_return'])) for r in evals]))
-                      if evals and preset and preset.solved else None)
-            per_seed.append({
-                'seed': int(seed), 'episodes': len(rs),
-                'mean_steps_last10': float(np.mean([float(r['steps']) for r in last])),
-                'mean_return_last10': float(np.mean([float(r['return']) for r in last])),
-                'dictionary_size': int(rs[-1]['dictionary_size']),
-                'relevance_vectors': None if rs[-1]['relevance_vectors'] in ('', None)
-                else int(rs[-1]['relevance_vectors']),
-                'wall_s_per_episode': float(np.mean([float(r['wall_s']) for r in rs])),
-                'episodes_to_solved': solved_at,
-                'greedy_solved_last10': stable,
-            })
-        solved = [p['episodes_to_solved'] for p in per_seed if p['episodes_to_solved']]
-        rv = [p['relevance_vectors'] for p in per_seed if p['relevance_vectors'] is not None]
-        stable = [p['greedy_solved_last10'] for p in per_seed
-                  if p['greedy_solved_last10'] is not None]
-        out[f'{env}/{method}'] = {
-            'env': env, 'method': method, 'seeds': len(per_seed),
-            'mean_steps_last10': float(np.mean([p['mean_steps_last10'] for p in per_seed])),
-            'mean_return_last10': float(np.mean([p['mean_return_last10'] for p in per_seed])),
-            'dictionary_size': float(np.mean([p['dictionary_size'] for p in per_seed])),
-            'relevance_vectors': float(np.mean(rv)) if rv else None,
-            'wall_s_per_episode': float(np.mean([p['wall_s_per_episode'] for p in per_seed])),
-            'seeds_solved': len(solved),
-            'median_episodes_to_solved': float(np.median(solved)) if solved else None,
-            'greedy_solved_last10': float(np.mean(stable)) if stable else None,
-            'per_seed': per_seed,
-        }
-    return out
-
-
-def plot_results(rows, out_dir):
-    """Draw mean (line) and spread (band: +-1 std over seeds) per episode, per method.
-
-    :return: the paths of the PNG files written.
-    """
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    paths = []
-    envs = sorted({r['env'] for r in rows})
-    for column, label, name in (('steps', 'steps per episode', 'steps'),
-                                ('return', 'return per episode', 'return')):
-        fig, axes = plt.subplots(1, len(envs), figsize=(6 * len(envs), 4), squeeze=False)
-        for ax, env in zip(axes[0], envs):
-            methods = sorted({r['method'] for r in rows if r['env'] == env})
-            for method in methods:
-                by_seed = {}
-                for r in rows:
-                    if r['env'] == env and r['method'] == method:
-                        by_seed.setdefault(r['seed'], {})[int(r['episode'])] = float(r[column])
-                n = min(max(v) for v in by_seed.values())
-                Y = np.array([[v[e] for e in range(1, n + 1)] for v in by_seed.values()])
-                x = np.arange(1, n + 1)
-                m, sd = Y.mean(0), Y.std(0)
-                ax.plot(x, m, label=f'{method} ({Y.shape[0]} seeds)')
-                ax.fill_between(x, m - sd, m + sd, alpha=0.2)
-            ax.set_title(env)
-            ax.set_xlabel('episode')
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-            ax.legend()
-        fig.tight_layout()
-        path = os.path.join(out_dir, f'{name}.png')
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        paths.append(path)
-    return paths
 
 
 def build_parser():
@@ -376,10 +126,12 @@ def _check_args(args):
         raise ValueError(f'--eval-every must be >= 0, got {args.eval_every}')
 
 
-def run_experiment(args):
-    """Run the experiment an argparse namespace describes; return ``(rows, summary)``."""
+def run_experiment(args, presets=PRESETS):
+    """Run the experiment an argparse namespace describes; return ``(rows, summary)``.
+
+    :param presets: the tasks ``--env`` may name (besides ``gym:<id>``)."""
     _check_args(args)
-    preset = get_preset(args.env)
+    preset = get_preset(args.env, presets)
     state_var = tuple(args.state_var) if args.state_var else preset.state_variances
     GaussianKernel(state_var)  # validates
     nu = preset.nu if args.nu is None else args.nu
@@ -417,7 +169,7 @@ def run_experiment(args):
         if progress is not None:
             progress.close()
     rows = merge_rows(old, new)
-    summary = summarise(rows)
+    summary = summarise(rows, lambda env: get_preset(env, presets))
     summary['_last_run'] = {'env': args.env, 'method': args.method, 'seeds': args.seeds,
                             'episodes': args.episodes, 'wall_s': time.perf_counter() - t0,
                             'nu': nu, 'state_variances': list(state_var), 'epsilon': eps0}
@@ -428,11 +180,12 @@ def run_experiment(args):
     return rows, summary
 
 
-def main(argv=None):
+def main(argv=None, presets=PRESETS):
+    """The ``rvmtd-experiment`` command over the tasks ``presets``."""
     args = build_parser().parse_args(argv)
     limit_blas_threads()
     try:
-        _, summary = run_experiment(args)
+        _, summary = run_experiment(args, presets)
     except (ValueError, FileNotFoundError) as exc:
         print(f'rvmtd-experiment: error: {exc}', file=sys.stderr)
         return 2

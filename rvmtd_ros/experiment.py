@@ -1,4 +1,5 @@
-"""``rvmtd-experiment`` with the robot tasks too: ``--env nav-s1`` and ``--env nav-s2``.
+"""``rvmtd-experiment`` with the robot tasks too: ``--env nav-s1``, ``nav-s2`` or
+``nav:PATH`` (any task file).
 
 The navigation task runs headless on the simulator core (no ROS), with the paper's
 settings for it (Sec. 4.2): Gaussian state kernel of variance 1 over ``(x, y)``, the
@@ -9,35 +10,71 @@ show blocked) is on, as in the learner node.
 from __future__ import annotations
 
 import sys
+from collections.abc import Mapping
 
 from rvmtd_core import experiment as core
 from rvmtd_core.kernels import compass_action_kernel
+from rvmtd_core.presets import PRESETS as CORE_PRESETS
+from rvmtd_core.presets import TaskPreset
+from rvmtd_core.presets import get_preset as _get_preset
 from rvmtd_ros.nav_env import NavigationEnv
 
+#: Learner options of the navigation preset over the learners' defaults. A compass step is
+#: slow and a repeated collision costly: refit after every step. Joint targets:
+#: bootstrapped lambda-returns left the values shapeless here (docs/NOTES.md).
+NAV_LEARNER_OPTS = {'refit_every': 1, 'targets': 'joint'}
 
-def _nav(world):
-    return core.TaskPreset(
+
+def nav_preset(world):
+    """The navigation task in ``world`` (``'s1'``, ``'s2'`` or a task file) with the
+    paper's settings."""
+    return TaskPreset(
         make_env=lambda: NavigationEnv(world),
         state_variances=(1.0, 1.0),
         action_kernel=lambda env: compass_action_kernel(),
         nu=0.1,
         optimistic_value=0.0,
         note=f'robot navigation in world {world}',
-        # a compass step is slow and a repeated collision costly: refit after every step.
-        # Joint targets: bootstrapped lambda-returns left the values shapeless here
-        # (README, "Which regression of the same data has the shape")
-        learner_opts={'refit_every': 1, 'targets': 'joint'},
+        learner_opts=dict(NAV_LEARNER_OPTS),
     )
 
 
-def register():
-    core.register_preset('nav-s1', _nav('s1'))
-    core.register_preset('nav-s2', _nav('s2'))
+class _Presets(Mapping):
+    """The core's tasks, ``nav-s1``, ``nav-s2``, and ``nav:PATH`` for any task file."""
+
+    _named = {'nav-s1': 's1', 'nav-s2': 's2'}
+
+    def __getitem__(self, name):
+        if name in CORE_PRESETS:
+            return CORE_PRESETS[name]
+        if name in self._named:
+            return nav_preset(self._named[name])
+        if isinstance(name, str) and name.startswith('nav:') and len(name) > 4:
+            return nav_preset(name[4:])
+        raise KeyError(name)
+
+    def __contains__(self, name):
+        return (name in CORE_PRESETS or name in self._named
+                or (isinstance(name, str) and name.startswith('nav:') and len(name) > 4))
+
+    def __iter__(self):
+        yield from CORE_PRESETS
+        yield from self._named
+
+    def __len__(self):
+        return len(CORE_PRESETS) + len(self._named)
+
+
+#: Every task ``rvmtd-experiment`` knows (``nav:PATH`` included).
+PRESETS = _Presets()
+
+
+def get_preset(env_name):
+    return _get_preset(env_name, PRESETS)
 
 
 def main(argv=None):
-    register()
-    return core.main(argv)
+    return core.main(argv, PRESETS)
 
 
 if __name__ == '__main__':

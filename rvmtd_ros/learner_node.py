@@ -16,7 +16,6 @@ state, RNG), so a killed learner loses at most the episode in progress.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -30,15 +29,10 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core.control import EpsilonSchedule
-from rvmtd_core.experiment import (
-    RESULT_COLUMNS,
-    default_epsilon,
-    make_learner,
-    read_results,
-    write_results,
-)
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
+from rvmtd_core.presets import default_epsilon, make_learner
+from rvmtd_core.results import append_result, read_results, write_results
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
 from rvmtd_ros.task import MASK_SONAR_WINDOW, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
@@ -336,20 +330,8 @@ class LearnerNode(Node):
         return MarkerArray(markers=[dic, pol])
 
     def _append_result(self, stats):
-        path = self.cfg['results_path']
-        if not path:
-            return
-        new = not os.path.exists(path)
-        row = {k: stats.get(k, '') for k in RESULT_COLUMNS}
-        row['relevance_vectors'] = '' if stats['relevance_vectors'] is None \
-            else stats['relevance_vectors']
-        with open(path, 'a', newline='') as f:
-            w = csv.DictWriter(f, fieldnames=RESULT_COLUMNS, extrasaction='ignore')
-            if new:
-                w.writeheader()
-            w.writerow(row)
-            f.flush()
-            os.fsync(f.fileno())
+        if self.cfg['results_path']:
+            append_result(self.cfg['results_path'], stats)
 
     def _request_reset(self):
         if self.reset_client is None:

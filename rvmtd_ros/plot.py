@@ -13,7 +13,7 @@ import json
 import sys
 
 import numpy as np
-from rvmtd_core.experiment import read_results
+from rvmtd_core.results import read_results
 
 
 def running_mean(x, window=100):

@@ -21,8 +21,9 @@ import subprocess
 import sys
 import time
 
-from rvmtd_core.experiment import METHODS, read_results, summarise
 from rvmtd_core.persistence import atomic_write_bytes
+from rvmtd_core.presets import METHODS
+from rvmtd_core.results import read_results, summarise
 from rvmtd_core.threads import limit_blas_threads
 
 

@@ -4,8 +4,8 @@ import os
 import signal
 import time
 
-from rvmtd_core.experiment import read_results
 from rvmtd_core.persistence import load_model
+from rvmtd_core.results import read_results
 
 from .procs import start, stop
 

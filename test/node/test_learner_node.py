@@ -91,10 +91,9 @@ def test_exploration_defaults_match_the_headless_experiment(ros, method, eps):
 
 
 def test_learner_targets_match_the_headless_navigation_preset(ros):
-    from rvmtd_core.experiment import get_preset, preset_learner_opts
-    from rvmtd_ros.experiment import register
+    from rvmtd_core.presets import preset_learner_opts
+    from rvmtd_ros.experiment import get_preset
 
-    register()
     assert _node(LearnerNode, ros).learner.targets == preset_learner_opts(
         get_preset('nav-s1'))['targets'] == 'joint'
     assert _node(LearnerNode, ros, targets='lambda').learner.targets == 'lambda'

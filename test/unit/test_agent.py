@@ -4,8 +4,8 @@ to topics and the headless environment runs against the simulator core."""
 import numpy as np
 import pytest
 from rvmtd_core.control import EpsilonSchedule
-from rvmtd_core.experiment import make_learner
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+from rvmtd_core.presets import make_learner
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.task import NavigationTask

@@ -41,9 +41,7 @@ def test_experiment_refuses_bad_arguments(tmp_path, capsys):
 def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
     import pytest
     from rvmtd_core import experiment as core
-    from rvmtd_ros.experiment import register
-
-    register()
+    from rvmtd_ros.experiment import PRESETS
     seen = []
 
     class Stop(Exception):
@@ -58,5 +56,34 @@ def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
                        (['--env', 'nav-s2', '--targets', 'lambda'], 'lambda')):
         args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
         with pytest.raises(Stop):
-            core.run_experiment(args)
+            core.run_experiment(args, PRESETS)
         assert seen[-1] == want
+
+
+def test_any_task_file_is_an_experiment_env_and_the_core_presets_are_read_only():
+    import os
+
+    import pytest
+    from rvmtd_core.presets import PRESETS as CORE
+    from rvmtd_ros.experiment import PRESETS, get_preset
+    from sim_bridge.worlds import maps_dir
+
+    path = os.path.join(maps_dir(), 's2_task.yaml')
+    assert f'nav:{path}' in PRESETS and 'nav:' not in PRESETS
+    env = get_preset(f'nav:{path}').make_env()
+    assert env.task.goal == get_preset('nav-s2').make_env().task.goal
+    with pytest.raises(ValueError, match='unknown env'):
+        get_preset('nav-s3')
+    with pytest.raises(TypeError):
+        CORE['mine'] = CORE['mountain-car']
+
+
+def test_results_rows_appended_one_at_a_time_read_back_whole(tmp_path):
+    from rvmtd_core.results import RESULT_COLUMNS, append_result, read_results
+
+    path = str(tmp_path / 'results.csv')
+    append_result(path, {'method': 'gptd', 'episode': 1, 'relevance_vectors': None})
+    append_result(path, {'method': 'gptd', 'episode': 2, 'steps': 7})
+    rows = read_results(path)
+    assert [r['episode'] for r in rows] == ['1', '2'] and rows[1]['steps'] == '7'
+    assert rows[0]['relevance_vectors'] == '' and list(rows[0]) == list(RESULT_COLUMNS)

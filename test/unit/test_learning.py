@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
 from rvmtd_core.envs import MountainCarEnv
-from rvmtd_core.experiment import PRESETS, make_learner
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel
+from rvmtd_core.presets import PRESETS, make_learner
 
 
 def _learn(method, episodes, seed, epsilon):

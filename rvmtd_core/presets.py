@@ -1,0 +1,142 @@
+"""Tasks and methods by name: the paper's settings for each task (Sec. 4.1) and the
+learners ``--method`` names.
+
+The core's presets are read-only; a package with tasks of its own (``rvmtd_ros`` for the
+robot worlds) passes a mapping of its own to :func:`get_preset` and to the experiment
+command instead of adding to a global registry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+from rvmtd_core.envs import CartPoleEnv, MountainCarEnv
+from rvmtd_core.gptd import GPTD
+from rvmtd_core.kernels import discrete_action_kernel, gaussian_action_kernel
+from rvmtd_core.rvmtd import RVMTD
+
+METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
+
+
+@dataclass(frozen=True)
+class TaskPreset:
+    """A task with the paper's settings for it (Sec. 4.1).
+
+    :param make_env: builds a fresh environment.
+    :param state_variances: Gaussian state-kernel variances.
+    :param action_kernel: builds the action kernel for the environment.
+    :param nu: ALD threshold.
+    :param optimistic_value: bound on the return, for RVMTD's optimism; ``None`` for none.
+    :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
+        within the benchmark's reach of the optimum.
+    :param learner_opts: learner options this task needs other than the defaults.
+    """
+
+    make_env: object
+    state_variances: tuple
+    action_kernel: object
+    nu: float
+    optimistic_value: float | None
+    solved: object = field(default=None)
+    note: str = ''
+    learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
+
+
+def _mountain_car_solved(steps, ret):
+    return steps <= 1.1 * MountainCarEnv.OPTIMAL_STEPS[0.999]
+
+
+def _cart_pole_solved(steps, ret):
+    return steps >= 1000
+
+
+_CORE_PRESETS = {
+    'mountain-car': TaskPreset(
+        make_env=MountainCarEnv,
+        state_variances=(5e-2, 5e-4),
+        action_kernel=lambda env: discrete_action_kernel(env.action_space.n),
+        nu=0.001,
+        optimistic_value=0.0,
+        solved=_mountain_car_solved,
+        note='optimum 104 steps from (-0.5, 0) with the 0.999 velocity factor',
+    ),
+    'cart-pole': TaskPreset(
+        make_env=CartPoleEnv,
+        state_variances=(2.0, 0.5, 0.008, 0.1),
+        action_kernel=lambda env: gaussian_action_kernel(env.FORCES, 1.0),
+        nu=0.1,
+        optimistic_value=None,
+        solved=_cart_pole_solved,
+        note='solved = 1000 steps balanced',
+    ),
+}
+
+
+def gym_preset(env_id):
+    """Preset for any Gymnasium environment with a Box observation and Discrete actions.
+
+    State variances default to ``((high - low) / 10)^2`` per bounded dimension (1 where
+    unbounded); the action kernel is the discrete 1 / 0.5 / 0 kernel over action indices.
+    """
+    import gymnasium as gym
+
+    probe = gym.make(env_id)
+    space = probe.observation_space
+    if not isinstance(space, gym.spaces.Box) or not isinstance(probe.action_space,
+                                                               gym.spaces.Discrete):
+        raise ValueError(f'environment {env_id!r} needs a Box observation space and Discrete '
+                         f'actions, it has {space} and {probe.action_space}')
+    span = np.where(np.isfinite(space.high - space.low), space.high - space.low, 10.0)
+    span = np.where(span > 1e6, 10.0, span)
+    probe.close()
+    return TaskPreset(
+        make_env=lambda: gym.make(env_id),
+        state_variances=tuple(float(v) for v in (span / 10.0) ** 2),
+        action_kernel=lambda env: discrete_action_kernel(env.action_space.n),
+        nu=0.01,
+        optimistic_value=None,
+        note=f'Gymnasium {env_id}',
+    )
+
+
+#: The core's tasks by name (read-only): the paper's Sec. 4.1 benchmarks.
+PRESETS = MappingProxyType(_CORE_PRESETS)
+
+
+def get_preset(env_name, presets=PRESETS):
+    """The preset named ``env_name`` in ``presets`` (default: the core's), or a Gymnasium
+    environment's for ``gym:<id>``."""
+    if env_name in presets:
+        return presets[env_name]
+    if env_name.startswith('gym:'):
+        return gym_preset(env_name[4:])
+    raise ValueError(f'unknown env {env_name!r}: use one of {sorted(presets)} or gym:<id>')
+
+
+def default_epsilon(method):
+    """Initial exploration rate when none is given: 0 for ``rvmtd``, whose optimism
+    explores, 0.1 for the others."""
+    return 0.0 if method == 'rvmtd' else 0.1
+
+
+def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
+                 forget=0.999, sigma=1.0, refit_every=100, targets='lambda'):
+    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``; ``targets`` is
+    :class:`~rvmtd_core.rvmtd.RVMTD`'s (``rvmtd`` only)."""
+    if method in ('rvmtd', 'rvmtd-paper'):
+        return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
+                     optimistic_value=optimistic_value, refit_every=refit_every,
+                     targets=targets if method == 'rvmtd' else 'lambda')
+    if method == 'gptd':
+        return GPTD(kernel, nu, gamma, sigma=sigma)
+    raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+
+
+def preset_learner_opts(preset):
+    """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
+    on the command line: its optimistic value and its options over the defaults
+    (forgetting 0.999, a refit every 100 steps, lambda-return targets)."""
+    return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
+            'targets': 'lambda', **preset.learner_opts}
