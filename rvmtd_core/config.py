@@ -42,6 +42,11 @@ def fields(cls_or_obj):
     return out
 
 
+def names(cls_or_obj):
+    """The configuration's field names, in order."""
+    return [f.name for f in dataclasses.fields(cls_or_obj)]
+
+
 def problems(obj):
     """What is wrong with each field of ``obj``: ``['name: must be > 0 (got -1)', ...]``."""
     out = []

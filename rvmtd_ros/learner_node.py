@@ -28,21 +28,22 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rvmtd_core import config
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_core.presets import default_epsilon, make_learner
 from rvmtd_core.results import append_result, read_results, write_results
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
-from rvmtd_ros.task import MASK_SONAR_WINDOW, NavigationTask, heading_angle
+from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
 from sim_bridge.messages import quaternion_yaw, seconds
 from sim_bridge.params import (
     Param,
+    config_params,
     count,
     declare,
-    non_negative,
     one_of,
     positive,
     unit_interval,
@@ -74,7 +75,6 @@ PARAMS = (
           "fitted jointly) or 'lambda' (bootstrapped lambda-returns), as rvmtd-experiment's "
           '--targets', one_of('joint', 'lambda')),
     Param('episodes', 300, 'episodes to run; the node exits after the last', count),
-    Param('max_steps', 100, 'compass steps per episode', count),
     Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
     Param('goal_x', float('nan'), "goal x in the map frame; NaN takes the task file's"),
     Param('goal_y', float('nan'), "goal y in the map frame; NaN takes the task file's"),
@@ -85,20 +85,12 @@ PARAMS = (
     Param('results_path', '', 'CSV file to append one row per episode to; empty: none'),
     Param('checkpoint_every', 1, 'save the model every this many episodes', count),
     Param('seed', 0, 'seed of exploration and tie-breaking'),
-    Param('action_mask', True, 'choose only among the headings whose next step the laser and '
-          'sonar show clear (all of them when none is)'),
-    Param('mask_sonar_window', MASK_SONAR_WINDOW, 'sim seconds of sonar readings before a '
-          'step ends that the action mask uses (the simulator fires the 16-transducer ring 4 '
-          'per 0.1 s)',
-          non_negative),
-    Param('state_source', 'ground_truth', 'pose topic for the state: ground_truth or odom',
-          one_of('ground_truth', 'odom')),
     Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped on cmd_vel'),
     Param('reset_service', 'reset_robot', 'Trigger service called between episodes; empty: '
           'the next episode starts where the robot is'),
     Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
           'and the node says what it waits for', positive),
-)
+) + config_params(NavigationConfig)
 
 
 class LearnerNode(Node):
@@ -117,8 +109,9 @@ class LearnerNode(Node):
         if math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y']):
             goal = (cfg['goal_x'], cfg['goal_y'])
         radius = cfg['goal_radius'] or (task.goal_radius if task else 1.0)
+        self.nav = NavigationConfig(**{k: cfg[k] for k in config.names(NavigationConfig)})
         try:
-            self.task = NavigationTask(tuple(goal), radius, cfg['max_steps'])
+            self.task = NavigationTask(tuple(goal), radius, self.nav.max_steps)
         except ValueError as exc:
             raise ValueError(f'parameters goal_x/goal_y/goal_radius: {exc}') from exc
 
@@ -146,8 +139,8 @@ class LearnerNode(Node):
         if math.isnan(eps0):
             eps0 = default_epsilon(self.learner.method)
         self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'], 0.0)
-        stepper = CompassStepper(self.task, action_mask=cfg['action_mask'],
-                                 mask_sonar_window=cfg['mask_sonar_window'])
+        stepper = CompassStepper(self.task, action_mask=self.nav.action_mask,
+                                 mask_sonar_window=self.nav.mask_sonar_window)
         self.agent = NavigationAgent(self.learner, stepper, self.schedule, self.rng,
                                      learn=cfg['mode'] == 'train', episode=episode)
 

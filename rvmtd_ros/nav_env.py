@@ -5,8 +5,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from rvmtd_core.config import names, replace
 from rvmtd_ros.agent import CompassStepper
-from rvmtd_ros.task import MASK_SONAR_WINDOW, N_HEADINGS, NavigationTask
+from rvmtd_ros.task import N_HEADINGS, NavigationConfig, NavigationTask
 from sim_bridge.sensors import SONAR_PER_PERIOD
 from sim_bridge.world import START_CLEARANCE, World
 from sim_bridge.worlds import load_world
@@ -36,27 +37,32 @@ class NavigationEnv(gym.Env):
         random start.
     :param sonar_per_period: sonar transducers fired per control period, 1..16 (the
         simulator node's parameter of the same name; 16: the whole ring every period).
-    :param mask_sonar_window: the learner node's parameter of the same name, seconds.
+    :param config: a :class:`~rvmtd_ros.task.NavigationConfig` (the task as the learner
+        senses and scores it: ``max_steps``, ``action_mask``, ``mask_sonar_window``,
+        ``state_source``, the learner node's parameters of the same names); its fields may
+        also be given as keywords, which override it.
+    :param world_kwargs: options of the :class:`~sim_bridge.world.World`.
     """
 
     metadata = {'render_modes': []}
 
-    def __init__(self, world='s1', control_period=0.1, state_source='ground_truth',
-                 controller=None, max_steps=100, action_mask=True,
+    def __init__(self, world='s1', config=None, control_period=0.1, controller=None,
                  start_clearance=START_CLEARANCE, sonar_per_period=SONAR_PER_PERIOD,
-                 mask_sonar_window=MASK_SONAR_WINDOW, **world_kwargs):
-        if state_source not in ('ground_truth', 'odom'):
-            raise ValueError(f"state_source must be 'ground_truth' or 'odom', got "
-                             f'{state_source!r}')
+                 **kwargs):
+        config = replace(config or NavigationConfig(),
+                         **{k: kwargs.pop(k) for k in names(NavigationConfig) if k in kwargs})
+        world_kwargs = kwargs
+        self.config = config
+        state_source = config.state_source
         self.occ_map, task = load_world(world)
         if task is None:
             raise ValueError(f'world {world!r} has no task (landmark); use a task file')
         self.world_task = task  # the world's landmark and start region
-        self.task = NavigationTask(task.landmark, task.goal_radius, max_steps)
+        self.task = NavigationTask(task.landmark, task.goal_radius, config.max_steps)
         self.world = World(self.occ_map, **world_kwargs)
         self.control_period = float(control_period)
         self.state_source = state_source
-        self.action_mask = bool(action_mask)
+        self.action_mask = config.action_mask
         self.start_clearance = float(start_clearance)
         n_sonar = len(self.world.sonar_spec.bearings_deg)
         if not (isinstance(sonar_per_period, (int, np.integer))
@@ -64,10 +70,7 @@ class NavigationEnv(gym.Env):
             raise ValueError(f'sonar_per_period must be an integer in 1..{n_sonar}, got '
                              f'{sonar_per_period!r}')
         self.sonar_per_period = int(sonar_per_period)
-        if not (np.isfinite(mask_sonar_window) and mask_sonar_window >= 0):
-            raise ValueError(f'mask_sonar_window must be a finite number >= 0, got '
-                             f'{mask_sonar_window!r}')
-        self.mask_sonar_window = float(mask_sonar_window)
+        self.mask_sonar_window = config.mask_sonar_window
         self.stepper = CompassStepper(self.task, controller, self.action_mask,
                                       self.mask_sonar_window,
                                       self.world.sonar_spec.bearings_deg)

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from rvmtd_core.config import count, non_negative, option, validate
 from sim_bridge.sensors import SONAR_BEARINGS_DEG, LaserSpec, SonarSpec
 from sim_bridge.world import RobotSpec
 
@@ -23,6 +24,26 @@ N_HEADINGS = 8
 #: at 4 transducers per 0.1 s (the robot ends a step braking straight, so their bearings
 #: still hold).
 MASK_SONAR_WINDOW = 0.45
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """The navigation task as the learner senses and scores it: the learner node's
+    parameters and the headless environment's options of the same names."""
+
+    max_steps: int = option(100, 'compass steps per episode (paper: 100)', count)
+    action_mask: bool = option(
+        True, 'choose only among the headings whose next step the laser and sonar show '
+        'clear (all of them when none is)')
+    mask_sonar_window: float = option(
+        MASK_SONAR_WINDOW, 'sim seconds of sonar readings before a step ends that the '
+        'action mask uses (the simulator fires the 16-transducer ring 4 per 0.1 s)',
+        non_negative)
+    state_source: str = option('ground_truth', 'pose for the state: ground_truth or odom',
+                               choices=('ground_truth', 'odom'))
+
+    def __post_init__(self):
+        validate(self)
 
 
 def heading_angle(action):

@@ -1,9 +1,19 @@
-"""Node parameters declared once from a table, validated at start-up (no rclpy import here)."""
+"""Node parameters declared once from a table, validated at start-up (no rclpy import here).
+
+A table may be written out (:class:`Param`) or derived from a typed configuration
+(:func:`config_params`, see :mod:`rvmtd_core.config`), so that a node's parameter and the
+headless option of the same name share one default and one check.
+"""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from rvmtd_core import config
+from rvmtd_core.config import count, non_negative, one_of, positive, unit_interval
+
+__all__ = ['Param', 'config_params', 'declare', 'count', 'non_negative', 'one_of', 'positive',
+           'unit_interval']
 
 
 @dataclass(frozen=True)
@@ -17,25 +27,13 @@ class Param:
     check: object = None
 
 
-def positive(v):
-    return None if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else 'must be > 0'
-
-
-def non_negative(v):
-    return None if isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 else 'must be >= 0'
-
-
-def unit_interval(v):
-    return None if isinstance(v, (int, float)) and 0 <= v <= 1 else 'must be in [0, 1]'
-
-
-def count(v):
-    return None if isinstance(v, int) and not isinstance(v, bool) and v >= 1 \
-        else 'must be an integer >= 1'
-
-
-def one_of(*options):
-    return lambda v: None if v in options else f'must be one of {", ".join(options)}'
+def config_params(cls, defaults=None, only=None):
+    """:class:`Param` entries for the fields of the configuration class ``cls`` (all, or
+    those named in ``only``), with the defaults of ``defaults`` (an instance) or ``cls``'s."""
+    base = defaults if defaults is not None else cls()
+    return tuple(Param(name, getattr(base, name), doc, check)
+                 for name, _, doc, check, _ in config.fields(cls)
+                 if only is None or name in only)
 
 
 def declare(node, params, descriptor_type):
