@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from rvmtd_core.config import count, non_negative, option, validate
 from sim_bridge.sensors import SONAR_BEARINGS_DEG, LaserSpec, SonarSpec
-from sim_bridge.world import RobotSpec
+from sim_bridge.world import RobotSpec, wrap_angle
 
 N_HEADINGS = 8
 #: Seconds of sonar readings before a step's end that the action mask uses: a ring's worth
@@ -49,10 +49,6 @@ class NavigationConfig:
 def heading_angle(action):
     """World heading in radians of compass action ``0..7``."""
     return (int(action) % N_HEADINGS) * math.pi / 4
-
-
-def wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -126,7 +122,7 @@ class HeadingController:
                 continue
             r = np.asarray(r, dtype=float)
             a = np.asarray(a, dtype=float)
-            ahead = np.abs(wrap_array(a)) <= cfg.ahead_half_angle
+            ahead = np.abs(wrap_angle(a)) <= cfg.ahead_half_angle
             rr = r[ahead]
             rr = rr[~np.isnan(rr)]
             if np.any(np.isneginf(rr)) or np.any(rr[np.isfinite(rr)] < limit):
@@ -139,7 +135,7 @@ class HeadingController:
         taken from the times of successive calls."""
         cfg = self.cfg
         x, y, th = pose
-        err = wrap(self.target - th)
+        err = wrap_angle(self.target - th)
         dt = t - self._t_last if self._t_last is not None else None
         self._t_last = t
         if t - self.t0 > cfg.step_timeout:
@@ -161,10 +157,6 @@ class HeadingController:
         v = _profile(remaining, cfg.max_speed, cfg.decel, dt)
         w = _profile(err, cfg.max_turn, cfg.turn_decel, dt)
         return v, w, None
-
-
-def wrap_array(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def obstacle_points(ranges, angles, radial_offset=0.0, forward_offset=0.0):
@@ -207,12 +199,12 @@ def blocked_headings(points, yaw, config=None, samples=6):
         return blocked
     reach = cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
     half = cfg.ahead_half_angle + SonarSpec.cone / 2
-    beta = wrap_array(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
+    beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)  # (8, 2)
     Q = P[None, None, :, :] - u[None, :, None, None] * d[:, None, None, :]  # (8, u, n, 2)
     dist = np.hypot(Q[..., 0], Q[..., 1])
-    rel = wrap_array(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
+    rel = wrap_angle(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
     hit = (dist < reach) & (np.abs(rel) <= half)
     return hit.any(axis=(1, 2))
 

@@ -154,7 +154,7 @@ class World:
     def pose(self):
         """Ground-truth ``(x, y, theta)`` with theta in (-pi, pi]."""
         p = self.body.position
-        return np.array([p.x, p.y, _wrap(self.body.angle)])
+        return np.array([p.x, p.y, wrap_angle(self.body.angle)])
 
     def pose_is_free(self, x, y, margin=0.0):
         row, col = self.map.world_to_cell(x, y)
@@ -248,7 +248,7 @@ class World:
         dx, dy = after[0] - before[0], after[1] - before[1]
         c, s = math.cos(before[2]), math.sin(before[2])
         fwd, side = c * dx + s * dy, -s * dx + c * dy
-        dth = _wrap(after[2] - before[2])
+        dth = wrap_angle(after[2] - before[2])
         noise = self.odometry_noise
         if noise.distance_std:
             k = 1.0 + self.rng.normal(0.0, noise.distance_std)
@@ -258,7 +258,7 @@ class World:
         c, s = math.cos(self.odom_pose[2]), math.sin(self.odom_pose[2])
         self.odom_pose = np.array([self.odom_pose[0] + c * fwd - s * side,
                                    self.odom_pose[1] + s * fwd + c * side,
-                                   _wrap(self.odom_pose[2] + dth)])
+                                   wrap_angle(self.odom_pose[2] + dth)])
 
     # ------------------------------------------------------------------ sensors
     def laser(self):
@@ -280,5 +280,8 @@ class World:
         return fire, self.sonar(only=fire)
 
 
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
+def wrap_angle(a):
+    """An angle, or an array of them, in radians wrapped to [-pi, pi)."""
+    if isinstance(a, (float, int)):
+        return (a + math.pi) % (2 * math.pi) - math.pi
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

@@ -76,7 +76,8 @@ def test_learner_against_a_free_running_simulator(ros, tmp_path):
     (dict(epsilon=1.5), 'epsilon'), (dict(action_kernel=[1.0, 0.6]), 'action_kernel'),
     (dict(action_kernel=[1.0, 1.0, 1.0, 1.0, -1.0]), 'action_kernel'),
     (dict(targets='td'), 'targets'), (dict(max_steps=0), 'max_steps'),
-    (dict(mask_sonar_window=-1.0), 'mask_sonar_window'), (dict(state_source='imu'), 'state_source'),
+    (dict(mask_sonar_window=-1.0), 'mask_sonar_window'),
+    (dict(state_source='imu'), 'state_source'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):

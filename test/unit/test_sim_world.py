@@ -192,27 +192,30 @@ def test_same_seed_same_run_and_odometry_drift():
     assert not np.allclose(drift[:, :2], drift[:, 3:5], atol=1e-3)
 
 
-def test_headless_environment_api_and_seeding():
+def test_navigation_environment_api_and_seeding():
     from gymnasium.utils.env_checker import check_env
-    from sim_bridge.env import SimulatorEnv
+    from rvmtd_ros.nav_env import NavigationEnv
 
-    env = SimulatorEnv('s1')
-    check_env(env, skip_render_check=True)
+    check_env(NavigationEnv('s1', max_steps=5), skip_render_check=True)
 
-    def rollout(seed):
+    def rollout(seed, env=None):
+        # a fresh environment: the sonar ring's firing order runs on across resets
+        env = env or NavigationEnv('s1', max_steps=5)
         obs, _ = env.reset(seed=seed)
-        out = [obs['pose']]
-        for _ in range(20):
-            obs, _, _, _, info = env.step([0.5, 0.2])
-            out.append(obs['pose'])
-        return np.array(out), info
+        out = [obs]
+        for a in (0, 2, 4, 6, 1):
+            obs, r, term, trunc, info = env.step(a)
+            out.append(obs)
+            if term or trunc:
+                break
+        return np.array(out)
 
-    a, info = rollout(3)
+    env = NavigationEnv('s1', max_steps=5)
+    a = rollout(3, env)
     t = env.world.time
-    b, _ = rollout(3)
-    assert np.array_equal(a, b)
-    assert info['episode_time'] == pytest.approx(2.0)
+    assert np.array_equal(a, rollout(3))
+    assert not np.array_equal(a, rollout(4))
+    rollout(3, env)
     assert env.world.time > t  # the world's clock never goes back across resets
     obs, _ = env.reset(options={'pose': (3.0, 5.0, 0.0)})
-    assert obs['pose'][:2] == pytest.approx([3.0, 5.0])
-    assert obs['laser'].shape == (181,) and obs['sonar'].shape == (16,)
+    assert obs == pytest.approx([3.0, 5.0])
