@@ -25,7 +25,7 @@ def _nav(world):
         note=f'robot navigation in world {world}',
         # a compass step is slow and a repeated collision costly: refit after every step.
         # Joint targets: bootstrapped lambda-returns left the values shapeless here
-        # (README, "Which regression of the same data has the shape")
+        # (docs/DESIGN.md, "Target kinds"; docs/RESULTS.md section 9)
         learner_opts={'refit_every': 1, 'targets': 'joint'},
     )
 

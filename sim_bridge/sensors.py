@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from sim_bridge.planning import clearance
 
-# PeopleBot sonar ring: bearings in degrees (DESIGN.md section 6); ring radius approximate.
+# PeopleBot sonar ring: bearings in degrees (docs/DESIGN.md, "PeopleBot reference values");
+# ring radius approximate.
 SONAR_BEARINGS_DEG = (90, 50, 30, 10, -10, -30, -50, -90, -90, -130, -150, -170, 170, 150, 130,
                       90)
 SONAR_RADIUS = 0.2

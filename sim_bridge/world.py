@@ -20,7 +20,7 @@ ROBOT, WALL = 1, 2
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """PeopleBot reference values (DESIGN.md section 6).
+    """PeopleBot reference values (docs/DESIGN.md, "PeopleBot reference values").
 
     :param length, width: footprint, metres (513 x 425 mm).
     :param max_speed: m/s. :param max_turn: rad/s.
