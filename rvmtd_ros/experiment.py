@@ -21,8 +21,8 @@ from rvmtd_ros.nav_env import NavigationEnv
 
 #: Learner options of the navigation preset over the learners' defaults. A compass step is
 #: slow and a repeated collision costly: refit after every step. Joint targets:
-#: bootstrapped lambda-returns left the values
-#: shapeless here (docs/DESIGN.md, "Target kinds"; docs/RESULTS.md section 9).
+#: bootstrapped lambda-returns left the values shapeless here (docs/DESIGN.md, "Target
+#: kinds"; docs/RESULTS.md section 9).
 NAV_LEARNER_OPTS = {'refit_every': 1, 'targets': 'joint'}
 
 
