@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
+import stat
 import zipfile
 
 import numpy as np
@@ -22,12 +23,28 @@ _CLASSES = {'RVMTD': RVMTD, 'GPTD': GPTD}
 
 
 def atomic_write_bytes(path, write):
-    """Call ``write(fileobj)`` on a temporary file, then rename it onto ``path``."""
+    """Call ``write(fileobj)`` on a temporary file, then rename it onto ``path``.
+
+    The file gets the mode a plain ``open(path, 'wb')`` would give it: that of the file it
+    replaces, or for a new file ``0o666`` less the umask (the kernel applies it, so the
+    process umask is never changed).
+    """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.', dir=folder)
+    prefix = os.path.join(folder, '.' + os.path.basename(path) + '.')
+    while True:
+        tmp = prefix + secrets.token_hex(4)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
+        try:
+            os.chmod(fd, stat.S_IMODE(os.stat(path).st_mode))
+        except FileNotFoundError:
+            pass
         with os.fdopen(fd, 'wb') as f:
             write(f)
             f.flush()
