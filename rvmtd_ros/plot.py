@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 from rvmtd_core.experiment import read_results
@@ -86,21 +87,35 @@ def greedy_trajectories(model_path, world, starts=6, seed=0):
 
 
 def bag_trajectories(bag_path):
-    """Ground-truth paths per episode from a recorded bag (split at episode_stats)."""
-    from rosbags.highlevel import AnyReader
+    """Ground-truth paths per episode from a recorded bag (split at episode_stats).
 
+    :param bag_path: the bag's folder (a str or a path).
+    :return: list of ``(xy array (n, 2), outcome)``.
+    """
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    bag = Path(bag_path)
+    if not bag.exists():
+        raise ValueError(f'bag {bag}: does not exist')
     paths, current = [], []
-    with AnyReader([bag_path]) as reader:
-        conns = [c for c in reader.connections if c.topic in ('/ground_truth', '/episode_stats')]
-        for c, _, raw in reader.messages(conns):
-            msg = reader.deserialize(raw, c.msgtype)
-            if c.topic == '/episode_stats':
-                stats = json.loads(msg.data)
-                if current:
-                    paths.append((np.array(current), stats.get('outcome', '')))
-                current = []
-            else:
-                current.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
+    try:
+        with AnyReader([bag]) as reader:
+            conns = [c for c in reader.connections
+                     if c.topic in ('/ground_truth', '/episode_stats')]
+            for c, _, raw in reader.messages(conns):
+                msg = reader.deserialize(raw, c.msgtype)
+                if c.topic == '/episode_stats':
+                    stats = json.loads(msg.data)
+                    if current:
+                        paths.append((np.array(current), stats.get('outcome', '')))
+                    current = []
+                else:
+                    current.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
+    except AnyReaderError as exc:
+        raise ValueError(f'bag {bag}: not a readable bag ({exc})') from None
+    if not paths:
+        raise ValueError(f'bag {bag}: no finished episode (no /ground_truth before an '
+                         f'/episode_stats message)')
     return paths
 
 
