@@ -6,13 +6,18 @@ pixel at ``origin``); ``p = (255 - grey) / 255``, or ``grey / 255`` with ``negat
 ``trinary`` mode gives occupied where ``p > occupied_thresh``, free where
 ``p < free_thresh`` and unknown otherwise (Nav2 compares strictly), ``scale`` keeps the
 in-between values as 0-100, ``raw`` takes the grey value itself.
+
+Maps are bounded: at most :data:`MAX_CELLS` cells (4,000 x 4,000, a 200 x 200 m floor at
+5 cm; the simulator needs some 40 bytes a cell for the grid, its clearance field and the
+ray caster), or the number in the environment variable ``RVMTD_MAX_MAP_CELLS``. A larger
+map is refused before anything its size is allocated.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import yaml
@@ -20,6 +25,10 @@ import yaml
 UNKNOWN = -1
 FREE = 0
 OCCUPIED = 100
+
+#: Default largest map, in cells (4,000 x 4,000); ``RVMTD_MAX_MAP_CELLS`` overrides it.
+MAX_CELLS = 4000 * 4000
+MAX_CELLS_ENV = 'RVMTD_MAX_MAP_CELLS'
 
 
 class MapError(ValueError):
@@ -81,6 +90,29 @@ class OccupancyMap:
         return out if out.shape else bool(out)
 
 
+def cell_limit(value=None):
+    """The largest map allowed, in cells: ``value`` if given, else ``RVMTD_MAX_MAP_CELLS``
+    from the environment, else :data:`MAX_CELLS`."""
+    if value is not None:
+        return int(value)
+    text = os.environ.get(MAX_CELLS_ENV, '').strip()
+    if not text:
+        return MAX_CELLS
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n <= 0:
+        raise MapError(f'{MAX_CELLS_ENV} must be a positive integer, got {text!r}')
+    return n
+
+
+def _too_large(width, height, limit, resolution=None):
+    at = f' at {resolution} m' if resolution else ''
+    return (f'{width} x {height} cells{at}, more than the limit of {limit} cells; set '
+            f'{MAX_CELLS_ENV} to allow larger maps')
+
+
 def _require(doc, key, path, kind):
     if key not in doc:
         raise MapError(f'{path}: missing key {key!r} ({kind})')
@@ -100,17 +132,32 @@ def _number(doc, key, path, default=None):
     return value
 
 
-def read_image(path):
-    """Grey values of an image file, row 0 at the top, shape ``(h, w)`` uint8."""
+def read_image(path, limit=None):
+    """Grey values of an image file, row 0 at the top, shape ``(h, w)`` uint8.
+
+    :param limit: largest number of pixels (cells) accepted, see :func:`cell_limit`.
+    """
+    import warnings
+
     from PIL import Image, UnidentifiedImageError
 
+    limit = cell_limit(limit)
     if not os.path.exists(path):
         raise MapError(f'{path}: map image does not exist')
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+            im_file = Image.open(path)
+        with im_file as im:
+            w, h = im.size
+            if w * h > limit:
+                raise MapError(f'{path}: the image is {_too_large(w, h, limit)}')
             if im.mode in ('RGBA', 'LA'):
                 im = im.convert('LA').getchannel('L')  # alpha ignored, as trinary does
             return np.asarray(im.convert('L'), dtype=np.uint8)
+    except Image.DecompressionBombError as exc:
+        raise MapError(f'{path}: the image is larger than the limit of {limit} cells ({exc}); '
+                       f'set {MAX_CELLS_ENV} to allow larger maps') from None
     except (UnidentifiedImageError, OSError) as exc:
         raise MapError(f'{path}: not a readable image ({exc})') from None
 
@@ -133,8 +180,11 @@ def read_yaml_mapping(path, what, keys):
     return doc
 
 
-def load_map_yaml(path):
-    """Load a Nav2 map_server YAML and its image into an :class:`OccupancyMap`."""
+def load_map_yaml(path, max_cells=None):
+    """Load a Nav2 map_server YAML and its image into an :class:`OccupancyMap`.
+
+    :param max_cells: largest image accepted, in cells (default :func:`cell_limit`).
+    """
     path = os.fspath(path)
     doc = read_yaml_mapping(path, 'map file', 'image, resolution, origin, ...')
     image = _require(doc, 'image', path, 'the image file name')
@@ -162,7 +212,7 @@ def load_map_yaml(path):
     if mode not in ('trinary', 'scale', 'raw'):
         raise MapError(f"{path}: key 'mode' must be trinary, scale or raw, got {mode!r}")
     image_path = image if os.path.isabs(image) else os.path.join(os.path.dirname(path), image)
-    grey = read_image(image_path)
+    grey = read_image(image_path, max_cells)
     data = grey_to_occupancy(grey, negate=bool(negate), occupied_thresh=occ,
                              free_thresh=free, mode=mode)
     return OccupancyMap(data[::-1].copy(), resolution, origin, source=path)
@@ -189,13 +239,22 @@ def grey_to_occupancy(grey, negate=False, occupied_thresh=0.65, free_thresh=0.25
 
 @dataclass
 class AriaMap:
-    """What an ARIA / MobileSim ``.map`` file holds: line segments and points in metres."""
+    """What an ARIA / MobileSim ``.map`` file holds: line segments and points in metres.
+
+    ``min_pos`` and ``max_pos`` bound the header's ``MinPos`` / ``MaxPos`` (and their
+    ``Line`` forms) and every coordinate, so nothing lies outside them; ``bound_lines`` are
+    the file's line numbers that set ``x_min, y_min, x_max, y_max``, and ``goal_lines`` the
+    line of each goal, for messages.
+    """
 
     lines: np.ndarray  # (n, 4) x1, y1, x2, y2
     points: np.ndarray  # (m, 2)
     goals: dict  # name -> (x, y, heading_rad)
     min_pos: tuple
     max_pos: tuple
+    source: str = ''
+    bound_lines: tuple = (0, 0, 0, 0)
+    goal_lines: dict = field(default_factory=dict)
 
 
 def parse_aria_map(path):
@@ -207,8 +266,8 @@ def parse_aria_map(path):
         lines = f.read().splitlines()
     if not lines or not lines[0].strip().startswith('2D-Map'):
         raise MapError(f'{path}: line 1: expected the header 2D-Map')
-    segs, pts, goals = [], [], {}
-    lo = hi = None
+    segs, seg_no, pts, pt_no, goals, goal_lines = [], [], [], [], {}, {}
+    xs, ys = [], []  # (value in mm, line number) of the header's bounds
     section = None
     for no, raw in enumerate(lines[1:], start=2):
         line = raw.strip()
@@ -223,31 +282,38 @@ def parse_aria_map(path):
         key = line.split()[0]
         if key.endswith(':'):
             if key in ('LineMinPos:', 'MinPos:', 'LineMaxPos:', 'MaxPos:'):
-                xy = _ints(line.split()[1:3], path, no, 2)
-                if 'Min' in key:
-                    lo = xy if lo is None else (min(lo[0], xy[0]), min(lo[1], xy[1]))
-                else:
-                    hi = xy if hi is None else (max(hi[0], xy[0]), max(hi[1], xy[1]))
+                x, y = _ints(line.split()[1:3], path, no, 2)
+                xs.append((x, no))
+                ys.append((y, no))
             elif key == 'Cairn:':
                 parts = line.split()
                 if len(parts) >= 5 and parts[1] in ('Goal', 'GoalWithHeading'):
                     x, y, th = _ints(parts[2:5], path, no, 3)
                     name = ' '.join(parts[7:]).strip('"') if len(parts) > 7 else ''
                     goals[name or 'Goal'] = (x / 1000.0, y / 1000.0, math.radians(th))
+                    goal_lines[name or 'Goal'] = no
             continue
         if section == 'lines':
             segs.append(_ints(line.split(), path, no, 4))
+            seg_no.append(no)
         elif section == 'data':
             pts.append(_ints(line.split(), path, no, 2))
+            pt_no.append(no)
     if not segs and not pts:
         raise MapError(f'{path}: no LINES or DATA section with coordinates')
+    for (x1, y1, x2, y2), no in zip(segs, seg_no):
+        xs += [(x1, no), (x2, no)]
+        ys += [(y1, no), (y2, no)]
+    for (x, y), no in zip(pts, pt_no):
+        xs.append((x, no))
+        ys.append((y, no))
+    # the first line holding the extreme value, for messages
+    (x_lo, x_lo_no), (x_hi, x_hi_no) = min(xs), max(xs, key=lambda v: (v[0], -v[1]))
+    (y_lo, y_lo_no), (y_hi, y_hi_no) = min(ys), max(ys, key=lambda v: (v[0], -v[1]))
     segs = np.asarray(segs, dtype=float).reshape(-1, 4) / 1000.0
     pts = np.asarray(pts, dtype=float).reshape(-1, 2) / 1000.0
-    allx = np.concatenate([segs[:, 0], segs[:, 2], pts[:, 0]])
-    ally = np.concatenate([segs[:, 1], segs[:, 3], pts[:, 1]])
-    min_pos = (float(allx.min()), float(ally.min())) if lo is None else (lo[0] / 1e3, lo[1] / 1e3)
-    max_pos = (float(allx.max()), float(ally.max())) if hi is None else (hi[0] / 1e3, hi[1] / 1e3)
-    return AriaMap(segs, pts, goals, min_pos, max_pos)
+    return AriaMap(segs, pts, goals, (x_lo / 1e3, y_lo / 1e3), (x_hi / 1e3, y_hi / 1e3),
+                   path, (x_lo_no, y_lo_no, x_hi_no, y_hi_no), goal_lines)
 
 
 def _ints(fields, path, no, n):
@@ -259,19 +325,27 @@ def _ints(fields, path, no, n):
     except ValueError:
         raise MapError(f'{path}: line {no}: expected {n} integers (millimetres), got '
                        f'{" ".join(fields)!r}') from None
+    except OverflowError:
+        raise MapError(f'{path}: line {no}: expected {n} integers (millimetres), got '
+                       f'{" ".join(fields)!r} (not finite)') from None
 
 
-def rasterise_aria(aria, resolution=0.05, margin=0.5, wall_width=None):
+def rasterise_aria(aria, resolution=0.05, margin=0.5, wall_width=None, max_cells=None):
     """Rasterise an :class:`AriaMap` into an :class:`OccupancyMap` (unknown outside = free).
 
     :param resolution: metres per cell. :param margin: free border added around the map.
     :param wall_width: thickness of drawn lines; default one cell.
+    :param max_cells: largest grid allowed (default :func:`cell_limit`); a larger one is
+        refused, naming the line whose coordinate lies furthest out.
     """
-    if resolution <= 0:
-        raise MapError(f'resolution must be > 0, got {resolution}')
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise MapError(f'resolution must be a finite number > 0, got {resolution}')
+    limit = cell_limit(max_cells)
     x0, y0 = aria.min_pos[0] - margin, aria.min_pos[1] - margin
-    w = int(math.ceil((aria.max_pos[0] + margin - x0) / resolution))
-    h = int(math.ceil((aria.max_pos[1] + margin - y0) / resolution))
+    w = max(1, int(math.ceil((aria.max_pos[0] + margin - x0) / resolution)))
+    h = max(1, int(math.ceil((aria.max_pos[1] + margin - y0) / resolution)))
+    if w * h > limit:
+        raise MapError(_aria_too_large(aria, w, h, resolution, limit))
     occ = np.zeros((h, w), dtype=bool)
     step = resolution / 2.0
     for x1, y1, x2, y2 in aria.lines:
@@ -289,7 +363,20 @@ def rasterise_aria(aria, resolution=0.05, margin=0.5, wall_width=None):
         r = int(round(wall_width / resolution / 2))
         occ = binary_dilation(occ, iterations=r)
     data = np.where(occ, OCCUPIED, FREE).astype(np.int8)
-    return OccupancyMap(data, float(resolution), (x0, y0, 0.0))
+    return OccupancyMap(data, float(resolution), (x0, y0, 0.0), source=aria.source)
+
+
+def _aria_too_large(aria, w, h, resolution, limit):
+    """The message for a map too large: names the bound lying furthest from the middle of
+    the map's coordinates (the likely typo)."""
+    coords = np.concatenate([aria.lines.reshape(-1, 2), aria.points.reshape(-1, 2)])
+    mid = np.median(coords, axis=0) if coords.size else np.zeros(2)
+    bounds = [('x', aria.min_pos[0], 0), ('y', aria.min_pos[1], 1),
+              ('x', aria.max_pos[0], 0), ('y', aria.max_pos[1], 1)]
+    k = max(range(4), key=lambda i: abs(bounds[i][1] - mid[bounds[i][2]]))
+    axis, value, _ = bounds[k]
+    where = f'{aria.source}: line {aria.bound_lines[k]}: ' if aria.source else ''
+    return f'{where}{axis} = {value:.3f} m makes the map {_too_large(w, h, limit, resolution)}'
 
 
 @dataclass

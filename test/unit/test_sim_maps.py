@@ -146,3 +146,60 @@ def test_task_files_are_validated(tmp_path):
     (tmp_path / 't.yaml').write_text(good.replace('goal_radius: 1', 'goal_radius: -1'))
     with pytest.raises(MapError, match="'goal_radius' must be > 0"):
         load_task(tmp_path / 't.yaml')
+
+
+def _one_line(err):
+    text = str(err.value)
+    assert '\n' not in text, text
+    return text
+
+
+def test_an_image_too_large_for_memory_is_refused_before_it_is_decoded(tmp_path):
+    # 20000 x 20000 declared in the header, a few bytes of data: PIL's bomb check fires
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n20000 20000\n255\n' + bytes(100))
+    with pytest.raises(MapError, match='m.pgm: .*limit') as err:
+        load_map_yaml(_yaml(tmp_path / 'm.yaml'))
+    assert 'RVMTD_MAX_MAP_CELLS' in _one_line(err)
+    # 5000 x 5000: under PIL's limit, over the default of 4000 x 4000 cells
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n5000 5000\n255\n' + bytes(100))
+    with pytest.raises(MapError, match=r'm.pgm: the image is 5000 x 5000 cells, more than '
+                                       r'the limit of 16000000'):
+        load_map_yaml(_yaml(tmp_path / 'm.yaml'))
+
+
+def test_the_cell_limit_can_be_changed(tmp_path, monkeypatch):
+    _pgm(tmp_path / 'm.pgm', np.full((50, 60), 254))
+    path = _yaml(tmp_path / 'm.yaml')
+    with pytest.raises(MapError, match='the image is 60 x 50 cells'):
+        load_map_yaml(path, max_cells=2999)
+    assert load_map_yaml(path, max_cells=3000).data.shape == (50, 60)
+    monkeypatch.setenv('RVMTD_MAX_MAP_CELLS', '2999')
+    with pytest.raises(MapError, match='limit of 2999 cells'):
+        load_map_yaml(path)
+    monkeypatch.setenv('RVMTD_MAX_MAP_CELLS', 'lots')
+    with pytest.raises(MapError, match="RVMTD_MAX_MAP_CELLS must be a positive integer, got "
+                                       "'lots'"):
+        load_map_yaml(path)
+
+
+@pytest.mark.parametrize('change, line', [
+    (('4000 3000 0 3000', '4000 3000 0 300000000'), 12),  # a coordinate 300 km away
+    (('4000 3000 0 3000', '4000 3000 0 1e400'), 12),  # no number at all (infinite)
+    (('MaxPos: 4000 3000', 'MaxPos: 4000000000 3000'), 3),
+    (('2000 1050', '-90000000000000000000 1050'), 16),
+])
+def test_aria_maps_too_large_name_the_line(tmp_path, change, line):
+    (tmp_path / 'w.map').write_text(ARIA.replace(*change))
+    with pytest.raises(MapError, match=f'w.map: line {line}: ') as err:
+        rasterise_aria(parse_aria_map(tmp_path / 'w.map'), resolution=0.05)
+    assert 'limit' in _one_line(err) or 'finite' in _one_line(err)
+
+
+def test_aria_data_beyond_max_pos_is_drawn_where_it_is(tmp_path):
+    # MaxPos says 4 x 3 m, but a DATA point lies at x = 6 m: the grid grows to hold it,
+    # instead of squashing it into a wall on the grid's last column
+    (tmp_path / 'w.map').write_text(ARIA + '6000 1500\n')
+    m = rasterise_aria(parse_aria_map(tmp_path / 'w.map'), resolution=0.1, margin=0.5)
+    assert m.extent[2] >= 6.5
+    assert not m.is_free(6.0, 1.5)
+    assert m.is_free(4.45, 1.5) and m.is_free(5.5, 1.5)
