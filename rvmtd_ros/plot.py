@@ -66,7 +66,7 @@ def _draw_map(ax, occ, task):
     if task is not None:
         import matplotlib.patches as patches
 
-        ax.add_patch(patches.Circle(task.landmark, task.goal_radius, fill=False, color='tab:red',
+        ax.add_patch(patches.Circle(task.goal, task.goal_radius, fill=False, color='tab:red',
                                     linestyle='--'))
         ax.plot(*task.landmark, 's', color='tab:red')
 

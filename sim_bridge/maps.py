@@ -381,12 +381,16 @@ def _aria_too_large(aria, w, h, resolution, limit):
 
 @dataclass
 class Task:
-    """A navigation task in a world: the landmark, the goal radius and where starts are drawn.
+    """A navigation task in a world: the landmark, the goal and where starts are drawn.
 
     :param landmark: ``(x, y)`` centre of the landmark box, metres.
     :param landmark_size: ``(width, height)`` of the box, metres.
-    :param goal_radius: distance from the landmark's centre that counts as found.
+    :param goal_radius: distance from the goal that counts as found.
     :param start_region: ``(x_min, y_min, x_max, y_max)`` of the start region.
+    :param goal: ``(x, y)`` the robot is to reach, metres; default the landmark's centre.
+    :param start_mask: boolean grid of the map's cells a random start may lie on (the free
+        space from which the goal can be reached), or ``None`` for any free cell; set by
+        :func:`sim_bridge.worlds.load_world`.
     """
 
     landmark: tuple
@@ -395,13 +399,29 @@ class Task:
     start_region: tuple
     map_yaml: str = ''
     name: str = ''
+    goal: tuple = None
+    start_mask: np.ndarray = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self.goal is None:
+            self.goal = tuple(self.landmark)
+
+
+#: The keys a task file may hold.
+TASK_KEYS = ('name', 'map', 'landmark', 'landmark_size', 'goal', 'goal_radius', 'start_region')
 
 
 def load_task(path):
     """Load a task YAML (keys ``map``, ``landmark``, ``landmark_size``, ``goal_radius``,
-    ``start_region``); ``map`` is relative to the task file."""
+    ``start_region``, and optionally ``goal`` and ``name``); ``map`` is relative to the task
+    file. Unknown keys are refused."""
     path = os.fspath(path)
     doc = read_yaml_mapping(path, 'task file', 'map, landmark, goal_radius, start_region, ...')
+    unknown = [str(k) for k in doc if k not in TASK_KEYS]
+    if unknown:
+        word = 'keys' if len(unknown) > 1 else 'key'
+        raise MapError(f'{path}: unknown {word} {", ".join(unknown)} (known: '
+                       f'{", ".join(TASK_KEYS)})')
 
     def vec(key, n):
         v = _require(doc, key, path, f'{n} numbers')
@@ -423,7 +443,11 @@ def load_task(path):
         raise MapError(f"{path}: key 'start_region' must be [x_min, y_min, x_max, y_max] "
                        f'with min < max, got {list(region)}')
     map_rel = _require(doc, 'map', path, 'the map YAML file name')
+    if not isinstance(map_rel, str) or not map_rel:
+        raise MapError(f"{path}: key 'map' must be a file name, got {map_rel!r}")
     map_yaml = map_rel if os.path.isabs(map_rel) else os.path.join(os.path.dirname(path),
                                                                     map_rel)
-    return Task(vec('landmark', 2), vec('landmark_size', 2), goal_radius, region, map_yaml,
-                doc.get('name', os.path.splitext(os.path.basename(path))[0]))
+    landmark = vec('landmark', 2)
+    goal = vec('goal', 2) if 'goal' in doc else landmark
+    return Task(landmark, vec('landmark_size', 2), goal_radius, region, map_yaml,
+                str(doc.get('name', os.path.splitext(os.path.basename(path))[0])), goal)

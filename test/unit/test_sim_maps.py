@@ -203,3 +203,35 @@ def test_aria_data_beyond_max_pos_is_drawn_where_it_is(tmp_path):
     assert m.extent[2] >= 6.5
     assert not m.is_free(6.0, 1.5)
     assert m.is_free(4.45, 1.5) and m.is_free(5.5, 1.5)
+
+
+TASK = ('map: s.yaml\nlandmark: [1, 2]\nlandmark_size: [0.4, 0.4]\ngoal_radius: 1\n'
+        'start_region: [0, 0, 5, 5]\n')
+
+
+def test_a_task_goal_defaults_to_the_landmark_and_may_be_set_apart(tmp_path):
+    (tmp_path / 't.yaml').write_text(TASK)
+    assert load_task(tmp_path / 't.yaml').goal == (1.0, 2.0)
+    (tmp_path / 't.yaml').write_text(TASK + 'goal: [3.5, 2.25]\n')
+    t = load_task(tmp_path / 't.yaml')
+    assert t.goal == (3.5, 2.25) and t.landmark == (1.0, 2.0)
+    (tmp_path / 't.yaml').write_text(TASK + 'goal: [3.5, .nan]\n')
+    with pytest.raises(MapError, match="t.yaml: key 'goal' must be finite"):
+        load_task(tmp_path / 't.yaml')
+
+
+def test_unknown_task_keys_are_refused_by_name(tmp_path):
+    (tmp_path / 't.yaml').write_text(TASK + 'goal_radus: 2\nstart: [1, 1]\n')
+    with pytest.raises(MapError) as err:
+        load_task(tmp_path / 't.yaml')
+    text = _one_line(err)
+    assert 't.yaml: unknown keys goal_radus, start' in text
+    assert 'goal_radius' in text.split('known:')[1]  # and lists the keys it knows
+
+
+@pytest.mark.parametrize('world, goal', [('s1', (13.0, 4.7)), ('s2', (14.2, 10.4))])
+def test_built_in_tasks_keep_their_goal(world, goal):
+    from sim_bridge.worlds import load_world
+
+    _, task = load_world(world)
+    assert task.goal == task.landmark == goal
