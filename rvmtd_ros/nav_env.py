@@ -54,11 +54,9 @@ class NavigationEnv(gym.Env):
         if state_source not in ('ground_truth', 'odom'):
             raise ValueError(f"state_source must be 'ground_truth' or 'odom', got "
                              f'{state_source!r}')
-        self.occ_map, task = load_world(world)
-        if task is None:
-            raise ValueError(f'world {world!r} has no task (landmark); use a task file')
+        self.occ_map, task = load_world(world, need_task=True)
         self.task_spec = task
-        self.task = NavigationTask(task.landmark, task.goal_radius, max_steps)
+        self.task = NavigationTask(task.goal, task.goal_radius, max_steps)
         self.world = World(self.occ_map, **world_kwargs)
         self.controller = HeadingController(controller)
         self.control_period = float(control_period)
@@ -92,7 +90,7 @@ class NavigationEnv(gym.Env):
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
         self.world.reset(pose=(options or {}).get('pose'), region=self.task_spec.start_region,
-                         clearance=self.start_clearance)
+                         clearance=self.start_clearance, within=self.task_spec.start_mask)
         self.steps = 0
         self.sonar = SonarReadings(self.world.sonar_spec.bearings_deg)  # taken elsewhere
         self._observe()

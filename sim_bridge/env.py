@@ -61,7 +61,8 @@ class SimulatorEnv(gym.Env):
             self.world.rng = np.random.default_rng(seed)
         pose = (options or {}).get('pose')
         region = self.task.start_region if self.task else None
-        self.world.reset(pose=pose, region=region)
+        within = self.task.start_mask if self.task else None
+        self.world.reset(pose=pose, region=region, within=within)
         self._t0 = self.world.time  # the world's clock runs on across resets
         return self._obs(), {'episode_time': 0.0}
 

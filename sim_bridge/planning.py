@@ -13,8 +13,10 @@ COMPASS = np.array([[np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)] for k in rang
 
 
 def clearance(occ_map):
-    """Distance in metres from each cell centre to the nearest blocking cell."""
-    return distance_transform_edt(~occ_map.occupied) * occ_map.resolution
+    """Distance in metres from each cell centre to the nearest blocking cell, the cells
+    just outside the map's edge counting as blocking."""
+    free = np.pad(~occ_map.occupied, 1, constant_values=False)
+    return distance_transform_edt(free)[1:-1, 1:-1] * occ_map.resolution
 
 
 def segment_clear(occ_map, clear, p0, p1, radius, samples=11):
@@ -78,8 +80,8 @@ def compass_steps_to_goal(occ_map, start, goal, goal_radius, radius=0.34, step=0
 
 def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None, clearance=0.0):
     """Grid of candidate starts in the task's start region whose disc is clear, ``(n, 2)``,
-    each also at least ``clearance`` (m) from any obstacle, as
-    :meth:`sim_bridge.world.World.random_free_pose` draws them."""
+    each also at least ``clearance`` (m) from any obstacle and, if the task has a
+    ``start_mask``, on it, as :meth:`sim_bridge.world.World.random_free_pose` draws them."""
     clear = clearance(occ_map) if clear is None else clear
     x0, y0, x1, y1 = task.start_region
     xs = np.arange(x0, x1 + 1e-9, spacing)
@@ -89,4 +91,7 @@ def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None, clearance=0
     inside = (row >= 0) & (row < occ_map.height) & (col >= 0) & (col < occ_map.width)
     ok = np.zeros(len(P), dtype=bool)
     ok[inside] = clear[row[inside], col[inside]] > max(radius + occ_map.resolution, clearance)
+    mask = getattr(task, 'start_mask', None)
+    if mask is not None:  # only where the goal can be reached from
+        ok[inside] &= mask[row[inside], col[inside]]
     return P[ok]

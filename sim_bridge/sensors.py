@@ -60,7 +60,8 @@ class RayCaster:
 
     Each ray is sampled every cell width up to its range (clipped to the map's diagonal);
     the first sample in a blocking cell is the hit, reported half a cell back, so ranges are
-    within about half a cell of the true distance. Outside the map counts as no return.
+    within about half a cell of the true distance. The map's edge is a wall: outside the
+    map counts as blocked, as it does for the robot (:class:`~sim_bridge.world.World`).
 
     :param occ_map: a :class:`~sim_bridge.maps.OccupancyMap`.
     """
@@ -72,10 +73,10 @@ class RayCaster:
         h, w = occ_map.height, occ_map.width
         x0, y0, x1, y1 = occ_map.extent
         self._diag = float(np.hypot(x1 - x0, y1 - y0))
-        # Blocked cells inside a border of 'outside' cells (value 2) as wide as the longest
+        # Blocked cells inside a border of blocked 'outside' cells as wide as the longest
         # ray, so sample indices never need bounds checks.
         self._pad = pad = int(np.ceil(min(max_range, self._diag) / self.res)) + 2
-        grid = np.full((h + 2 * pad, w + 2 * pad), 2, dtype=np.uint8)
+        grid = np.full((h + 2 * pad, w + 2 * pad), 1, dtype=np.uint8)
         grid[pad:pad + h, pad:pad + w] = occ_map.occupied.astype(np.uint8)
         self._grid = grid.ravel()
         self._stride = w + 2 * pad
@@ -102,7 +103,7 @@ class RayCaster:
         dist = np.full(len(ox), np.inf)
         if len(ox) * steps.size <= 4096:
             chunk = steps.size  # few rays: one run costs less than the bookkeeping
-        live = np.arange(len(ox))  # rays without a hit or an exit so far
+        live = np.arange(len(ox))  # rays without a hit so far
         start = 0
         while live.size and start < steps.size:
             run = steps[start:start + chunk]
@@ -110,12 +111,10 @@ class RayCaster:
             row = (oy[live, None] + sin[live, None] * run).astype(np.int32)
             row *= self._stride
             row += col
-            cells = self._grid[row]  # (live, run): 0 free, 1 blocked, 2 outside
-            ended = cells > 0
+            ended = self._grid[row] > 0  # (live, run): free 0, blocked or outside 1
             done = ended.any(axis=1)
             first = ended[done].argmax(axis=1)
-            blocked = cells[done][np.arange(first.size), first] == 1
-            dist[live[done][blocked]] = np.maximum((start + first[blocked] - 0.5) * res, 0.0)
+            dist[live[done]] = np.maximum((start + first - 0.5) * res, 0.0)
             live = live[~done]
             start += run.size
             chunk *= 2

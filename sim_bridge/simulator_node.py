@@ -93,7 +93,9 @@ class SimulatorNode(Node):
             odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']),
             seed=seed)
         self.region = self.task.start_region if self.task else None
-        self.world.reset(region=self.region, clearance=cfg['reset_clearance'])
+        self.start_mask = self.task.start_mask if self.task else None
+        self.world.reset(region=self.region, clearance=cfg['reset_clearance'],
+                         within=self.start_mask)
         self.paused = False
         self.last_cmd_time = -math.inf
         self.last_obs_wall = time.monotonic()
@@ -160,7 +162,8 @@ class SimulatorNode(Node):
 
     def _on_reset(self, request, response):
         try:
-            pose = self.world.reset(region=self.region, clearance=self.cfg['reset_clearance'])
+            pose = self.world.reset(region=self.region, clearance=self.cfg['reset_clearance'],
+                                    within=self.start_mask)
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response

@@ -1,6 +1,7 @@
 """The simulated world: a PeopleBot-like differential-drive robot among the map's walls.
 
-Physics is pymunk. Walls are the map's blocking cells merged into rectangles. The robot's
+Physics is pymunk. Walls are the map's blocking cells merged into rectangles, and the
+grid's edge is a wall too (the robot cannot leave the map). The robot's
 command is applied inside the physics step (``velocity_func``), so contacts are resolved
 against it and the robot cannot push into walls or tunnel at top speed. Sensors are
 computed only when asked for (:meth:`World.laser`, :meth:`World.sonar`).
@@ -128,6 +129,14 @@ class World:
             shape.collision_type = WALL
             shape.friction = 0.0
             self.wall_shapes.append(shape)
+        # the grid's edge: four slabs 1 m thick just outside the map
+        x0, y0, x1, y1 = self.map.extent
+        for bx0, by0, bx1, by1 in ((x0 - 1, y0 - 1, x0, y1 + 1), (x1, y0 - 1, x1 + 1, y1 + 1),
+                                   (x0, y0 - 1, x1, y0), (x0, y1, x1, y1 + 1)):
+            shape = pymunk.Poly(body, [(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1)])
+            shape.collision_type = WALL
+            shape.friction = 0.0
+            self.wall_shapes.append(shape)
         space.add(*self.wall_shapes)
         spec = self.robot
         moment = pymunk.moment_for_box(spec.mass, (spec.length, spec.width))
@@ -170,31 +179,36 @@ class World:
         x, y = self.map.cell_to_world(r, c)
         return (float(x), float(y), 0.0)
 
-    def random_free_pose(self, region=None, rng=None, attempts=10000, clearance=0.0):
+    def random_free_pose(self, region=None, rng=None, attempts=10000, clearance=0.0,
+                         within=None):
         """A uniformly drawn pose whose footprint is clear, inside ``region`` if given.
 
         :param region: ``(x_min, y_min, x_max, y_max)`` or ``None`` for the whole map.
         :param clearance: least distance (m) from the robot's centre to any obstacle; the
             footprint's own (its circumscribed radius) applies when it is larger.
+        :param within: boolean grid of the map's cells the pose may lie on (a task's
+            ``start_mask``: where the goal can be reached from), or ``None`` for any.
         """
         rng = self.rng if rng is None else rng
         x0, y0, x1, y1 = region if region is not None else self.map.extent
         margin = max(0.0, float(clearance) - self.robot.radius - self.map.resolution)
         for _ in range(attempts):
             x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
-            if self.pose_is_free(x, y, margin):
+            if self.pose_is_free(x, y, margin) and (
+                    within is None or within[self.map.world_to_cell(x, y)]):
                 return (float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
-        raise ValueError(f'no free pose with {clearance} m of clearance found in region '
-                         f'{region} after {attempts} draws')
+        where = '' if within is None else ' from which the goal can be reached'
+        raise ValueError(f'no free pose with {clearance} m of clearance{where} found in '
+                         f'region {region} after {attempts} draws')
 
-    def reset(self, pose=None, region=None, clearance=0.0):
+    def reset(self, pose=None, region=None, clearance=0.0, within=None):
         """Place the robot at ``pose`` (checked free) or at a random free pose (with
-        ``clearance``, see :meth:`random_free_pose`); stop it.
+        ``clearance`` and ``within``, see :meth:`random_free_pose`); stop it.
 
         Sim time is not reset: it only moves forward.
         """
         if pose is None:
-            pose = self.random_free_pose(region, clearance=clearance)
+            pose = self.random_free_pose(region, clearance=clearance, within=within)
         x, y, th = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, th)):
             raise ValueError(f'pose must be finite, got {pose!r}')
