@@ -8,8 +8,8 @@ pixel at ``origin``); ``p = (255 - grey) / 255``, or ``grey / 255`` with ``negat
 in-between values as 0-100, ``raw`` takes the grey value itself.
 
 Maps are bounded: at most :data:`MAX_CELLS` cells (4,000 x 4,000, a 200 x 200 m floor at
-5 cm; the simulator needs some 40 bytes a cell for the grid, its clearance field and the
-ray caster), or the number in the environment variable ``RVMTD_MAX_MAP_CELLS``. A larger
+5 cm; loading a world and its simulator peaks near 50 bytes a cell, some 750 MB for a map
+that size), or the number in the environment variable ``RVMTD_MAX_MAP_CELLS``. A larger
 map is refused before anything its size is allocated.
 """
 

@@ -19,6 +19,9 @@ def clearance(occ_map):
     return distance_transform_edt(free)[1:-1, 1:-1] * occ_map.resolution
 
 
+_clearance_field = clearance  # for start_cells, whose argument 'clearance' hides it
+
+
 def segment_clear(occ_map, clear, p0, p1, radius, samples=11):
     """Vectorised: True where the disc of ``radius`` stays clear from ``p0`` to ``p1``.
 
@@ -82,7 +85,7 @@ def start_cells(occ_map, task, radius=0.34, spacing=0.5, clear=None, clearance=0
     """Grid of candidate starts in the task's start region whose disc is clear, ``(n, 2)``,
     each also at least ``clearance`` (m) from any obstacle and, if the task has a
     ``start_mask``, on it, as :meth:`sim_bridge.world.World.random_free_pose` draws them."""
-    clear = clearance(occ_map) if clear is None else clear
+    clear = _clearance_field(occ_map) if clear is None else clear
     x0, y0, x1, y1 = task.start_region
     xs = np.arange(x0, x1 + 1e-9, spacing)
     ys = np.arange(y0, y1 + 1e-9, spacing)

@@ -187,3 +187,12 @@ def test_the_grid_edge_is_an_obstacle_to_the_laser():
     walled.data[0, :] = walled.data[-1, :] = walled.data[:, 0] = walled.data[:, -1] = OCCUPIED
     r = RayCaster(walled).cast(np.array([[1.0, 1.5]]), np.array([0.0]), 32.767)
     assert r == pytest.approx([3.0 - RES], abs=RES)
+
+
+def test_start_cells_compute_the_clearance_field_when_not_given():
+    occ, task = load_world('s1')
+    from sim_bridge.planning import clearance, start_cells
+
+    given = start_cells(occ, task, spacing=1.0, clear=clearance(occ))
+    assert len(given) > 80
+    assert np.array_equal(start_cells(occ, task, spacing=1.0), given)
