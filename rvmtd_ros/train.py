@@ -24,6 +24,8 @@ import time
 from rvmtd_core.experiment import METHODS, read_results, summarise
 from rvmtd_core.persistence import atomic_write_bytes
 from rvmtd_core.threads import limit_blas_threads
+from sim_bridge.maps import MapError
+from sim_bridge.worlds import load_world
 
 
 def _node(module, params, log_path, env):
@@ -70,6 +72,11 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.episodes < 1:
         print('rvmtd-train: error: --episodes must be >= 1', file=sys.stderr)
+        return 2
+    try:  # a world it cannot train on is refused before any node starts
+        load_world(args.world, need_task=True)
+    except MapError as exc:
+        print(f'rvmtd-train: error: --world: {exc}', file=sys.stderr)
         return 2
     limit_blas_threads()
     out = os.path.abspath(args.out)
