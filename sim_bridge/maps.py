@@ -29,6 +29,9 @@ OCCUPIED = 100
 #: Default largest map, in cells (4,000 x 4,000); ``RVMTD_MAX_MAP_CELLS`` overrides it.
 MAX_CELLS = 4000 * 4000
 MAX_CELLS_ENV = 'RVMTD_MAX_MAP_CELLS'
+#: Every point of a map lies within this many metres of 0 on each axis (1,000 km): beyond,
+#: a float's step grows past what a 5 cm grid and the physics need.
+MAX_COORD = 1e6
 
 
 class MapError(ValueError):
@@ -113,6 +116,14 @@ def _too_large(width, height, limit, resolution=None):
             f'{MAX_CELLS_ENV} to allow larger maps')
 
 
+def _far(value):
+    return not abs(value) <= MAX_COORD
+
+
+def _far_message(axis, value):
+    return f'{axis} = {value:g} m, further than {MAX_COORD:g} m from 0'
+
+
 def _require(doc, key, path, kind):
     if key not in doc:
         raise MapError(f'{path}: missing key {key!r} ({kind})')
@@ -162,21 +173,33 @@ def read_image(path, limit=None):
         raise MapError(f'{path}: not a readable image ({exc})') from None
 
 
+def read_yaml(path, what):
+    """The document in a YAML file, or a :class:`MapError` naming the file and the problem.
+
+    :param what: what the file is, for messages ('map file').
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MapError(f'{path}: {what} is a folder')
+    if not os.path.exists(path):
+        raise MapError(f'{path}: {what} does not exist')
+    try:
+        with open(path) as f:
+            return yaml.safe_load(f)
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise MapError(f'{path}: not valid YAML ({" ".join(str(exc).split())})') from None
+    except OSError as exc:
+        raise MapError(f'{path}: cannot read the {what} ({exc.strerror})') from None
+
+
 def read_yaml_mapping(path, what, keys):
     """The mapping in a YAML file, or a :class:`MapError` naming the file and the problem.
 
     :param what: what the file is, for messages ('map file'). :param keys: expected keys.
     """
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise MapError(f'{path}: {what} does not exist')
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
-    except yaml.YAMLError as exc:
-        raise MapError(f'{path}: not valid YAML ({exc})') from None
+    doc = read_yaml(path, what)
     if not isinstance(doc, dict):
-        raise MapError(f'{path}: expected a mapping with keys {keys}')
+        raise MapError(f'{os.fspath(path)}: expected a mapping with keys {keys}')
     return doc
 
 
@@ -200,6 +223,9 @@ def load_map_yaml(path, max_cells=None):
         origin = tuple(float(v) for v in origin)
     except (TypeError, ValueError):
         raise MapError(f"{path}: key 'origin' must hold three numbers, got {origin!r}") from None
+    if not all(math.isfinite(v) for v in origin):
+        raise MapError(f"{path}: key 'origin' must hold three finite numbers, got "
+                       f'{list(origin)}')
     negate = doc.get('negate', 0)
     if negate not in (0, 1, True, False):
         raise MapError(f"{path}: key 'negate' must be 0 or 1, got {negate!r}")
@@ -213,6 +239,12 @@ def load_map_yaml(path, max_cells=None):
         raise MapError(f"{path}: key 'mode' must be trinary, scale or raw, got {mode!r}")
     image_path = image if os.path.isabs(image) else os.path.join(os.path.dirname(path), image)
     grey = read_image(image_path, max_cells)
+    h, w = grey.shape
+    for axis, lo, size in (('x', origin[0], w), ('y', origin[1], h)):
+        for value in (lo, lo + size * resolution):
+            if _far(value):
+                key = 'origin' if _far(lo) else 'resolution'
+                raise MapError(f'{path}: key {key!r}: the map reaches {_far_message(axis, value)}')
     data = grey_to_occupancy(grey, negate=bool(negate), occupied_thresh=occ,
                              free_thresh=free, mode=mode)
     return OccupancyMap(data[::-1].copy(), resolution, origin, source=path)
@@ -260,10 +292,15 @@ class AriaMap:
 def parse_aria_map(path):
     """Parse a MobileSim / ARIA ``.map`` file (header ``2D-Map``, ``LINES`` and ``DATA``)."""
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MapError(f'{path}: map file is a folder')
     if not os.path.exists(path):
         raise MapError(f'{path}: map file does not exist')
-    with open(path, errors='replace') as f:
-        lines = f.read().splitlines()
+    try:
+        with open(path, errors='replace') as f:
+            lines = f.read().splitlines()
+    except OSError as exc:
+        raise MapError(f'{path}: cannot read the map file ({exc.strerror})') from None
     if not lines or not lines[0].strip().startswith('2D-Map'):
         raise MapError(f'{path}: line 1: expected the header 2D-Map')
     segs, seg_no, pts, pt_no, goals, goal_lines = [], [], [], [], {}, {}
@@ -310,6 +347,10 @@ def parse_aria_map(path):
     # the first line holding the extreme value, for messages
     (x_lo, x_lo_no), (x_hi, x_hi_no) = min(xs), max(xs, key=lambda v: (v[0], -v[1]))
     (y_lo, y_lo_no), (y_hi, y_hi_no) = min(ys), max(ys, key=lambda v: (v[0], -v[1]))
+    for axis, mm, no in (('x', x_lo, x_lo_no), ('y', y_lo, y_lo_no), ('x', x_hi, x_hi_no),
+                         ('y', y_hi, y_hi_no)):
+        if _far(mm / 1e3):
+            raise MapError(f'{path}: line {no}: {_far_message(axis, mm / 1e3)}')
     segs = np.asarray(segs, dtype=float).reshape(-1, 4) / 1000.0
     pts = np.asarray(pts, dtype=float).reshape(-1, 2) / 1000.0
     return AriaMap(segs, pts, goals, (x_lo / 1e3, y_lo / 1e3), (x_hi / 1e3, y_hi / 1e3),
@@ -449,5 +490,9 @@ def load_task(path):
                                                                     map_rel)
     landmark = vec('landmark', 2)
     goal = vec('goal', 2) if 'goal' in doc else landmark
-    return Task(landmark, vec('landmark_size', 2), goal_radius, region, map_yaml,
+    size = vec('landmark_size', 2)
+    if not min(size) > 0:
+        raise MapError(f"{path}: key 'landmark_size' must hold 2 numbers > 0 (width, height "
+                       f'in metres), got {list(size)}')
+    return Task(landmark, size, goal_radius, region, map_yaml,
                 str(doc.get('name', os.path.splitext(os.path.basename(path))[0])), goal)

@@ -19,6 +19,7 @@ from sim_bridge.maps import (
     load_task,
     parse_aria_map,
     rasterise_aria,
+    read_yaml,
 )
 
 BUILT_IN = ('s1', 's2')
@@ -60,7 +61,7 @@ def load_world(world, resolution=0.05, need_task=False, max_cells=None):
     if world in BUILT_IN:
         path = os.path.join(maps_dir(), f'{world}_task.yaml')
         task = load_task(path)
-        return _checked(load_map_yaml(task.map_yaml, max_cells), task, path)
+        return _checked(_task_map(task, path, max_cells), task, path)
     if world.endswith('.map'):
         aria = parse_aria_map(world)
         occ = rasterise_aria(aria, resolution, max_cells=max_cells)
@@ -76,22 +77,22 @@ def load_world(world, resolution=0.05, need_task=False, max_cells=None):
     if not world.endswith(('.yaml', '.yml')):
         raise MapError(f'world {world!r}: expected s1, s2, a .yaml map or task file, or a '
                        f'.map file')
-    if not os.path.exists(world):
-        raise MapError(f'{world}: world file does not exist')
-    import yaml
-
-    with open(world) as f:
-        try:
-            doc = yaml.safe_load(f)
-        except yaml.YAMLError as exc:
-            raise MapError(f'{world}: not valid YAML ({exc})') from None
+    doc = read_yaml(world, 'world file')
     if isinstance(doc, dict) and 'landmark' in doc:
         task = load_task(world)
-        return _checked(load_map_yaml(task.map_yaml, max_cells), task, world)
+        return _checked(_task_map(task, world, max_cells), task, world)
     occ = load_map_yaml(world, max_cells)
     if need_task:
         raise MapError(f"{world}: a map without a task (no 'landmark' key); {GIVE_A_TASK}")
     return occ, None
+
+
+def _task_map(task, path, max_cells):
+    """The map of a task file's ``map`` key; a missing one is named with the key."""
+    if not os.path.isfile(task.map_yaml):
+        what = 'is a folder' if os.path.isdir(task.map_yaml) else 'does not exist'
+        raise MapError(f"{path}: key 'map': {task.map_yaml}: map file {what}")
+    return load_map_yaml(task.map_yaml, max_cells)
 
 
 def _checked(occ, task, source, goal_key=None, region_key=None):

@@ -185,14 +185,14 @@ def test_the_cell_limit_can_be_changed(tmp_path, monkeypatch):
 @pytest.mark.parametrize('change, line', [
     (('4000 3000 0 3000', '4000 3000 0 300000000'), 12),  # a coordinate 300 km away
     (('4000 3000 0 3000', '4000 3000 0 1e400'), 12),  # no number at all (infinite)
-    (('MaxPos: 4000 3000', 'MaxPos: 4000000000 3000'), 3),
-    (('2000 1050', '-90000000000000000000 1050'), 16),
+    (('MaxPos: 4000 3000', 'MaxPos: 400000000 3000'), 3),  # 400 km
+    (('2000 1050', '-90000000000000000000 1050'), 16),  # further than 1,000 km
 ])
 def test_aria_maps_too_large_name_the_line(tmp_path, change, line):
     (tmp_path / 'w.map').write_text(ARIA.replace(*change))
     with pytest.raises(MapError, match=f'w.map: line {line}: ') as err:
         rasterise_aria(parse_aria_map(tmp_path / 'w.map'), resolution=0.05)
-    assert 'limit' in _one_line(err) or 'finite' in _one_line(err)
+    assert any(w in _one_line(err) for w in ('limit', 'not finite', 'further than'))
 
 
 def test_aria_data_beyond_max_pos_is_drawn_where_it_is(tmp_path):

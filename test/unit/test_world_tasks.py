@@ -196,3 +196,50 @@ def test_start_cells_compute_the_clearance_field_when_not_given():
     given = start_cells(occ, task, spacing=1.0, clear=clearance(occ))
     assert len(given) > 80
     assert np.array_equal(start_cells(occ, task, spacing=1.0), given)
+
+
+def _bad_world(tmp_path, name):
+    """Write the broken world ``name`` next to a good map m.yaml; :return: its path."""
+    _world_files(tmp_path)
+    task = (tmp_path / 't.yaml').read_text()
+    p = tmp_path / name
+    files = {
+        'origin_nan.yaml': 'image: m.pgm\nresolution: 0.05\norigin: [.nan, 0.0, 0.0]\n',
+        'origin_far.yaml': 'image: m.pgm\nresolution: 0.05\norigin: [1e308, 0.0, 0.0]\n',
+        'resolution_huge.yaml': 'image: m.pgm\nresolution: 1e300\norigin: [0.0, 0.0, 0.0]\n',
+        'binary.yaml': b'\xff\xfe\x00 not text \x80',
+        'binary_task.yaml': task.encode() + b'\xff\xfe',
+        'missing_map_task.yaml': task.replace('m.yaml', 'none.yaml'),
+        'map_is_folder_task.yaml': task.replace('m.yaml', 'sub'),
+        'bad_size_task.yaml': task.replace('[0.4, 0.4]', '[-1, 0.4]'),
+        'far.map': '2D-Map\nLINES\n0 0 1000 0\nDATA\n2000000000000 0\n',
+    }
+    (tmp_path / 'sub').mkdir(exist_ok=True)
+    if name.startswith('folder'):
+        p.mkdir()
+    elif isinstance(files[name], bytes):
+        p.write_bytes(files[name])
+    else:
+        p.write_text(files[name])
+    return p
+
+
+@pytest.mark.parametrize('name, message', [
+    ('origin_nan.yaml', "key 'origin' must hold three finite numbers"),
+    ('origin_far.yaml', 'x = 1e[+]308 m, further than 1e[+]06 m from 0'),
+    ('resolution_huge.yaml', 'x = 1.2e[+]302 m, further than 1e[+]06 m from 0'),
+    ('binary.yaml', 'not valid YAML'),
+    ('binary_task.yaml', 'not valid YAML'),
+    ('missing_map_task.yaml', "key 'map': .*none.yaml: map file does not exist"),
+    ('map_is_folder_task.yaml', "key 'map': .*sub: map file is a folder"),
+    ('bad_size_task.yaml', "key 'landmark_size' must hold 2 numbers > 0"),
+    ('folder.yaml', 'folder.yaml: world file is a folder'),
+    ('folder.map', 'folder.map: map file is a folder'),
+    ('far.map', r'far.map: line 5: x = 2e[+]09 m, further than 1e[+]06 m from 0'),
+])
+def test_every_bad_world_gives_one_line_naming_the_file(tmp_path, name, message):
+    path = _bad_world(tmp_path, name)
+    with pytest.raises(MapError, match=message) as err:
+        load_world(str(path))
+    text = str(err.value)
+    assert '\n' not in text and name in text.split(':')[0], text
