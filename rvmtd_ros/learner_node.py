@@ -101,13 +101,12 @@ class LearnerNode(Node):
         self.cfg = cfg = declare(self, PARAMS, ParameterDescriptor)
         self.add_on_set_parameters_callback(
             lambda ps: SetParametersResult(successful=False, reason='read at start-up only'))
+        goal_given = math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y'])
         try:
-            occ, task = load_world(str(cfg['world']))
+            occ, task = load_world(str(cfg['world']), need_task=not goal_given)
         except (MapError, OSError) as exc:
             raise ValueError(f'parameter world: {exc}') from exc
-        goal = task.landmark if task else (math.nan, math.nan)
-        if math.isfinite(cfg['goal_x']) and math.isfinite(cfg['goal_y']):
-            goal = (cfg['goal_x'], cfg['goal_y'])
+        goal = (cfg['goal_x'], cfg['goal_y']) if goal_given else task.goal
         radius = cfg['goal_radius'] or (task.goal_radius if task else 1.0)
         self.nav = NavigationConfig(**{k: cfg[k] for k in config.names(NavigationConfig)})
         try:

@@ -54,11 +54,9 @@ class NavigationEnv(gym.Env):
         world_kwargs = kwargs
         self.config = config
         state_source = config.state_source
-        self.occ_map, task = load_world(world)
-        if task is None:
-            raise ValueError(f'world {world!r} has no task (landmark); use a task file')
-        self.world_task = task  # the world's landmark and start region
-        self.task = NavigationTask(task.landmark, task.goal_radius, config.max_steps)
+        self.occ_map, task = load_world(world, need_task=True)
+        self.world_task = task  # the world's goal, landmark and start region
+        self.task = NavigationTask(task.goal, task.goal_radius, config.max_steps)
         self.world = World(self.occ_map, **world_kwargs)
         self.control_period = float(control_period)
         self.state_source = state_source
@@ -90,7 +88,8 @@ class NavigationEnv(gym.Env):
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
         self.world.reset(pose=(options or {}).get('pose'),
-                         region=self.world_task.start_region, clearance=self.start_clearance)
+                         region=self.world_task.start_region, clearance=self.start_clearance,
+                         within=self.world_task.start_mask)
         self.steps = 0
         self.stepper.clear_sonar()  # taken elsewhere
         self._observe()

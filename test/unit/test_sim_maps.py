@@ -146,3 +146,92 @@ def test_task_files_are_validated(tmp_path):
     (tmp_path / 't.yaml').write_text(good.replace('goal_radius: 1', 'goal_radius: -1'))
     with pytest.raises(MapError, match="'goal_radius' must be > 0"):
         load_task(tmp_path / 't.yaml')
+
+
+def _one_line(err):
+    text = str(err.value)
+    assert '\n' not in text, text
+    return text
+
+
+def test_an_image_too_large_for_memory_is_refused_before_it_is_decoded(tmp_path):
+    # 20000 x 20000 declared in the header, a few bytes of data: PIL's bomb check fires
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n20000 20000\n255\n' + bytes(100))
+    with pytest.raises(MapError, match='m.pgm: .*limit') as err:
+        load_map_yaml(_yaml(tmp_path / 'm.yaml'))
+    assert 'RVMTD_MAX_MAP_CELLS' in _one_line(err)
+    # 5000 x 5000: under PIL's limit, over the default of 4000 x 4000 cells
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n5000 5000\n255\n' + bytes(100))
+    with pytest.raises(MapError, match=r'm.pgm: the image is 5000 x 5000 cells, more than '
+                                       r'the limit of 16000000'):
+        load_map_yaml(_yaml(tmp_path / 'm.yaml'))
+
+
+def test_the_cell_limit_can_be_changed(tmp_path, monkeypatch):
+    _pgm(tmp_path / 'm.pgm', np.full((50, 60), 254))
+    path = _yaml(tmp_path / 'm.yaml')
+    with pytest.raises(MapError, match='the image is 60 x 50 cells'):
+        load_map_yaml(path, max_cells=2999)
+    assert load_map_yaml(path, max_cells=3000).data.shape == (50, 60)
+    monkeypatch.setenv('RVMTD_MAX_MAP_CELLS', '2999')
+    with pytest.raises(MapError, match='limit of 2999 cells'):
+        load_map_yaml(path)
+    monkeypatch.setenv('RVMTD_MAX_MAP_CELLS', 'lots')
+    with pytest.raises(MapError, match="RVMTD_MAX_MAP_CELLS must be a positive integer, got "
+                                       "'lots'"):
+        load_map_yaml(path)
+
+
+@pytest.mark.parametrize('change, line', [
+    (('4000 3000 0 3000', '4000 3000 0 300000000'), 12),  # a coordinate 300 km away
+    (('4000 3000 0 3000', '4000 3000 0 1e400'), 12),  # no number at all (infinite)
+    (('MaxPos: 4000 3000', 'MaxPos: 400000000 3000'), 3),  # 400 km
+    (('2000 1050', '-90000000000000000000 1050'), 16),  # further than 1,000 km
+])
+def test_aria_maps_too_large_name_the_line(tmp_path, change, line):
+    (tmp_path / 'w.map').write_text(ARIA.replace(*change))
+    with pytest.raises(MapError, match=f'w.map: line {line}: ') as err:
+        rasterise_aria(parse_aria_map(tmp_path / 'w.map'), resolution=0.05)
+    assert any(w in _one_line(err) for w in ('limit', 'not finite', 'further than'))
+
+
+def test_aria_data_beyond_max_pos_is_drawn_where_it_is(tmp_path):
+    # MaxPos says 4 x 3 m, but a DATA point lies at x = 6 m: the grid grows to hold it,
+    # instead of squashing it into a wall on the grid's last column
+    (tmp_path / 'w.map').write_text(ARIA + '6000 1500\n')
+    m = rasterise_aria(parse_aria_map(tmp_path / 'w.map'), resolution=0.1, margin=0.5)
+    assert m.extent[2] >= 6.5
+    assert not m.is_free(6.0, 1.5)
+    assert m.is_free(4.45, 1.5) and m.is_free(5.5, 1.5)
+
+
+TASK = ('map: s.yaml\nlandmark: [1, 2]\nlandmark_size: [0.4, 0.4]\ngoal_radius: 1\n'
+        'start_region: [0, 0, 5, 5]\n')
+
+
+def test_a_task_goal_defaults_to_the_landmark_and_may_be_set_apart(tmp_path):
+    (tmp_path / 't.yaml').write_text(TASK)
+    assert load_task(tmp_path / 't.yaml').goal == (1.0, 2.0)
+    (tmp_path / 't.yaml').write_text(TASK + 'goal: [3.5, 2.25]\n')
+    t = load_task(tmp_path / 't.yaml')
+    assert t.goal == (3.5, 2.25) and t.landmark == (1.0, 2.0)
+    (tmp_path / 't.yaml').write_text(TASK + 'goal: [3.5, .nan]\n')
+    with pytest.raises(MapError, match="t.yaml: key 'goal' must be finite"):
+        load_task(tmp_path / 't.yaml')
+
+
+def test_unknown_task_keys_are_refused_by_name(tmp_path):
+    (tmp_path / 't.yaml').write_text(TASK + 'goal_radus: 2\nstart: [1, 1]\n')
+    with pytest.raises(MapError) as err:
+        load_task(tmp_path / 't.yaml')
+    text = _one_line(err)
+    assert 't.yaml: unknown keys goal_radus, start' in text
+    assert 'goal_radius' in text.split('known:')[1]  # and lists the keys it knows
+
+
+@pytest.mark.parametrize('world, goal', [('s1', (13.0, 4.7)), ('s2', (14.2, 10.4))])
+def test_built_in_tasks_keep_their_goal(world, goal):
+    from sim_bridge.worlds import load_world
+
+    _, task = load_world(world)
+    assert task.goal == task.landmark == goal
