@@ -35,6 +35,7 @@ from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_core.presets import default_epsilon, make_learner
 from rvmtd_core.results import append_result, read_results, write_results
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
+from rvmtd_ros.scan_check import ScanCheck
 from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
 from sim_bridge.maps import MapError
@@ -144,6 +145,9 @@ class LearnerNode(Node):
                                      learn=cfg['mode'] == 'train', episode=episode)
 
         self.pose = None
+        self.pose_stamp = None
+        self.scan_check = ScanCheck()
+        self.scan_publishers = 0
         self.last_scan_wall = None
         self.stalled = False
         self.waiting_reset = False
@@ -231,12 +235,20 @@ class LearnerNode(Node):
         pose = (p.position.x, p.position.y, quaternion_yaw(p.orientation))
         if all(math.isfinite(v) for v in pose):
             self.pose = pose
+            self.pose_stamp = seconds(msg.header.stamp)
         else:
             self.get_logger().warning(f'ignoring a non-finite pose {pose}',
                                       throttle_duration_sec=5.0)
 
     def _watch_sensors(self):
         now = time.monotonic()
+        n = self.count_publishers('scan')
+        self.scan_publishers = n
+        if n > 1:
+            self.get_logger().warning(
+                f'{n} publishers on scan: scans that do not fit the stream are dropped, but '
+                f'two sensors or simulators on one topic mix their readings',
+                throttle_duration_sec=30.0)
         if self.waiting_reset:
             self._try_reset()
         if self.last_scan_wall is None:
@@ -251,14 +263,19 @@ class LearnerNode(Node):
             self.stalled = True
 
     def _on_scan(self, msg):
+        t = seconds(msg.header.stamp)
+        ranges, why = self.scan_check.check(msg.ranges, msg.angle_min, msg.angle_increment,
+                                            msg.range_min, msg.range_max, t, self.pose_stamp)
+        if ranges is None:
+            self.get_logger().warning(f'dropped a scan ({self.scan_check.dropped} so far): '
+                                      f'{why}', throttle_duration_sec=5.0)
+            return
         self.last_scan_wall = time.monotonic()
         if self.stalled:
             self.stalled = False
             self.get_logger().info('sensors are back; carrying on')
         if self.finished or self.waiting_reset or self.pose is None:
             return
-        t = seconds(msg.header.stamp)
-        ranges = np.asarray(msg.ranges, dtype=float)
         angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
         cmd = self.agent.observe(self.pose, t, ranges, angles)
         if cmd is not None:

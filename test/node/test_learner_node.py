@@ -129,6 +129,7 @@ def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
     assert ros.spin_until(lambda: scan_pub.get_subscription_count() > 0)
     for k in range(30):
         o = Odometry()
+        o.header.stamp.sec = k + 1
         o.pose.pose.position.x, o.pose.pose.position.y = 3.0, 4.6
         o.pose.pose.orientation.w = 1.0
         odom_pub.publish(o)
@@ -141,3 +142,31 @@ def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
     assert ros.spin_until(lambda: len(cmds) > 5)
     assert all(np.isfinite([c.linear.x, c.angular.z]).all() for c in cmds)
     assert learner.agent.in_episode or learner.episode > 0
+
+
+def test_scans_from_another_clock_are_dropped_and_a_second_publisher_is_reported(ros):
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import LaserScan
+
+    learner = _node(LearnerNode, ros, reset_service='')
+    scan_pub = ros.probe.create_publisher(LaserScan, 'scan', 10)
+    other = ros.probe.create_publisher(LaserScan, 'scan', 10)
+    odom_pub = ros.probe.create_publisher(Odometry, 'ground_truth', 10)
+    assert ros.spin_until(lambda: scan_pub.get_subscription_count() > 0)
+    for k in range(10):
+        o = Odometry()
+        o.header.stamp.sec = k + 1
+        o.pose.pose.position.x, o.pose.pose.position.y = 3.0, 4.6
+        o.pose.pose.orientation.w = 1.0
+        odom_pub.publish(o)
+        for pub, sec in ((scan_pub, k + 1), (other, 1_700_000_000 + k)):
+            s = LaserScan()
+            s.header.stamp.sec = sec
+            s.angle_min, s.angle_increment = -1.57, 3.14 / 180
+            s.range_min, s.range_max = 0.02, 8.0
+            s.ranges = [5.0] * 181
+            pub.publish(s)
+        ros.spin_for(0.05)
+    assert ros.spin_until(lambda: learner.scan_check.dropped >= 5)
+    assert learner.agent.in_episode  # the scans of the pose's clock are acted on
+    assert ros.spin_until(lambda: learner.scan_publishers == 2, 5)
