@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
@@ -72,3 +74,38 @@ def test_failed_save_leaves_the_previous_model(tmp_path, monkeypatch):
         save_model(path, L)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ['model.npz']
+
+
+V1_MODELS = ('s1-rvmtd-joint', 'mc-rvmtd-paper', 'mc-rvmtd-lambda-mean', 'mc-gptd')
+V1_DIR = Path(__file__).resolve().parents[1] / 'data' / 'v1'
+
+
+def continue_episode(learner, low, high, steps=12, seed=7):
+    """The hand-made cut-off episode make_v1_models.py fed the learners it recorded."""
+    rng = np.random.default_rng(seed)
+    S = low + (high - low) * rng.random((steps + 1, low.size))
+    A = rng.integers(0, learner.n_actions, steps + 1)
+    R = -rng.random(steps)
+    learner.begin_episode()
+    for t in range(steps):
+        learner.update(S[t], A[t], R[t], S[t + 1], A[t + 1], False)
+    learner.end_episode()
+
+
+@pytest.mark.parametrize('name', V1_MODELS)
+def test_format_1_files_load_to_the_values_they_had(name):
+    """Files written by the version-1 code (test/data/make_v1_models.py) give the values
+    recorded when they were written, and learn on from where they were."""
+    want = np.load(V1_DIR / f'{name}.expected.npz')
+    L, extra = load_model(V1_DIR / f'{name}.npz')
+    assert extra == {'episode': int(want['episodes']), 'note': name}
+    assert L.episodes_ == int(want['episodes'])
+    assert L.dictionary_size == int(want['dictionary_size'])
+    S, A = want['states'], want['actions']
+    assert np.array_equal(L.q_values_batch(S, explore=True), want['q_explore'])
+    assert np.array_equal(L.q_values_batch(S, explore=False), want['q_greedy'])
+    mean, std = L.predict(S, A, return_std=True)
+    assert np.array_equal(mean, want['mean']) and np.array_equal(std, want['std'])
+    continue_episode(L, want['low'], want['high'])
+    assert np.allclose(L.q_values_batch(S, explore=False), want['q_after'], rtol=1e-9,
+                       atol=1e-9)
