@@ -46,6 +46,8 @@ refitted every ``refit_every`` steps without being committed, and committed at i
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 from rvmtd_core._validation import check_finite, check_unit_interval
 from rvmtd_core.control import allowed_actions
@@ -56,6 +58,138 @@ from scipy.linalg import solve_banded
 
 VARIANTS = ('rvmtd', 'rvmtd-paper')
 TARGETS = ('lambda', 'joint')
+
+
+@dataclass
+class RowStatistics:
+    """Sufficient statistics of regression rows kept in the dictionary's ALD coordinates.
+
+    A row with ALD coefficients ``c`` (``K^{-1} k`` over the dictionary) has the features
+    ``phi = K c``; for rows ``A`` (one ``c`` a row) with targets ``y``:
+
+    :ivar C: ``A^T A``. :ivar d: ``A^T y``.
+    :ivar G: ``Phi^T Phi = K C K``. :ivar b: ``Phi^T y = K d``.
+    :ivar yy: ``y^T y``. :ivar n: the number (total weight) of rows. :ivar ysum: ``sum y``.
+    :ivar e: ``A^T 1``, so that ``Phi^T 1 = K e``.
+    """
+
+    C: np.ndarray
+    d: np.ndarray
+    G: np.ndarray
+    b: np.ndarray
+    yy: float
+    n: float
+    ysum: float
+    e: np.ndarray
+
+    @classmethod
+    def empty(cls):
+        """No rows, over an empty dictionary."""
+        return cls(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 0)), np.zeros(0), 0.0, 0.0, 0.0,
+                   np.zeros(0))
+
+    @classmethod
+    def from_rows(cls, A, y, K):
+        """The statistics of rows ``A`` ``(T, M)`` with targets ``y`` over the Gram matrix
+        ``K`` ``(M, M)`` of the dictionary."""
+        P = A @ K
+        return cls(A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
+                   float(y.sum()), A.sum(axis=0))
+
+    @property
+    def size(self):
+        """The number of dictionary entries the statistics cover."""
+        return self.b.size
+
+    def grow(self, K):
+        """Extend to the entries of the dictionary of Gram matrix ``K`` beyond :attr:`size`.
+
+        Old rows have no component along a new entry in ALD coordinates (``C`` is
+        zero-padded); their features along it are ``k_new^T c_r``, so the new columns of
+        ``G`` are ``K C_old K[:m, new]``.
+        """
+        M = K.shape[0]
+        m = self.b.size
+        if M <= m:
+            return
+        C = np.zeros((M, M))
+        C[:m, :m] = self.C
+        X = self.C @ K[:m, m:]  # (m, M - m)
+        G = np.zeros((M, M))
+        G[:m, :m] = self.G
+        G[:, m:] = K[:, :m] @ X
+        G[m:, :m] = G[:m, m:].T
+        b = np.zeros(M)
+        b[:m] = self.b
+        b[m:] = K[m:, :m] @ self.d[:m] if self.d.size else 0.0
+        self.C, self.G, self.b = C, G, b
+        self.d = np.append(self.d, np.zeros(M - self.d.size))
+        self.e = np.append(self.e, np.zeros(M - self.e.size))
+
+    def commit(self, rows, steps, forget):
+        """Add the statistics ``rows``, the old ones down-weighted by ``forget`` per step
+        observed (``steps``: per step, so the refit schedule does not change it)."""
+        f = forget ** steps
+        self.C = f * self.C + rows.C
+        self.d = f * self.d + rows.d
+        self.G = f * self.G + rows.G
+        self.b = f * self.b + rows.b
+        self.yy = f * self.yy + rows.yy
+        self.n = f * self.n + rows.n
+        self.ysum = f * self.ysum + rows.ysum
+        self.e = f * self.e + rows.e
+
+    def fit(self, rvm, extra=None):
+        """Fit ``rvm`` (warm-started) to these rows, plus the rows ``extra`` if given
+        (without keeping them)."""
+        if extra is None:
+            rvm.fit_gram(self.G, self.b, self.yy, self.n, self.ysum, warm_start=True)
+        else:
+            rvm.fit_gram(self.G + extra.G, self.b + extra.b, self.yy + extra.yy,
+                         self.n + extra.n, self.ysum + extra.ysum, warm_start=True)
+
+
+@dataclass
+class Segment:
+    """One dictionary entry's equation (Eq. 12): the partial discounted return from it to
+    the next entry (Eq. 10) over ``steps`` steps."""
+
+    entry: int
+    partial_return: float = 0.0
+    steps: int = 0
+
+
+@dataclass
+class Episode:
+    """What the episode in progress has observed.
+
+    :ivar states: the visited states, one per step (row targets).
+    :ivar rewards: the rewards, one per step.
+    :ivar coefs: each step's ALD coefficients over the dictionary of its time.
+    :ivar allowed: each step's action mask of its next state.
+    :ivar segments: the dictionary entries' equations (``rvmtd-paper``).
+    :ivar last_state: the latest transition's next state (``None`` before the first).
+    :ivar last_allowed: its action mask.
+    :ivar terminal: the latest transition ended in a terminal state.
+    """
+
+    states: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    coefs: list = field(default_factory=list)
+    allowed: list = field(default_factory=list)
+    segments: list = field(default_factory=list)
+    last_state: np.ndarray | None = None
+    last_allowed: np.ndarray | None = None
+    terminal: bool = False
+
+    @property
+    def steps(self):
+        """Steps held as rows."""
+        return len(self.rewards)
+
+    def clear_rows(self):
+        """Forget the rows held (committed elsewhere); the latest state stays."""
+        self.states, self.rewards, self.coefs, self.allowed = [], [], [], []
 
 
 class RVMTD(Learner):
@@ -75,8 +209,7 @@ class RVMTD(Learner):
         (closing the steps so far by bootstrapping), so a greedy policy cannot circle for a
         whole episode on a frozen model; 0 refits at episode ends only.
     :param max_dictionary: optional cap on the dictionary size.
-    :param bootstrap: ``'max'`` bootstraps targets from ``max_a Q(s', a)`` (Q-learning);
-        ``'sarsa'`` from the action actually taken next.
+    :param bootstrap: ``'max'``: targets bootstrap from ``max_a Q(s', a)`` (Q-learning).
     :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
         (Eq. 25).
     :param prior_mean: ``'zero'`` (default): the RVM models ``Q`` itself, so a region
@@ -117,8 +250,8 @@ class RVMTD(Learner):
             rvm_max_iter = 50 if variant == 'rvmtd' else 1000
         self.rvm_max_iter = int(rvm_max_iter)
         self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
-        if bootstrap not in ('max', 'sarsa'):
-            raise ValueError(f"bootstrap must be 'max' or 'sarsa', got {bootstrap!r}")
+        if bootstrap != 'max':
+            raise ValueError(f"bootstrap must be 'max', got {bootstrap!r}")
         self.bootstrap = bootstrap
         if prior_mean not in ('zero', 'mean'):
             raise ValueError(f"prior_mean must be 'zero' or 'mean', got {prior_mean!r}")
@@ -141,14 +274,7 @@ class RVMTD(Learner):
         self.rv_actions_ = np.zeros(0, dtype=int)
         self.rv_weights_ = np.zeros(0)
         # rvmtd: sufficient statistics in ALD coordinates
-        self.C_ = np.zeros((0, 0))
-        self.d_ = np.zeros(0)
-        self.G_ = np.zeros((0, 0))
-        self.b_ = np.zeros(0)
-        self.yy_ = 0.0
-        self.n_ = 0.0
-        self.ysum_ = 0.0
-        self.e_ = np.zeros(0)  # sum of the rows' ALD coefficients: Phi^T 1 = K e
+        self.stats_ = RowStatistics.empty()
         # rvmtd-paper: one target per dictionary entry (NaN until its episode ends)
         self.y_ = np.zeros(0)
         self._episode = None
@@ -197,8 +323,7 @@ class RVMTD(Learner):
 
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
-        self._episode = {'S': [], 'A': [], 'R': [], 'coef': [], 'segments': [],
-                         'terminal': False, 'last': None, 'allowed': []}
+        self._episode = Episode()
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         """Observe one transition.
@@ -209,38 +334,37 @@ class RVMTD(Learner):
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         ep = self._episode
-        ep['last_allowed'] = allowed_actions(allowed_next, self.n_actions)
+        ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
         if self.variant == 'rvmtd':
             if added:
                 coef = np.zeros(len(self.dictionary))
                 coef[idx] = 1.0
-            ep['S'].append(s)
-            ep['A'].append(a)
-            ep['R'].append(r)
-            ep['coef'].append(coef)
-            ep['allowed'].append(ep['last_allowed'])
-            ep['last'] = s_next
-            ep['terminal'] = bool(terminal)
+            ep.states.append(s)
+            ep.rewards.append(r)
+            ep.coefs.append(coef)
+            ep.allowed.append(ep.last_allowed)
+            ep.last_state = s_next
+            ep.terminal = bool(terminal)
             if self.targets == 'joint':
-                if self.refit_every and len(ep['R']) % self.refit_every == 0 and not terminal:
+                if self.refit_every and ep.steps % self.refit_every == 0 and not terminal:
                     self._refit_joint(ep, commit=False)
                 return
-            if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
+            if self.refit_every and ep.steps >= self.refit_every and not terminal:
                 self._accumulate(ep)
                 self._refit_rows()
-                ep['S'], ep['A'], ep['R'], ep['coef'], ep['allowed'] = [], [], [], [], []
+                ep.clear_rows()
             return
         else:
             if added:
                 self.y_ = np.append(self.y_, np.nan)
-                ep['segments'].append([idx, 0.0, 0])  # entry, partial return, k
-            if ep['segments']:
-                seg = ep['segments'][-1]
-                seg[1] += self.gamma ** seg[2] * r  # Eq. 10
-                seg[2] += 1
-        ep['terminal'] = bool(terminal)
-        ep['last'] = s_next
+                ep.segments.append(Segment(idx))
+            if ep.segments:
+                seg = ep.segments[-1]
+                seg.partial_return += self.gamma ** seg.steps * r  # Eq. 10
+                seg.steps += 1
+        ep.terminal = bool(terminal)
+        ep.last_state = s_next
 
     def end_episode(self):
         """Close the episode's equations and refit the RVM (warm-started)."""
@@ -248,12 +372,12 @@ class RVMTD(Learner):
         if ep is None:
             raise RuntimeError('end_episode() called outside an episode')
         if self.variant == 'rvmtd':
-            if ep['R'] and self.targets == 'joint':
+            if ep.rewards and self.targets == 'joint':
                 self._refit_joint(ep, commit=True)
-            elif ep['R']:
+            elif ep.rewards:
                 self._accumulate(ep)
                 self._refit_rows()
-        elif ep['segments']:
+        elif ep.segments:
             self._close_segments(ep)
             self._refit_paper()
         self._episode = None
@@ -264,9 +388,9 @@ class RVMTD(Learner):
         self._episode = None
 
     def _bootstrap(self, ep):
-        if ep['terminal'] or ep['last'] is None:
+        if ep.terminal or ep.last_state is None:
             return 0.0
-        return float(self._cap(self.q_values(ep['last'])[ep['last_allowed']].max()))
+        return float(self._cap(self.q_values(ep.last_state)[ep.last_allowed].max()))
 
     def _cap(self, v):
         """Bootstrapped values held at or under the optimistic bound, when one is given.
@@ -283,7 +407,7 @@ class RVMTD(Learner):
         anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
         ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
         """
-        R = np.asarray(ep['R'], dtype=float)
+        R = np.asarray(ep.rewards, dtype=float)
         T = R.size
         coef = self._coef_matrix(ep)
         G = np.empty(T)
@@ -291,7 +415,7 @@ class RVMTD(Learner):
         for t in range(T - 1, -1, -1):
             g = R[t] + self.gamma * g
             G[t] = g
-        if ep['terminal']:
+        if ep.terminal:
             return coef, G
         disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
         return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
@@ -299,28 +423,24 @@ class RVMTD(Learner):
     def _refit_joint(self, ep, commit):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
         A, y = self._joint_rows(ep)
-        self._grow_stats(A.shape[1])
-        part = self._row_stats(A, y)
+        K = self.dictionary.K_
+        self.stats_.grow(K)
+        rows = RowStatistics.from_rows(A, y, K)
         if commit:
-            self._commit(part, len(ep['R']))
-            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
+            self.stats_.commit(rows, ep.steps, self.forget)
+            self.stats_.fit(self.rvm)
         else:
-            self.rvm.fit_gram(self.G_ + part[2], self.b_ + part[3], self.yy_ + part[4],
-                              self.n_ + part[5], self.ysum_ + part[6], warm_start=True)
+            self.stats_.fit(self.rvm, extra=rows)
         self._publish_model()
 
     def _accumulate(self, ep):
-        R = np.asarray(ep['R'])
+        R = np.asarray(ep.rewards)
         T = R.size
-        S = np.asarray(ep['S'])
+        S = np.asarray(ep.states)
         V_next = np.zeros(T)
         if T > 1:
-            if self.bootstrap == 'max':
-                allowed = np.asarray(ep['allowed'][:-1])  # masks of S[1:]
-                V_next[:-1] = np.where(allowed, self.q_values_batch(S[1:]), -np.inf).max(1)
-            else:
-                A = np.asarray(ep['A'])
-                V_next[:-1] = self.predict(S[1:], A[1:])
+            allowed = np.asarray(ep.allowed[:-1])  # masks of S[1:]
+            V_next[:-1] = np.where(allowed, self.q_values_batch(S[1:]), -np.inf).max(1)
         V_next = self._cap(V_next)
         V_next[-1] = self._bootstrap(ep)
         # lambda-return, backwards; the last step bootstraps fully.
@@ -330,76 +450,36 @@ class RVMTD(Learner):
             boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
             g = R[t] + self.gamma * boot
             targets[t] = g
-        Acoef = self._coef_matrix(ep)
-        self._grow_stats(Acoef.shape[1])
-        self._commit(self._row_stats(Acoef, targets), T)
+        K = self.dictionary.K_
+        self.stats_.grow(K)
+        self.stats_.commit(RowStatistics.from_rows(self._coef_matrix(ep), targets, K), T,
+                           self.forget)
 
     def _coef_matrix(self, ep):
         """The episode's ALD coefficients as rows ``(T, M)``, zero-padded to the dictionary."""
-        coef = np.zeros((len(ep['coef']), len(self.dictionary)))
-        for t, c in enumerate(ep['coef']):
+        coef = np.zeros((len(ep.coefs), len(self.dictionary)))
+        for t, c in enumerate(ep.coefs):
             coef[t, :c.size] = c
         return coef
 
-    def _row_stats(self, A, y):
-        """Sufficient statistics of rows ``A`` (ALD coordinates) with targets ``y``, in the
-        order of ``(C, d, G, b, yy, n, ysum, e)``; the rows' features are ``phi = K c``."""
-        P = A @ self.dictionary.K_
-        return (A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
-                float(y.sum()), A.sum(axis=0))
-
-    def _commit(self, stats, steps):
-        """Add rows' statistics, the old ones down-weighted by ``forget`` per step observed
-        (per step, so the refit schedule does not change it)."""
-        f = self.forget ** steps
-        (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_) = (
-            f * old + new for old, new in zip(
-                (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_),
-                stats))
-
-    def _grow_stats(self, M):
-        """Extend C, G = K C K and b = K d to new dictionary entries.
-
-        Old rows have no component along a new entry in ALD coordinates (C is zero-padded);
-        their features along it are ``k_new^T c_r``, so the new columns of ``G`` are
-        ``K C_old K[:m, new]``.
-        """
-        m = self.b_.size
-        if M <= m:
-            return
-        K = self.dictionary.K_
-        C = np.zeros((M, M))
-        C[:m, :m] = self.C_
-        X = self.C_ @ K[:m, m:]  # (m, M - m)
-        G = np.zeros((M, M))
-        G[:m, :m] = self.G_
-        G[:, m:] = K[:, :m] @ X
-        G[m:, :m] = G[:m, m:].T
-        b = np.zeros(M)
-        b[:m] = self.b_
-        b[m:] = K[m:, :m] @ self.d_[:m] if self.d_.size else 0.0
-        self.C_, self.G_, self.b_ = C, G, b
-        self.d_ = np.append(self.d_, np.zeros(M - self.d_.size))
-        self.e_ = np.append(self.e_, np.zeros(M - self.e_.size))
-
     def _refit_rows(self):
-        if self.prior_mean == 'mean' and self.n_ > 0:
+        st = self.stats_
+        if self.prior_mean == 'mean' and st.n > 0:
             # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
-            m = self.ysum_ / self.n_
+            m = st.ysum / st.n
             K = self.dictionary.K_
-            self.rvm.fit_gram(self.G_, self.b_ - m * (K @ self.e_),
-                              self.yy_ - 2 * m * self.ysum_ + m * m * self.n_, self.n_, 0.0,
-                              warm_start=True)
+            self.rvm.fit_gram(st.G, st.b - m * (K @ st.e), st.yy - 2 * m * st.ysum + m * m * st.n,
+                              st.n, 0.0, warm_start=True)
             self.offset_ = float(m)
         else:
-            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
+            st.fit(self.rvm)
         self._publish_model()
 
     def _close_segments(self, ep):
-        segs = ep['segments']
+        segs = ep.segments
         n = len(segs)
-        R = np.array([sg[1] for sg in segs])
-        disc = np.array([self.gamma ** sg[2] for sg in segs])
+        R = np.array([sg.partial_return for sg in segs])
+        disc = np.array([self.gamma ** sg.steps for sg in segs])
         # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
         R[-1] += disc[-1] * self._bootstrap(ep)
         # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
@@ -408,7 +488,7 @@ class RVMTD(Learner):
         ab[1, :] = 1.0
         y = solve_banded((0, 1), ab, R)
         for sg, yi in zip(segs, y):
-            self.y_[sg[0]] = yi
+            self.y_[sg.entry] = yi
 
     def _refit_paper(self):
         have = np.isfinite(self.y_)
@@ -447,10 +527,10 @@ class RVMTD(Learner):
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
+        st = self.stats_
         arrays.update({
-            'C': self.C_, 'd': self.d_, 'G': self.G_, 'b': self.b_, 'y': self.y_,
-            'e': self.e_,
-            'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_, self.offset_],
+            'C': st.C, 'd': st.d, 'G': st.G, 'b': st.b, 'y': self.y_, 'e': st.e,
+            'scalars': np.array([st.yy, st.n, st.ysum, self.episodes_, self.offset_],
                                 dtype=float),
         })
         return arrays
@@ -458,20 +538,19 @@ class RVMTD(Learner):
     def set_arrays(self, arrays):
         self.dictionary.set_state(arrays)
         self.rvm.set_state(arrays)
-        self.C_ = np.asarray(arrays['C'], dtype=float)
-        self.d_ = np.asarray(arrays['d'], dtype=float)
-        self.G_ = np.asarray(arrays['G'], dtype=float)
-        self.b_ = np.asarray(arrays['b'], dtype=float)
         self.y_ = np.asarray(arrays['y'], dtype=float)
         scalars = np.asarray(arrays['scalars'], dtype=float)
         yy, n, ysum, episodes = scalars[:4]
-        self.yy_, self.n_, self.ysum_, self.episodes_ = float(yy), float(n), float(ysum), int(
-            episodes)
+        d = np.asarray(arrays['d'], dtype=float)
         # files from before prior_mean have no 'e' and no offset: a zero prior mean
+        e = np.asarray(arrays.get('e', np.zeros(d.size)), dtype=float)
+        if e.size != d.size:
+            raise ValueError(f'model file: e has {e.size} entries, d {d.size}')
+        self.stats_ = RowStatistics(
+            np.asarray(arrays['C'], dtype=float), d, np.asarray(arrays['G'], dtype=float),
+            np.asarray(arrays['b'], dtype=float), float(yy), float(n), float(ysum), e)
+        self.episodes_ = int(episodes)
         self.offset_ = float(scalars[4]) if scalars.size > 4 else 0.0
-        self.e_ = np.asarray(arrays.get('e', np.zeros(self.d_.size)), dtype=float)
-        if self.e_.size != self.d_.size:
-            raise ValueError(f'model file: e has {self.e_.size} entries, d {self.d_.size}')
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
         self._publish_model()

@@ -62,9 +62,9 @@ def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry, so C = I and d = G
-    assert np.allclose(L.C_, np.eye(4))
-    assert np.allclose(L.d_, G)
-    assert L.yy_ == pytest.approx(G @ G)
+    assert np.allclose(L.stats_.C, np.eye(4))
+    assert np.allclose(L.stats_.d, G)
+    assert L.stats_.yy == pytest.approx(G @ G)
 
 
 @pytest.mark.parametrize('opts', [dict(variant='rvmtd'), dict(variant='rvmtd-paper'),
@@ -117,8 +117,9 @@ def test_incremental_sufficient_statistics_equal_their_definition():
     K = L.dictionary.K_
     assert len(L.dictionary) > 30
     # G = Phi^T Phi with phi_t = K c_t, i.e. K C K; b = K d
-    assert np.allclose(L.G_, K @ L.C_ @ K, rtol=1e-8, atol=1e-8 * np.abs(L.G_).max())
-    assert np.allclose(L.b_, K @ L.d_, rtol=1e-8, atol=1e-8 * np.abs(L.b_).max())
+    st = L.stats_
+    assert np.allclose(st.G, K @ st.C @ K, rtol=1e-8, atol=1e-8 * np.abs(st.G).max())
+    assert np.allclose(st.b, K @ st.d, rtol=1e-8, atol=1e-8 * np.abs(st.b).max())
 
 
 def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the_mean():
@@ -133,7 +134,7 @@ def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the
         L.update([float(t)], 0, R[t], [float(t + 1)], None if t == 4 else 0, t == 4)
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(5 - t)) for t in range(5)])
-    assert np.allclose(L.e_, np.ones(5))  # each pair its own entry: c_t = unit vectors
+    assert np.allclose(L.stats_.e, np.ones(5))  # each pair its own entry: c_t = unit vectors
     assert L.offset_ == pytest.approx(G.mean())
     # the same fit from the design matrix itself, on the centred targets
     ref = FastRVM(max_iter=L.rvm_max_iter).fit(L.dictionary.K_, G - G.mean())
@@ -181,7 +182,7 @@ def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
     L.end_episode()
     if variant == 'rvmtd':
         # lambda 0: targets -1 + 0.9 min(Q(s'), 0) = -1 exactly
-        assert np.allclose(L.d_, -1.0)
+        assert np.allclose(L.stats_.d, -1.0)
     else:
         assert np.all(L.y_[np.isfinite(L.y_)] < 0)
 
@@ -207,7 +208,7 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L.begin_episode()
         L.update([0.0], 0, -1.0, [5.0], 0, False, allowed_next=mask)
         L._accumulate(L._episode)
-        assert L.d_ == pytest.approx([-1.0 + 0.9 * boot])
+        assert L.stats_.d == pytest.approx([-1.0 + 0.9 * boot])
 
 
 def _joint_episode(L, R, terminal):
@@ -227,9 +228,9 @@ def test_joint_targets_of_a_terminal_episode_are_its_observed_discounted_returns
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry (ALD coefficients e_t): C = I, d = G
-    assert np.allclose(L.C_, np.eye(4))
-    assert np.allclose(L.d_, G)
-    assert L.n_ == 4
+    assert np.allclose(L.stats_.C, np.eye(4))
+    assert np.allclose(L.stats_.d, G)
+    assert L.stats_.n == 4
 
 
 def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
@@ -245,22 +246,22 @@ def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
         A[t, t] = 1.0
         A[t, 3] = -gamma ** (3 - t)
         y[t] = sum(gamma ** j * R[t + j] for j in range(3 - t))
-    assert np.allclose(L.C_, A.T @ A)
-    assert np.allclose(L.d_, A.T @ y)
+    assert np.allclose(L.stats_.C, A.T @ A)
+    assert np.allclose(L.stats_.d, A.T @ y)
     K = L.dictionary.K_
-    assert np.allclose(L.G_, K @ L.C_ @ K)
-    assert np.allclose(L.b_, K @ L.d_)
+    assert np.allclose(L.stats_.G, K @ L.stats_.C @ K)
+    assert np.allclose(L.stats_.b, K @ L.stats_.d)
 
 
 def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', refit_every=1)
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
-    assert L.n_ == 0 and L.relevance_vectors > 0  # fitted on the provisional rows only
+    assert L.stats_.n == 0 and L.relevance_vectors > 0  # fitted on the provisional rows only
     L.abort_episode()
-    assert L.n_ == 0
+    assert L.stats_.n == 0
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
     L.end_episode()
-    assert L.n_ == pytest.approx(2.0)  # three pairs anchored at the last: two rows
+    assert L.stats_.n == pytest.approx(2.0)  # three pairs anchored at the last: two rows
 
 
 def test_joint_targets_are_checked_and_saved(tmp_path):
