@@ -161,35 +161,312 @@ class Segment:
 
 @dataclass
 class Episode:
-    """What the episode in progress has observed.
+    """What every target kind keeps of the episode in progress.
 
-    :ivar states: the visited states, one per step (row targets).
+    :ivar last_state: the latest transition's next state (``None`` before the first).
+    :ivar last_allowed: its action mask (1 = allowed).
+    :ivar terminal: the latest transition ended in a terminal state.
+    """
+
+    last_state: np.ndarray | None = None
+    last_allowed: np.ndarray | None = None
+    terminal: bool = False
+
+
+@dataclass
+class RowEpisode(Episode):
+    """The episode's visited pairs not yet committed as rows (``lambda`` and ``joint``).
+
+    :ivar states: the visited states, one per step.
     :ivar rewards: the rewards, one per step.
     :ivar coefs: each step's ALD coefficients over the dictionary of its time.
     :ivar allowed: each step's action mask of its next state.
-    :ivar segments: the dictionary entries' equations (``rvmtd-paper``).
-    :ivar last_state: the latest transition's next state (``None`` before the first).
-    :ivar last_allowed: its action mask.
-    :ivar terminal: the latest transition ended in a terminal state.
     """
 
     states: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
     coefs: list = field(default_factory=list)
     allowed: list = field(default_factory=list)
-    segments: list = field(default_factory=list)
-    last_state: np.ndarray | None = None
-    last_allowed: np.ndarray | None = None
-    terminal: bool = False
 
     @property
     def steps(self):
         """Steps held as rows."""
         return len(self.rewards)
 
+    def coef_matrix(self, size):
+        """The ALD coefficients as rows ``(steps, size)``, zero-padded to ``size`` entries."""
+        coef = np.zeros((len(self.coefs), size))
+        for t, c in enumerate(self.coefs):
+            coef[t, :c.size] = c
+        return coef
+
     def clear_rows(self):
         """Forget the rows held (committed elsewhere); the latest state stays."""
         self.states, self.rewards, self.coefs, self.allowed = [], [], [], []
+
+
+@dataclass
+class PaperEpisode(Episode):
+    """The equations of the dictionary entries this episode added (``paper``)."""
+
+    segments: list = field(default_factory=list)
+
+
+class Targets:
+    """What the RVM of an :class:`RVMTD` is fitted to: one subclass per target kind.
+
+    A target kind turns the episode's transitions into regression data, keeps what it has
+    learned from past episodes and refits the model's RVM on it; the model holds the
+    dictionary, the RVM and the values.
+
+    :cvar name: the kind, as ``RVMTD``'s ``targets`` option spells it.
+    :cvar optimistic: pairs the dictionary cannot represent are valued at the optimistic
+        bound (when the model has one).
+    :cvar rvm_max_iter: the default cap on fast-RVM iterations per refit.
+    """
+
+    name = ''
+    optimistic = True
+    rvm_max_iter = 50
+
+    def begin(self):
+        """A fresh record of an episode."""
+        raise NotImplementedError
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        """Take one transition from ``s`` with reward ``r`` (``ep.last_*`` and
+        ``ep.terminal`` already describe where it went); ``added``, ``idx``, ``coef``: the
+        dictionary's answer for the pair (was it added, where, its ALD coefficients)."""
+        raise NotImplementedError
+
+    def end(self, model, ep):
+        """Close the episode's equations and refit."""
+        raise NotImplementedError
+
+
+class RowTargets(Targets):
+    """Every visited pair becomes a regression row, kept as :class:`RowStatistics`.
+
+    :param gamma: discount factor. :param forget: weight kept by older rows per step.
+    :param refit_every: steps between refits within an episode, 0 for none.
+    :ivar stats_: the committed rows' statistics, from the first refit on.
+    """
+
+    def __init__(self, gamma, forget, refit_every):
+        self.gamma = gamma
+        self.forget = forget
+        self.refit_every = refit_every
+
+    def begin(self):
+        return RowEpisode()
+
+    def statistics(self, K):
+        """The committed statistics (none yet: empty), grown to the dictionary ``K``."""
+        if not hasattr(self, 'stats_'):
+            self.stats_ = RowStatistics.empty()
+        self.stats_.grow(K)
+        return self.stats_
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        if added:
+            coef = np.zeros(len(model.dictionary))
+            coef[idx] = 1.0
+        ep.states.append(s)
+        ep.rewards.append(r)
+        ep.coefs.append(coef)
+        ep.allowed.append(ep.last_allowed)
+        if self.refit_every and not ep.terminal and self._refit_due(ep.steps):
+            self._refit_within(model, ep)
+
+    def end(self, model, ep):
+        if ep.rewards:
+            self._refit_at_end(model, ep)
+
+    def _discounted_returns(self, R):
+        G = np.empty(R.size)
+        g = 0.0
+        for t in range(R.size - 1, -1, -1):
+            g = R[t] + self.gamma * g
+            G[t] = g
+        return G
+
+
+class LambdaTargets(RowTargets):
+    """Rows of bootstrapped lambda-returns
+    ``G_t = r_t + gamma ((1 - lambda) max_a Q(s_{t+1}, a) + lambda G_{t+1})``, computed
+    with the model of before; a cut-off episode bootstraps its last step fully. Every
+    ``refit_every`` steps the rows so far are committed and the RVM refitted.
+
+    :param lam: lambda. :param prior_mean: ``'zero'`` or ``'mean'`` (fit the targets minus
+        their running mean, the model's ``offset_``).
+    """
+
+    name = 'lambda'
+
+    def __init__(self, gamma, forget, refit_every, lam, prior_mean):
+        super().__init__(gamma, forget, refit_every)
+        self.lam = lam
+        self.prior_mean = prior_mean
+
+    def _refit_due(self, steps):
+        return steps >= self.refit_every
+
+    def _refit_within(self, model, ep):
+        self._commit(model, ep)
+        self._refit(model)
+        ep.clear_rows()
+
+    def _refit_at_end(self, model, ep):
+        self._commit(model, ep)
+        self._refit(model)
+
+    def lambda_returns(self, model, ep):
+        """The targets of the episode's rows, bootstrapped from ``model`` as it is."""
+        R = np.asarray(ep.rewards)
+        T = R.size
+        S = np.asarray(ep.states)
+        V_next = np.zeros(T)
+        if T > 1:
+            allowed = np.asarray(ep.allowed[:-1])  # masks of S[1:]
+            V_next[:-1] = np.where(allowed, model.q_values_batch(S[1:]), -np.inf).max(1)
+        V_next = model.cap(V_next)
+        V_next[-1] = model.bootstrap(ep)
+        # lambda-return, backwards; the last step bootstraps fully.
+        targets = np.empty(T)
+        g = V_next[-1]
+        for t in range(T - 1, -1, -1):
+            boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
+            g = R[t] + self.gamma * boot
+            targets[t] = g
+        return targets
+
+    def _commit(self, model, ep):
+        targets = self.lambda_returns(model, ep)
+        K = model.dictionary.K_
+        stats = self.statistics(K)
+        stats.commit(RowStatistics.from_rows(ep.coef_matrix(len(model.dictionary)), targets,
+                                             K), ep.steps, self.forget)
+
+    def _refit(self, model):
+        st = self.stats_
+        if self.prior_mean == 'mean' and st.n > 0:
+            # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
+            m = st.ysum / st.n
+            K = model.dictionary.K_
+            model.rvm.fit_gram(st.G, st.b - m * (K @ st.e), st.yy - 2 * m * st.ysum + m * m * st.n,
+                               st.n, 0.0, warm_start=True)
+            model._publish_model(float(m))
+        else:
+            st.fit(model.rvm)
+            model._publish_model(model.offset)
+
+
+class JointTargets(RowTargets):
+    """Rows of partial returns to the episode's last pair, whose value is fitted jointly.
+
+    Terminal: row ``c_t``, target ``G_t`` (the observed discounted return). Otherwise,
+    anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
+    ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
+    Within an episode the rows so far are fitted every ``refit_every`` steps without being
+    committed; they are committed at its end.
+    """
+
+    name = 'joint'
+
+    def _refit_due(self, steps):
+        return steps % self.refit_every == 0
+
+    def _refit_within(self, model, ep):
+        self._fit(model, ep, commit=False)
+
+    def _refit_at_end(self, model, ep):
+        self._fit(model, ep, commit=True)
+
+    def rows(self, ep, size):
+        """The episode's rows in ALD coordinates ``(T', size)`` and their targets."""
+        R = np.asarray(ep.rewards, dtype=float)
+        T = R.size
+        coef = ep.coef_matrix(size)
+        G = self._discounted_returns(R)
+        if ep.terminal:
+            return coef, G
+        disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
+        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+
+    def _fit(self, model, ep, commit):
+        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
+        A, y = self.rows(ep, len(model.dictionary))
+        K = model.dictionary.K_
+        stats = self.statistics(K)
+        rows = RowStatistics.from_rows(A, y, K)
+        if commit:
+            stats.commit(rows, ep.steps, self.forget)
+            stats.fit(model.rvm)
+        else:
+            stats.fit(model.rvm, extra=rows)
+        model._publish_model()
+
+
+class PaperTargets(Targets):
+    """The paper's equations: one row per dictionary entry (Eq. 12), solved per episode.
+
+    At the end of an episode the entries it added get the targets ``y = H^{-1} R`` of the
+    banded system of Eq. 14 and 30 (``H`` upper bidiagonal, ``R`` the partial returns);
+    a cut-off episode closes its last row by bootstrapping. The RVM is refitted on every
+    entry with a target, ``y = K w`` (Eq. 17).
+
+    :param gamma: discount factor.
+    :ivar y_: one target per dictionary entry (NaN for those of no closed episode), from
+        the first episode's end on.
+    """
+
+    name = 'paper'
+    optimistic = False
+    rvm_max_iter = 1000
+
+    def __init__(self, gamma):
+        self.gamma = gamma
+
+    def begin(self):
+        return PaperEpisode()
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        if added:
+            ep.segments.append(Segment(idx))
+        if ep.segments:
+            seg = ep.segments[-1]
+            seg.partial_return += self.gamma ** seg.steps * r  # Eq. 10
+            seg.steps += 1
+
+    def end(self, model, ep):
+        if not ep.segments:
+            return
+        self._close(model, ep)
+        have = np.isfinite(self.y_)
+        model.rvm.fit(model.dictionary.K_[have], self.y_[have], warm_start=True)
+        model._publish_model()
+
+    def solve(self, model, ep):
+        """The targets of the episode's segments: ``H^{-1} R``."""
+        segs = ep.segments
+        n = len(segs)
+        R = np.array([sg.partial_return for sg in segs])
+        disc = np.array([self.gamma ** sg.steps for sg in segs])
+        # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
+        R[-1] += disc[-1] * model.bootstrap(ep)
+        # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
+        ab = np.zeros((2, n))
+        ab[0, 1:] = -disc[:-1]
+        ab[1, :] = 1.0
+        return solve_banded((0, 1), ab, R)
+
+    def _close(self, model, ep):
+        y = self.solve(model, ep)
+        old = getattr(self, 'y_', np.zeros(0))
+        self.y_ = np.full(len(model.dictionary), np.nan)
+        self.y_[:old.size] = old
+        for sg, yi in zip(ep.segments, y):
+            self.y_[sg.entry] = yi
 
 
 class RVMTD(Learner):
@@ -246,13 +523,10 @@ class RVMTD(Learner):
             raise ValueError(f'refit_every must be >= 0, got {refit_every!r}')
         self.refit_every = int(refit_every)
         self.max_dictionary = max_dictionary
-        if rvm_max_iter is None:
-            rvm_max_iter = 50 if variant == 'rvmtd' else 1000
-        self.rvm_max_iter = int(rvm_max_iter)
         self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
         if bootstrap != 'max':
             raise ValueError(f"bootstrap must be 'max', got {bootstrap!r}")
-        self.bootstrap = bootstrap
+        self.bootstrap_kind = bootstrap
         if prior_mean not in ('zero', 'mean'):
             raise ValueError(f"prior_mean must be 'zero' or 'mean', got {prior_mean!r}")
         if prior_mean == 'mean' and variant != 'rvmtd':
@@ -265,24 +539,35 @@ class RVMTD(Learner):
         if targets == 'joint' and prior_mean != 'zero':
             raise ValueError("targets='joint' needs prior_mean='zero'")
         self.targets = targets
-        self.offset_ = 0.0
+        if variant == 'rvmtd-paper':
+            self.strategy = PaperTargets(self.gamma)
+        elif targets == 'joint':
+            self.strategy = JointTargets(self.gamma, self.forget, self.refit_every)
+        else:
+            self.strategy = LambdaTargets(self.gamma, self.forget, self.refit_every, self.lam,
+                                          prior_mean)
+        if rvm_max_iter is None:
+            rvm_max_iter = self.strategy.rvm_max_iter
+        self.rvm_max_iter = int(rvm_max_iter)
         self.noise_var = None if noise_var is None else float(noise_var)
         self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
                            noise_var=noise_var)
-        # learned model, in predict-ready form
-        self.rv_states_ = np.zeros((0, kernel.n_dims))
-        self.rv_actions_ = np.zeros(0, dtype=int)
-        self.rv_weights_ = np.zeros(0)
-        # rvmtd: sufficient statistics in ALD coordinates
-        self.stats_ = RowStatistics.empty()
-        # rvmtd-paper: one target per dictionary entry (NaN until its episode ends)
-        self.y_ = np.zeros(0)
         self._episode = None
 
     # ------------------------------------------------------------------ values
     @property
+    def fitted(self):
+        """Whether the model has been fitted (or loaded) at least once."""
+        return hasattr(self, 'rv_weights_')
+
+    @property
+    def offset(self):
+        """The prior mean of ``Q`` (0 until fitted, and for ``prior_mean='zero'``)."""
+        return self.offset_ if self.fitted else 0.0
+
+    @property
     def relevance_vectors(self):
-        return int(self.rv_weights_.size)
+        return int(self.rv_weights_.size) if self.fitted else 0
 
     def q_values(self, s, explore=True):
         s = np.asarray(s, dtype=float).reshape(1, -1)
@@ -298,17 +583,17 @@ class RVMTD(Learner):
         """
         S = np.atleast_2d(np.asarray(S, dtype=float))
         table = self.kernel.action_kernel.table
-        if self.rv_weights_.size:
+        if self.relevance_vectors:
             ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
             Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
         else:
             Q = np.zeros((S.shape[0], self.n_actions))
-        Q = Q + self.offset_
-        if explore and self.optimistic_value is not None and self.variant == 'rvmtd':
-            Q = np.where(self._novel(S), self.optimistic_value, Q)
+        Q = Q + self.offset
+        if explore and self.optimistic_value is not None and self.strategy.optimistic:
+            Q = np.where(self.novel(S), self.optimistic_value, Q)
         return Q
 
-    def _novel(self, S):
+    def novel(self, S):
         """ALD residual above ``nu`` for every (state, action), shape ``(m, n_actions)``."""
         m, na = S.shape[0], self.n_actions
         D = self.dictionary
@@ -321,78 +606,29 @@ class RVMTD(Learner):
         resid = np.tile(table.diagonal(), m) - np.einsum('ij,ij->i', F @ D.K_inv_, F)
         return (resid > self.nu).reshape(m, na)
 
-    # ------------------------------------------------------------------ learning
-    def begin_episode(self):
-        self._episode = Episode()
+    def predict(self, S, A, return_std=False):
+        """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
 
-    def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
-        """Observe one transition.
+        :param S: states ``(m, d)``; :param A: actions ``(m,)``.
+        """
+        S, A = np.atleast_2d(S), np.atleast_1d(A)
+        if not self.fitted:
+            zero = np.zeros(S.shape[0])
+            return (zero, zero.copy()) if return_std else zero
+        F = self.kernel(S, A, self.rv_states_, self.rv_actions_)
+        out = self.rvm.predict_relevant(F, return_std)
+        if return_std:
+            return out[0] + self.offset_, out[1]
+        return out + self.offset_
 
-        :param allowed_next: action mask of ``s_next`` (1 = allowed), or ``None`` for all:
-            the ``'max'`` bootstrap maximises over the allowed actions only."""
-        if self._episode is None:
-            raise RuntimeError('update() called outside an episode: call begin_episode()')
-        s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
-        ep = self._episode
-        ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
-        added, idx, _, coef, _ = self.dictionary.observe(s, a)
-        if self.variant == 'rvmtd':
-            if added:
-                coef = np.zeros(len(self.dictionary))
-                coef[idx] = 1.0
-            ep.states.append(s)
-            ep.rewards.append(r)
-            ep.coefs.append(coef)
-            ep.allowed.append(ep.last_allowed)
-            ep.last_state = s_next
-            ep.terminal = bool(terminal)
-            if self.targets == 'joint':
-                if self.refit_every and ep.steps % self.refit_every == 0 and not terminal:
-                    self._refit_joint(ep, commit=False)
-                return
-            if self.refit_every and ep.steps >= self.refit_every and not terminal:
-                self._accumulate(ep)
-                self._refit_rows()
-                ep.clear_rows()
-            return
-        else:
-            if added:
-                self.y_ = np.append(self.y_, np.nan)
-                ep.segments.append(Segment(idx))
-            if ep.segments:
-                seg = ep.segments[-1]
-                seg.partial_return += self.gamma ** seg.steps * r  # Eq. 10
-                seg.steps += 1
-        ep.terminal = bool(terminal)
-        ep.last_state = s_next
-
-    def end_episode(self):
-        """Close the episode's equations and refit the RVM (warm-started)."""
-        ep = self._episode
-        if ep is None:
-            raise RuntimeError('end_episode() called outside an episode')
-        if self.variant == 'rvmtd':
-            if ep.rewards and self.targets == 'joint':
-                self._refit_joint(ep, commit=True)
-            elif ep.rewards:
-                self._accumulate(ep)
-                self._refit_rows()
-        elif ep.segments:
-            self._close_segments(ep)
-            self._refit_paper()
-        self._episode = None
-        self.episodes_ += 1
-
-    def abort_episode(self):
-        """Drop the episode in progress without learning from it."""
-        self._episode = None
-
-    def _bootstrap(self, ep):
+    def bootstrap(self, ep):
+        """The value the episode's last transition leads to: 0 at a terminal state, else
+        ``max_a Q(s', a)`` over the allowed actions, capped at the optimistic bound."""
         if ep.terminal or ep.last_state is None:
             return 0.0
-        return float(self._cap(self.q_values(ep.last_state)[ep.last_allowed].max()))
+        return float(self.cap(self.q_values(ep.last_state)[ep.last_allowed].max()))
 
-    def _cap(self, v):
+    def cap(self, v):
         """Bootstrapped values held at or under the optimistic bound, when one is given.
 
         The bound is an upper bound on any return; a regression can overshoot it between
@@ -400,118 +636,45 @@ class RVMTD(Learner):
         it back into the targets, where it grows from refit to refit."""
         return v if self.optimistic_value is None else np.minimum(v, self.optimistic_value)
 
-    def _joint_rows(self, ep):
-        """The episode's ``'joint'`` rows in ALD coordinates ``(T', M)`` and their targets.
+    # ------------------------------------------------------------------ learning
+    def begin_episode(self):
+        self._episode = self.strategy.begin()
 
-        Terminal: row ``c_t``, target ``G_t`` (the observed discounted return). Otherwise,
-        anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
-        ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
-        """
-        R = np.asarray(ep.rewards, dtype=float)
-        T = R.size
-        coef = self._coef_matrix(ep)
-        G = np.empty(T)
-        g = 0.0
-        for t in range(T - 1, -1, -1):
-            g = R[t] + self.gamma * g
-            G[t] = g
-        if ep.terminal:
-            return coef, G
-        disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
-        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+    def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
+        """Observe one transition.
 
-    def _refit_joint(self, ep, commit):
-        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
-        A, y = self._joint_rows(ep)
-        K = self.dictionary.K_
-        self.stats_.grow(K)
-        rows = RowStatistics.from_rows(A, y, K)
-        if commit:
-            self.stats_.commit(rows, ep.steps, self.forget)
-            self.stats_.fit(self.rvm)
-        else:
-            self.stats_.fit(self.rvm, extra=rows)
-        self._publish_model()
+        :param allowed_next: action mask of ``s_next`` (1 = allowed), or ``None`` for all:
+            the bootstrap maximises over the allowed actions only."""
+        if self._episode is None:
+            raise RuntimeError('update() called outside an episode: call begin_episode()')
+        s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        ep = self._episode
+        ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
+        added, idx, _, coef, _ = self.dictionary.observe(s, a)
+        ep.last_state = s_next
+        ep.terminal = bool(terminal)
+        self.strategy.step(self, ep, s, r, added, idx, coef)
 
-    def _accumulate(self, ep):
-        R = np.asarray(ep.rewards)
-        T = R.size
-        S = np.asarray(ep.states)
-        V_next = np.zeros(T)
-        if T > 1:
-            allowed = np.asarray(ep.allowed[:-1])  # masks of S[1:]
-            V_next[:-1] = np.where(allowed, self.q_values_batch(S[1:]), -np.inf).max(1)
-        V_next = self._cap(V_next)
-        V_next[-1] = self._bootstrap(ep)
-        # lambda-return, backwards; the last step bootstraps fully.
-        targets = np.empty(T)
-        g = V_next[-1]
-        for t in range(T - 1, -1, -1):
-            boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
-            g = R[t] + self.gamma * boot
-            targets[t] = g
-        K = self.dictionary.K_
-        self.stats_.grow(K)
-        self.stats_.commit(RowStatistics.from_rows(self._coef_matrix(ep), targets, K), T,
-                           self.forget)
+    def end_episode(self):
+        """Close the episode's equations and refit the RVM (warm-started)."""
+        ep = self._episode
+        if ep is None:
+            raise RuntimeError('end_episode() called outside an episode')
+        self.strategy.end(self, ep)
+        self._episode = None
+        self.episodes_ += 1
 
-    def _coef_matrix(self, ep):
-        """The episode's ALD coefficients as rows ``(T, M)``, zero-padded to the dictionary."""
-        coef = np.zeros((len(ep.coefs), len(self.dictionary)))
-        for t, c in enumerate(ep.coefs):
-            coef[t, :c.size] = c
-        return coef
+    def abort_episode(self):
+        """Drop the episode in progress without learning from it."""
+        self._episode = None
 
-    def _refit_rows(self):
-        st = self.stats_
-        if self.prior_mean == 'mean' and st.n > 0:
-            # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
-            m = st.ysum / st.n
-            K = self.dictionary.K_
-            self.rvm.fit_gram(st.G, st.b - m * (K @ st.e), st.yy - 2 * m * st.ysum + m * m * st.n,
-                              st.n, 0.0, warm_start=True)
-            self.offset_ = float(m)
-        else:
-            st.fit(self.rvm)
-        self._publish_model()
-
-    def _close_segments(self, ep):
-        segs = ep.segments
-        n = len(segs)
-        R = np.array([sg.partial_return for sg in segs])
-        disc = np.array([self.gamma ** sg.steps for sg in segs])
-        # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
-        R[-1] += disc[-1] * self._bootstrap(ep)
-        # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
-        ab = np.zeros((2, n))
-        ab[0, 1:] = -disc[:-1]
-        ab[1, :] = 1.0
-        y = solve_banded((0, 1), ab, R)
-        for sg, yi in zip(segs, y):
-            self.y_[sg.entry] = yi
-
-    def _refit_paper(self):
-        have = np.isfinite(self.y_)
-        Phi = self.dictionary.K_[have]
-        self.rvm.fit(Phi, self.y_[have], warm_start=True)
-        self._publish_model()
-
-    def _publish_model(self):
+    def _publish_model(self, offset=0.0):
+        """Take the RVM's relevance vectors (and the prior mean ``offset``) as the model."""
         r = self.rvm.relevant_
         self.rv_states_ = self.dictionary.states_[r]
         self.rv_actions_ = self.dictionary.actions_[r]
         self.rv_weights_ = self.rvm.weights_.copy()
-
-    def predict(self, S, A, return_std=False):
-        """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
-
-        :param S: states ``(m, d)``; :param A: actions ``(m,)``.
-        """
-        F = self.kernel(np.atleast_2d(S), np.atleast_1d(A), self.rv_states_, self.rv_actions_)
-        out = self.rvm.predict_relevant(F, return_std)
-        if return_std:
-            return out[0] + self.offset_, out[1]
-        return out + self.offset_
+        self.offset_ = float(offset)
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
@@ -520,17 +683,18 @@ class RVMTD(Learner):
             'variant': self.variant, 'lam': self.lam, 'forget': self.forget,
             'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
             'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
-            'refit_every': self.refit_every, 'bootstrap': self.bootstrap,
+            'refit_every': self.refit_every, 'bootstrap': self.bootstrap_kind,
             'prior_mean': self.prior_mean, 'targets': self.targets,
         }
 
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
-        st = self.stats_
+        st = getattr(self.strategy, 'stats_', None) or RowStatistics.empty()
         arrays.update({
-            'C': st.C, 'd': st.d, 'G': st.G, 'b': st.b, 'y': self.y_, 'e': st.e,
-            'scalars': np.array([st.yy, st.n, st.ysum, self.episodes_, self.offset_],
+            'C': st.C, 'd': st.d, 'G': st.G, 'b': st.b, 'e': st.e,
+            'y': getattr(self.strategy, 'y_', np.zeros(0)),
+            'scalars': np.array([st.yy, st.n, st.ysum, self.episodes_, self.offset],
                                 dtype=float),
         })
         return arrays
@@ -538,19 +702,20 @@ class RVMTD(Learner):
     def set_arrays(self, arrays):
         self.dictionary.set_state(arrays)
         self.rvm.set_state(arrays)
-        self.y_ = np.asarray(arrays['y'], dtype=float)
         scalars = np.asarray(arrays['scalars'], dtype=float)
         yy, n, ysum, episodes = scalars[:4]
-        d = np.asarray(arrays['d'], dtype=float)
-        # files from before prior_mean have no 'e' and no offset: a zero prior mean
-        e = np.asarray(arrays.get('e', np.zeros(d.size)), dtype=float)
-        if e.size != d.size:
-            raise ValueError(f'model file: e has {e.size} entries, d {d.size}')
-        self.stats_ = RowStatistics(
-            np.asarray(arrays['C'], dtype=float), d, np.asarray(arrays['G'], dtype=float),
-            np.asarray(arrays['b'], dtype=float), float(yy), float(n), float(ysum), e)
+        if isinstance(self.strategy, RowTargets):
+            d = np.asarray(arrays['d'], dtype=float)
+            # files from before prior_mean have no 'e' and no offset: a zero prior mean
+            e = np.asarray(arrays.get('e', np.zeros(d.size)), dtype=float)
+            if e.size != d.size:
+                raise ValueError(f'model file: e has {e.size} entries, d {d.size}')
+            self.strategy.stats_ = RowStatistics(
+                np.asarray(arrays['C'], dtype=float), d, np.asarray(arrays['G'], dtype=float),
+                np.asarray(arrays['b'], dtype=float), float(yy), float(n), float(ysum), e)
+        else:
+            self.strategy.y_ = np.asarray(arrays['y'], dtype=float)
         self.episodes_ = int(episodes)
-        self.offset_ = float(scalars[4]) if scalars.size > 4 else 0.0
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
-        self._publish_model()
+        self._publish_model(float(scalars[4]) if scalars.size > 4 else 0.0)

@@ -49,7 +49,7 @@ def test_paper_targets_equal_the_observed_discounted_returns_of_a_terminal_episo
     assert len(L.dictionary) == 4
     L.end_episode()
     returns = [sum(gamma ** j * R[t + j] for j in range(S.size - t)) for t in entered_at]
-    assert np.allclose(L.y_, returns, atol=1e-12)
+    assert np.allclose(L.strategy.y_, returns, atol=1e-12)
 
 
 def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
@@ -62,9 +62,9 @@ def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry, so C = I and d = G
-    assert np.allclose(L.stats_.C, np.eye(4))
-    assert np.allclose(L.stats_.d, G)
-    assert L.stats_.yy == pytest.approx(G @ G)
+    assert np.allclose(L.strategy.stats_.C, np.eye(4))
+    assert np.allclose(L.strategy.stats_.d, G)
+    assert L.strategy.stats_.yy == pytest.approx(G @ G)
 
 
 @pytest.mark.parametrize('opts', [dict(variant='rvmtd'), dict(variant='rvmtd-paper'),
@@ -89,8 +89,8 @@ def test_cut_off_episode_is_bootstrapped_not_minimum_norm():
     for t in range(5):
         L.update([float(t)], 0, -1.0, [float(t + 1)], 0 if t < 4 else None, False)
     L.end_episode()
-    assert np.all(L.y_ < 0)
-    assert np.allclose(L.y_, [-(1 - 0.99 ** (5 - t)) / 0.01 for t in range(5)])
+    assert np.all(L.strategy.y_ < 0)
+    assert np.allclose(L.strategy.y_, [-(1 - 0.99 ** (5 - t)) / 0.01 for t in range(5)])
 
 
 def test_optimism_values_unrepresented_pairs_at_the_bound():
@@ -117,7 +117,7 @@ def test_incremental_sufficient_statistics_equal_their_definition():
     K = L.dictionary.K_
     assert len(L.dictionary) > 30
     # G = Phi^T Phi with phi_t = K c_t, i.e. K C K; b = K d
-    st = L.stats_
+    st = L.strategy.stats_
     assert np.allclose(st.G, K @ st.C @ K, rtol=1e-8, atol=1e-8 * np.abs(st.G).max())
     assert np.allclose(st.b, K @ st.d, rtol=1e-8, atol=1e-8 * np.abs(st.b).max())
 
@@ -134,7 +134,8 @@ def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the
         L.update([float(t)], 0, R[t], [float(t + 1)], None if t == 4 else 0, t == 4)
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(5 - t)) for t in range(5)])
-    assert np.allclose(L.stats_.e, np.ones(5))  # each pair its own entry: c_t = unit vectors
+    # each pair its own entry: c_t = unit vectors
+    assert np.allclose(L.strategy.stats_.e, np.ones(5))
     assert L.offset_ == pytest.approx(G.mean())
     # the same fit from the design matrix itself, on the centred targets
     ref = FastRVM(max_iter=L.rvm_max_iter).fit(L.dictionary.K_, G - G.mean())
@@ -175,6 +176,7 @@ def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
     L.rv_states_ = np.array([[float(t)] for t in range(6)])
     L.rv_actions_ = np.zeros(6, dtype=int)
     L.rv_weights_ = np.full(6, 50.0)
+    L.offset_ = 0.0
     assert L.q_values([3.0], explore=False)[0] > 40  # the planted overshoot
     L.begin_episode()
     for t in range(4):  # cut off: the last step bootstraps too
@@ -182,9 +184,9 @@ def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
     L.end_episode()
     if variant == 'rvmtd':
         # lambda 0: targets -1 + 0.9 min(Q(s'), 0) = -1 exactly
-        assert np.allclose(L.stats_.d, -1.0)
+        assert np.allclose(L.strategy.stats_.d, -1.0)
     else:
-        assert np.all(L.y_[np.isfinite(L.y_)] < 0)
+        assert np.all(L.strategy.y_[np.isfinite(L.strategy.y_)] < 0)
 
 
 def test_the_bootstrap_maximises_over_the_allowed_actions_only():
@@ -199,6 +201,7 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L.rv_states_ = np.array([[5.0], [5.0]])
         L.rv_actions_ = np.array([0, 1])
         L.rv_weights_ = np.array([-10.0, -2.0])
+        L.offset_ = 0.0
         return L
 
     q = planted().q_values([5.0], explore=False)
@@ -207,8 +210,7 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L = planted()
         L.begin_episode()
         L.update([0.0], 0, -1.0, [5.0], 0, False, allowed_next=mask)
-        L._accumulate(L._episode)
-        assert L.stats_.d == pytest.approx([-1.0 + 0.9 * boot])
+        assert L.strategy.lambda_returns(L, L._episode) == pytest.approx([-1.0 + 0.9 * boot])
 
 
 def _joint_episode(L, R, terminal):
@@ -228,9 +230,9 @@ def test_joint_targets_of_a_terminal_episode_are_its_observed_discounted_returns
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry (ALD coefficients e_t): C = I, d = G
-    assert np.allclose(L.stats_.C, np.eye(4))
-    assert np.allclose(L.stats_.d, G)
-    assert L.stats_.n == 4
+    assert np.allclose(L.strategy.stats_.C, np.eye(4))
+    assert np.allclose(L.strategy.stats_.d, G)
+    assert L.strategy.stats_.n == 4
 
 
 def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
@@ -246,22 +248,23 @@ def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
         A[t, t] = 1.0
         A[t, 3] = -gamma ** (3 - t)
         y[t] = sum(gamma ** j * R[t + j] for j in range(3 - t))
-    assert np.allclose(L.stats_.C, A.T @ A)
-    assert np.allclose(L.stats_.d, A.T @ y)
+    assert np.allclose(L.strategy.stats_.C, A.T @ A)
+    assert np.allclose(L.strategy.stats_.d, A.T @ y)
     K = L.dictionary.K_
-    assert np.allclose(L.stats_.G, K @ L.stats_.C @ K)
-    assert np.allclose(L.stats_.b, K @ L.stats_.d)
+    assert np.allclose(L.strategy.stats_.G, K @ L.strategy.stats_.C @ K)
+    assert np.allclose(L.strategy.stats_.b, K @ L.strategy.stats_.d)
 
 
 def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', refit_every=1)
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
-    assert L.stats_.n == 0 and L.relevance_vectors > 0  # fitted on the provisional rows only
+    # fitted on the provisional rows only
+    assert L.strategy.stats_.n == 0 and L.relevance_vectors > 0
     L.abort_episode()
-    assert L.stats_.n == 0
+    assert L.strategy.stats_.n == 0
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
     L.end_episode()
-    assert L.stats_.n == pytest.approx(2.0)  # three pairs anchored at the last: two rows
+    assert L.strategy.stats_.n == pytest.approx(2.0)  # three pairs anchored at the last: two rows
 
 
 def test_joint_targets_are_checked_and_saved(tmp_path):
