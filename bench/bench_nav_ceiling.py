@@ -137,7 +137,7 @@ def main(argv=None):
     for case in ('collisions', 'masked'):
         t0 = time.perf_counter()
         use = clear if case == 'masked' else np.ones(len(S), dtype=bool)
-        learner = RVMTD(kernel, args.nu, gamma)
+        learner = RVMTD(kernel, nu=args.nu, gamma=gamma)
         for s, a in zip(S[use][:12000], A[use][:12000]):
             learner.dictionary.observe(s, a)
         Phi = learner.dictionary.features(S[use], A[use])

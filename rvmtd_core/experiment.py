@@ -18,9 +18,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from rvmtd_core.config import as_dict
 from rvmtd_core.control import EpsilonSchedule, run_episode
 from rvmtd_core.envs import CartPoleEnv, MountainCarEnv
-from rvmtd_core.gptd import GPTD
+from rvmtd_core.gptd import GPTD, GPTDConfig
 from rvmtd_core.kernels import (
     GaussianKernel,
     StateActionKernel,
@@ -28,7 +29,7 @@ from rvmtd_core.kernels import (
     gaussian_action_kernel,
 )
 from rvmtd_core.persistence import atomic_write_bytes
-from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.rvmtd import RVMTD, RVMTDConfig
 from rvmtd_core.threads import limit_blas_threads
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
@@ -137,17 +138,30 @@ def default_epsilon(method):
     return 0.0 if method == 'rvmtd' else 0.1
 
 
-def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
-                 forget=0.999, sigma=1.0, refit_every=100, targets='lambda'):
-    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``; ``targets`` is
-    :class:`~rvmtd_core.rvmtd.RVMTD`'s (``rvmtd`` only)."""
-    if method in ('rvmtd', 'rvmtd-paper'):
-        return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
-                     optimistic_value=optimistic_value, refit_every=refit_every,
-                     targets=targets if method == 'rvmtd' else 'lambda')
+def make_learner(method, kernel, nu, gamma=None, **options):
+    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``.
+
+    :param gamma: the discount factor; ``None``: the learner's default.
+    :param options: fields of :class:`~rvmtd_core.rvmtd.RVMTDConfig` or
+        :class:`~rvmtd_core.gptd.GPTDConfig`; those of the other learner are ignored, so one
+        set serves every method. ``rvmtd-paper`` is RVMTD with ``targets='paper'``.
+    """
+    options = dict(options, nu=nu, **({} if gamma is None else {'gamma': gamma}))
+    rvmtd_names, gptd_names = set(as_dict(RVMTDConfig())), set(as_dict(GPTDConfig()))
+    unknown = sorted(set(options) - rvmtd_names - gptd_names)
+    if unknown:
+        raise ValueError(f'unknown learner options {", ".join(unknown)}')
     if method == 'gptd':
-        return GPTD(kernel, nu, gamma, sigma=sigma)
-    raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+        return GPTD(kernel, **{k: v for k, v in options.items() if k in gptd_names})
+    if method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+    options = {k: v for k, v in options.items() if k in rvmtd_names}
+    if method == 'rvmtd-paper':
+        options['targets'] = 'paper'
+    elif options.get('targets') == 'paper':
+        raise ValueError("method 'rvmtd' has targets 'lambda' or 'joint'; 'paper' is the "
+                         "method 'rvmtd-paper'")
+    return RVMTD(kernel, **options)
 
 
 def outcome_of(result):
@@ -156,10 +170,10 @@ def outcome_of(result):
 
 def preset_learner_opts(preset):
     """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
-    on the command line: its optimistic value and its options over the defaults
-    (forgetting 0.999, a refit every 100 steps, lambda-return targets)."""
-    return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
-            'targets': 'lambda', **preset.learner_opts}
+    on the command line: its optimistic value and its options over RVMTD's defaults."""
+    d = RVMTDConfig()
+    return {'optimistic_value': preset.optimistic_value, 'forget': d.forget,
+            'refit_every': d.refit_every, 'targets': d.targets, **preset.learner_opts}
 
 
 def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_variances,
@@ -341,23 +355,25 @@ def build_parser():
     p.add_argument('--state-var', type=float, nargs='+', default=None,
                    help="Gaussian state-kernel variances (default: the paper's for the task)")
     p.add_argument('--nu', type=float, default=None, help='ALD threshold (default: paper)')
-    p.add_argument('--gamma', type=float, default=0.99)
+    p.add_argument('--gamma', type=float, default=RVMTDConfig.gamma)
     p.add_argument('--epsilon', type=float, default=None,
                    help='initial exploration rate (default 0 for rvmtd, whose optimism '
                         'explores, and 0.1 for the others)')
     p.add_argument('--epsilon-decay', type=float, default=0.9)
     p.add_argument('--epsilon-min', type=float, default=0.0)
-    p.add_argument('--lam', type=float, default=0.9, help='rvmtd: lambda of the targets')
+    p.add_argument('--lam', type=float, default=RVMTDConfig.lam,
+                   help='rvmtd: lambda of the targets')
     p.add_argument('--forget', type=float, default=None,
-                   help='rvmtd: weight kept per step by older observations (default 0.999, '
-                        "or the task's)")
+                   help='rvmtd: weight kept per step by older observations (default '
+                        f"{RVMTDConfig.forget}, or the task's)")
     p.add_argument('--refit-every', type=int, default=None,
-                   help="rvmtd: steps between refits (default 100, or the task's)")
+                   help=f'rvmtd: steps between refits (default {RVMTDConfig.refit_every}, '
+                        "or the task's)")
     p.add_argument('--targets', choices=('lambda', 'joint'), default=None,
                    help="rvmtd: 'lambda' (bootstrapped lambda-returns) or 'joint' (partial "
                         "returns to the episode's last pair, fitted jointly); default the "
                         "task's (joint for the robot tasks, lambda otherwise)")
-    p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
+    p.add_argument('--sigma', type=float, default=GPTDConfig.sigma, help='gptd: noise std')
     p.add_argument('--optimistic-value', type=float, default=None,
                    help='rvmtd: value of pairs the dictionary cannot represent, an upper '
                         'bound on the return (default: 0 for mountain car, none otherwise)')

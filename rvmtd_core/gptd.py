@@ -10,31 +10,54 @@ variance ``k(x, x) - k(x)^T C k(x)``, both over the dictionary; the recursions b
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from rvmtd_core._validation import check_positive
+from rvmtd_core.config import (
+    as_dict,
+    count,
+    option,
+    optional,
+    positive,
+    unit_interval,
+    validate,
+)
 from rvmtd_core.control import argmax_random
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.learner import Learner
+from rvmtd_core.learner import Learner, build_config, coerce_floats
+
+
+@dataclass(frozen=True)
+class GPTDConfig:
+    """The options of :class:`GPTD`."""
+
+    nu: float = option(0.1, 'ALD threshold of the dictionary (Eq. 9)', positive)
+    gamma: float = option(0.99, 'discount factor', unit_interval)
+    sigma: float = option(1.0, 'observation noise standard deviation', positive)
+    max_dictionary: int | None = option(None, 'cap on the dictionary size; None for none',
+                                        optional(count))
+
+    def __post_init__(self):
+        validate(self)
+        coerce_floats(self, ('nu', 'gamma', 'sigma'))
 
 
 class GPTD(Learner):
     """Sparse online GP-SARSA.
 
     :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
-    :param nu: ALD threshold, > 0.
-    :param gamma: discount factor in [0, 1].
-    :param sigma: observation noise standard deviation, > 0.
-    :param max_dictionary: optional cap on the dictionary size.
+    :param config: a :class:`GPTDConfig`; default its defaults.
+    :param options: fields of the configuration to change, by name:
+        ``GPTD(kernel, nu=0.01, sigma=0.5)``.
     """
 
     method = 'gptd'
 
-    def __init__(self, kernel, nu, gamma=0.99, sigma=1.0, max_dictionary=None):
-        super().__init__(kernel, gamma)
-        self.nu = float(nu)
-        self.sigma = float(check_positive('sigma', sigma))
-        self.max_dictionary = max_dictionary
-        self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
+    def __init__(self, kernel, config=None, **options):
+        config = build_config(GPTDConfig, config, options)
+        super().__init__(kernel, config.gamma)
+        self.config = config
+        self.dictionary = ALDDictionary(kernel, config.nu, config.max_dictionary)
         self.alpha_ = np.zeros(0)
         self.C_ = np.zeros((0, 0))
         self._ep = None
@@ -88,7 +111,7 @@ class GPTD(Learner):
         if self._ep is None:
             self._start(s, a)
         ep = self._ep
-        g, sig2 = self.gamma, self.sigma**2
+        g, sig2 = self.gamma, self.config.sigma**2
         lam = g * sig2 * ep['s_inv']
         c_prev, a_prev, k_prev = ep['c'], ep['a_prev'], ep['k_prev']
         if terminal:
@@ -106,7 +129,7 @@ class GPTD(Learner):
         delta, a_t, k_t = D.residual(s_next, a_next)
         dk = k_prev - g * k_t
         d = lam * ep['d'] + r - dk @ self.alpha_
-        if delta > self.nu and not D.full:
+        if delta > self.config.nu and not D.full:
             k_tt = float(self.kernel.diag(s_next[None, :], np.array([a_next]))[0])
             D.add(s_next, a_next, k_t, a_t, delta)
             dk_tt = a_prev @ (k_prev - 2.0 * g * k_t) + g * g * k_tt
@@ -139,8 +162,7 @@ class GPTD(Learner):
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
-        return {'kernel': self.kernel.to_config(), 'nu': self.nu, 'gamma': self.gamma,
-                'sigma': self.sigma, 'max_dictionary': self.max_dictionary}
+        return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from rvmtd_core._validation import check_reward, check_state, check_unit_interval
+from rvmtd_core.config import replace
 
 
 class Learner:
@@ -83,3 +84,29 @@ class Learner:
 
     def set_arrays(self, arrays):
         raise NotImplementedError
+
+
+def build_config(cls, config, options):
+    """A learner's configuration: ``config`` (default ``cls()``) with the fields
+    ``options`` changed; a field it does not have is refused by name."""
+    if config is None:
+        config = cls()
+    elif not isinstance(config, cls):
+        raise TypeError(f'config must be a {cls.__name__}, got {config!r}; give options by '
+                        f'name, e.g. nu=0.1')
+    return replace(config, **options) if options else config
+
+
+def finite(v):
+    """Configuration check: a finite number."""
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+    return None if ok else 'must be a finite number'
+
+
+def coerce_floats(config, names):
+    """Store the integers given for the float fields ``names`` of a frozen configuration
+    as floats, so that a configuration reads the same however its numbers were written."""
+    for name in names:
+        v = getattr(config, name)
+        if isinstance(v, int) and not isinstance(v, bool):
+            object.__setattr__(config, name, float(v))

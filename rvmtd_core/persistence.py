@@ -21,6 +21,23 @@ FORMAT_VERSION = 1
 _CLASSES = {'RVMTD': RVMTD, 'GPTD': GPTD}
 
 
+def _rvmtd_options_v1(config):
+    """RVMTD's options as version-1 files hold them, as :class:`RVMTDConfig` fields: the
+    method was ``variant`` (``'rvmtd-paper'`` is ``targets='paper'``), and ``bootstrap``
+    was always ``'max'``, as it now is."""
+    config = dict(config)
+    variant = config.pop('variant', 'rvmtd')
+    bootstrap = config.pop('bootstrap', 'max')
+    if bootstrap != 'max':
+        raise ValueError(f"bootstrap {bootstrap!r}: this version bootstraps from the maximum "
+                         f"over actions only ('max')")
+    if variant == 'rvmtd-paper':
+        config['targets'] = 'paper'
+    elif variant != 'rvmtd':
+        raise ValueError(f'unknown RVMTD variant {variant!r}')
+    return config
+
+
 def atomic_write_bytes(path, write):
     """Call ``write(fileobj)`` on a temporary file, then rename it onto ``path``."""
     path = os.fspath(path)
@@ -97,7 +114,12 @@ def load_model(path):
         raise ValueError(f'model file {path!r} holds an unknown learner {header.get("class")!r}')
     config = dict(header['config'])
     kernel = StateActionKernel.from_config(config.pop('kernel'))
-    learner = cls(kernel, **config)
+    try:
+        if cls is RVMTD:
+            config = _rvmtd_options_v1(config)
+        learner = cls(kernel, **config)
+    except ValueError as exc:
+        raise ValueError(f'model file {path!r}: {exc}') from exc
     try:
         learner.set_arrays(arrays)
     except KeyError as exc:

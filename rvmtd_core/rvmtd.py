@@ -1,9 +1,13 @@
 """RVMTD: value-function approximation through sparse Bayesian modelling (paper Sec. 3).
 
-Two variants share the ALD dictionary (Eq. 9), the product state-action kernel (Sec. 3.2)
-and the fast RVM (Sec. 3.1); they differ in what the RVM is fitted to.
+One model, :class:`RVMTD`: the ALD dictionary (Eq. 9), the product state-action kernel
+(Sec. 3.2), the fast RVM (Sec. 3.1) and ``Q(x) = sum_j w_j k(x, x_j)`` over the dictionary.
+What the RVM is fitted to is the option ``targets`` of :class:`RVMTDConfig`, one strategy
+class each: ``'paper'`` (:class:`PaperTargets`, the method ``rvmtd-paper``), ``'lambda'``
+(:class:`LambdaTargets`) and ``'joint'`` (:class:`JointTargets`), the last two the method
+``rvmtd``.
 
-``rvmtd-paper`` is the paper as written. Each dictionary entry ``i`` gets one equation
+``paper`` is the paper as written. Each dictionary entry ``i`` gets one equation
 ``R_i = V_i - gamma^{k_i} V_{i+1}`` (Eq. 12) from the partial discounted return between it
 and the next entry (Eq. 10). At the end of an episode that reached a terminal state its
 last row is ``(0 ... 0 1)`` (Eq. 30), so the episode's block of ``H`` is square upper
@@ -14,10 +18,9 @@ bootstrapping, ``R_n + gamma^{k_n} max_a Q(s_T, a)`` with the model from before 
 episode (never a minimum-norm least-squares solution, which invents positive values).
 The RVM then fits ``y = Phi w`` with ``Phi = K`` over the dictionary (Eq. 17).
 
-``rvmtd`` (the default) keeps the same model ``Q(x) = sum_j w_j k(x, x_j)`` over the
-dictionary with the same sparse Bayesian prior, but observes every visited pair rather
-than only the pairs that enter the dictionary. Each visited pair ``x_t`` becomes one
-regression row with the target the lambda-return
+``lambda`` (the default) keeps the same model with the same sparse Bayesian prior, but
+observes every visited pair rather than only the pairs that enter the dictionary. Each
+visited pair ``x_t`` becomes one regression row with the target the lambda-return
 ``G_t = r_t + gamma ((1 - lambda) max_a Q(s_{t+1}, a) + lambda G_{t+1})``, computed at
 the end of the episode with the model from before it; a cut-off episode bootstraps its
 last step the same way. Rows are kept as sufficient statistics in the dictionary's ALD
@@ -32,16 +35,16 @@ optimism is what drives exploration before the goal has ever been reached, since
 carry no gradient until then. The RVM refit warm-starts from the previous relevance
 vectors and noise level.
 
-``rvmtd`` with ``targets='joint'`` keeps every visited pair as a row but bootstraps from
-nothing: each row equates the observed partial discounted return from pair ``x_t`` to the
-episode's last pair ``x_L``, ``sum_{j<L-t} gamma^j r_{t+j}``, with
-``Q(x_t) - gamma^{L-t} Q(x_L)``, so ``x_L``'s value is a parameter of the same fit (the
-paper's ``R = H V + N`` of Eq. 14 with ``V = Phi w`` solved jointly, the noise on the
-values rather than on the rewards). In an episode that reached a terminal state the rows
-are ``Q(x_t) = G_t``, its observed discounted returns: the paper's ``y = H^{-1} R`` for every
-visited pair rather than for the dictionary entries only. The model's own fit errors never
-come back as targets; within an episode the rows so far, anchored at the latest pair, are
-refitted every ``refit_every`` steps without being committed, and committed at its end.
+``joint`` keeps every visited pair as a row but bootstraps from nothing: each row equates
+the observed partial discounted return from pair ``x_t`` to the episode's last pair
+``x_L``, ``sum_{j<L-t} gamma^j r_{t+j}``, with ``Q(x_t) - gamma^{L-t} Q(x_L)``, so
+``x_L``'s value is a parameter of the same fit (the paper's ``R = H V + N`` of Eq. 14 with
+``V = Phi w`` solved jointly, the noise on the values rather than on the rewards). In an
+episode that reached a terminal state the rows are ``Q(x_t) = G_t``, its observed
+discounted returns: the paper's ``y = H^{-1} R`` for every visited pair rather than for the
+dictionary entries only. The model's own fit errors never come back as targets; within an
+episode the rows so far, anchored at the latest pair, are refitted every ``refit_every``
+steps without being committed, and committed at its end.
 """
 
 from __future__ import annotations
@@ -49,15 +52,83 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core._validation import check_finite, check_unit_interval
+from rvmtd_core.config import (
+    count,
+    non_negative_int,
+    open_unit_interval,
+    option,
+    optional,
+    positive,
+    unit_interval,
+    validate,
+)
 from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.learner import Learner
+from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM
 from scipy.linalg import solve_banded
 
-VARIANTS = ('rvmtd', 'rvmtd-paper')
-TARGETS = ('lambda', 'joint')
+TARGETS = ('paper', 'lambda', 'joint')
+
+
+@dataclass(frozen=True)
+class RVMTDConfig:
+    """The options of :class:`RVMTD`; see the module docstring for the target kinds.
+
+    Why ``prior_mean='mean'``: with rewards that are never positive, the zero prior makes
+    every region the sparse model leaves uncovered look like the goal; where the dictionary
+    is large and the model sparse, the greedy policy then settles on such regions instead
+    of exploring (optimism is the ALD rule's job). Options that the chosen ``targets`` does
+    not use are kept but have no effect; ``prior_mean='mean'`` with other targets than
+    ``'lambda'`` is refused.
+    """
+
+    targets: str = option(
+        'lambda', "what the RVM is fitted to: 'lambda' (bootstrapped lambda-returns of every "
+        "visited pair), 'joint' (partial returns to the episode's last pair, its value fitted "
+        "jointly) or 'paper' (the paper's equations per dictionary entry: rvmtd-paper)",
+        choices=TARGETS)
+    nu: float = option(0.1, 'ALD threshold of the dictionary (Eq. 9)', positive)
+    gamma: float = option(0.99, 'discount factor', unit_interval)
+    lam: float = option(0.9, "lambda of the lambda-return targets ('lambda' only)",
+                        unit_interval)
+    forget: float = option(
+        0.999, 'weight kept by older rows per step observed since (not for paper); 0.999 '
+        'keeps about 0.9 after 100 steps, whatever the refit schedule', open_unit_interval)
+    optimistic_value: float | None = option(
+        None, 'an upper bound on the return (0 where rewards are never positive): pairs the '
+        'dictionary cannot represent are valued at it (not for paper), and bootstrapped '
+        'values are capped at it; None for neither', optional(finite))
+    refit_every: int = option(
+        100, 'steps between refits within an episode (not for paper), so that a greedy '
+        'policy cannot circle for a whole episode on a frozen model; 0: at episode ends only',
+        non_negative_int)
+    max_dictionary: int | None = option(None, 'cap on the dictionary size; None for none',
+                                        optional(count))
+    noise_var: float | None = option(
+        None, 'fixed RVM noise variance 1 / beta; None re-estimates it (Eq. 25)',
+        optional(positive))
+    rvm_max_iter: int | None = option(
+        None, 'cap on fast-RVM iterations per refit; None: 50 for lambda and joint, whose '
+        'frequent warm-started refits carry the optimisation on from one to the next, 1000 '
+        'for paper, which refits once per episode', optional(count))
+    prior_mean: str = option(
+        'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
+        "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
+        'targets, so such a region is valued at the mean return', choices=('zero', 'mean'))
+
+    def __post_init__(self):
+        validate(self)
+        if self.prior_mean == 'mean' and self.targets != 'lambda':
+            raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
+                             f'{self.targets!r}')
+        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
+                             'noise_var'))
+
+    @property
+    def method(self):
+        """The method's name for users: ``'rvmtd-paper'`` or ``'rvmtd'``."""
+        return 'rvmtd-paper' if self.targets == 'paper' else 'rvmtd'
 
 
 @dataclass
@@ -469,89 +540,39 @@ class PaperTargets(Targets):
             self.y_[sg.entry] = yi
 
 
+def make_targets(config):
+    """The strategy of ``config``'s target kind."""
+    if config.targets == 'paper':
+        return PaperTargets(config.gamma)
+    if config.targets == 'joint':
+        return JointTargets(config.gamma, config.forget, config.refit_every)
+    return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
+                         config.prior_mean)
+
+
 class RVMTD(Learner):
     """Sparse Bayesian TD learner of ``Q(s, a)``.
 
     :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
-    :param nu: ALD threshold (Eq. 9), > 0.
-    :param gamma: discount factor in [0, 1].
-    :param variant: ``'rvmtd'`` (default) or ``'rvmtd-paper'``; see the module docstring.
-    :param lam: lambda of the lambda-return targets (``rvmtd`` only), in [0, 1].
-    :param forget: weight kept by older observations per step observed since (``rvmtd``
-        only), (0, 1]; 0.999 keeps about 0.9 after 100 steps, whatever the refit schedule.
-    :param optimistic_value: an upper bound on the return (0 where rewards are never
-        positive): pairs the dictionary cannot represent are valued at it (``rvmtd`` only),
-        and bootstrapped values are capped at it; ``None`` for neither.
-    :param refit_every: ``rvmtd`` also refits every this many steps within an episode
-        (closing the steps so far by bootstrapping), so a greedy policy cannot circle for a
-        whole episode on a frozen model; 0 refits at episode ends only.
-    :param max_dictionary: optional cap on the dictionary size.
-    :param bootstrap: ``'max'``: targets bootstrap from ``max_a Q(s', a)`` (Q-learning).
-    :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
-        (Eq. 25).
-    :param prior_mean: ``'zero'`` (default): the RVM models ``Q`` itself, so a region
-        without relevance vectors is valued 0; ``'mean'`` (``rvmtd`` only): it models
-        ``Q`` minus the running (forgotten) mean of the targets, so such a region is valued
-        at the mean return instead. With rewards that are never positive, the zero prior
-        makes every region the sparse model leaves uncovered look like the goal; where the
-        dictionary is large and the model sparse, the greedy policy then settles on such
-        regions instead of exploring (optimism is the ALD rule's job).
-    :param targets: ``rvmtd`` only: ``'lambda'`` (default), bootstrapped lambda-returns;
-        ``'joint'``, partial returns to the episode's last pair with its value fitted jointly
-        (see the module docstring; ``lam`` and ``bootstrap`` do not apply).
-    :param rvm_max_iter: cap on fast-RVM iterations per refit; default 50 for ``rvmtd``,
-        whose frequent warm-started refits carry the optimisation on from one to the next,
-        and 1000 for ``rvmtd-paper``, which refits once per episode.
+    :param config: an :class:`RVMTDConfig`; default its defaults.
+    :param options: fields of the configuration to change, by name:
+        ``RVMTD(kernel, nu=0.01, targets='joint')``.
+    :ivar strategy: the :class:`Targets` of the configuration's target kind.
+    :ivar rv_states_, rv_actions_, rv_weights_, offset_: the fitted model (its relevance
+        vectors and prior mean), from the first fit on.
     """
 
-    def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.999,
-                 optimistic_value=None, refit_every=100, max_dictionary=None,
-                 noise_var=None, bootstrap='max', rvm_max_iter=None, prior_mean='zero',
-                 targets='lambda'):
-        super().__init__(kernel, gamma)
-        if variant not in VARIANTS:
-            raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
-        self.variant = variant
-        self.method = variant
-        self.nu = float(nu)
-        self.lam = check_unit_interval('lambda', lam)
-        self.forget = check_unit_interval('forget', forget, open_low=True)
-        if optimistic_value is not None:
-            optimistic_value = float(check_finite('optimistic_value', optimistic_value))
-        self.optimistic_value = optimistic_value
-        if int(refit_every) < 0:
-            raise ValueError(f'refit_every must be >= 0, got {refit_every!r}')
-        self.refit_every = int(refit_every)
-        self.max_dictionary = max_dictionary
-        self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
-        if bootstrap != 'max':
-            raise ValueError(f"bootstrap must be 'max', got {bootstrap!r}")
-        self.bootstrap_kind = bootstrap
-        if prior_mean not in ('zero', 'mean'):
-            raise ValueError(f"prior_mean must be 'zero' or 'mean', got {prior_mean!r}")
-        if prior_mean == 'mean' and variant != 'rvmtd':
-            raise ValueError("prior_mean='mean' needs variant 'rvmtd'")
-        self.prior_mean = prior_mean
-        if targets not in TARGETS:
-            raise ValueError(f'targets must be one of {TARGETS}, got {targets!r}')
-        if targets == 'joint' and variant != 'rvmtd':
-            raise ValueError("targets='joint' needs variant 'rvmtd'")
-        if targets == 'joint' and prior_mean != 'zero':
-            raise ValueError("targets='joint' needs prior_mean='zero'")
-        self.targets = targets
-        if variant == 'rvmtd-paper':
-            self.strategy = PaperTargets(self.gamma)
-        elif targets == 'joint':
-            self.strategy = JointTargets(self.gamma, self.forget, self.refit_every)
-        else:
-            self.strategy = LambdaTargets(self.gamma, self.forget, self.refit_every, self.lam,
-                                          prior_mean)
-        if rvm_max_iter is None:
-            rvm_max_iter = self.strategy.rvm_max_iter
-        self.rvm_max_iter = int(rvm_max_iter)
-        self.noise_var = None if noise_var is None else float(noise_var)
-        self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
-                           noise_var=noise_var)
+    def __init__(self, kernel, config=None, **options):
+        config = build_config(RVMTDConfig, config, options)
+        super().__init__(kernel, config.gamma)
+        self.config = config
+        self.method = config.method
+        self.dictionary = ALDDictionary(kernel, config.nu, config.max_dictionary)
+        self.strategy = make_targets(config)
+        self.rvm_max_iter = (self.strategy.rvm_max_iter if config.rvm_max_iter is None
+                             else config.rvm_max_iter)
+        self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
+                           noise_var=config.noise_var)
         self._episode = None
 
     # ------------------------------------------------------------------ values
@@ -589,8 +610,9 @@ class RVMTD(Learner):
         else:
             Q = np.zeros((S.shape[0], self.n_actions))
         Q = Q + self.offset
-        if explore and self.optimistic_value is not None and self.strategy.optimistic:
-            Q = np.where(self.novel(S), self.optimistic_value, Q)
+        bound = self.config.optimistic_value
+        if explore and bound is not None and self.strategy.optimistic:
+            Q = np.where(self.novel(S), bound, Q)
         return Q
 
     def novel(self, S):
@@ -604,7 +626,7 @@ class RVMTD(Learner):
         F = ks[:, None, :] * table[:, D.actions_][None, :, :]  # (m, na, n)
         F = F.reshape(m * na, -1)
         resid = np.tile(table.diagonal(), m) - np.einsum('ij,ij->i', F @ D.K_inv_, F)
-        return (resid > self.nu).reshape(m, na)
+        return (resid > self.config.nu).reshape(m, na)
 
     def predict(self, S, A, return_std=False):
         """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
@@ -634,7 +656,8 @@ class RVMTD(Learner):
         The bound is an upper bound on any return; a regression can overshoot it between
         relevance vectors, and a max over actions bootstrapping from such an overshoot feeds
         it back into the targets, where it grows from refit to refit."""
-        return v if self.optimistic_value is None else np.minimum(v, self.optimistic_value)
+        bound = self.config.optimistic_value
+        return v if bound is None else np.minimum(v, bound)
 
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
@@ -678,13 +701,15 @@ class RVMTD(Learner):
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
+        c = self.config
+        paper = c.targets == 'paper'
         return {
-            'kernel': self.kernel.to_config(), 'nu': self.nu, 'gamma': self.gamma,
-            'variant': self.variant, 'lam': self.lam, 'forget': self.forget,
-            'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
-            'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
-            'refit_every': self.refit_every, 'bootstrap': self.bootstrap_kind,
-            'prior_mean': self.prior_mean, 'targets': self.targets,
+            'kernel': self.kernel.to_config(), 'nu': c.nu, 'gamma': c.gamma,
+            'variant': c.method, 'lam': c.lam, 'forget': c.forget,
+            'optimistic_value': c.optimistic_value, 'max_dictionary': c.max_dictionary,
+            'rvm_max_iter': self.rvm_max_iter, 'noise_var': c.noise_var,
+            'refit_every': c.refit_every, 'bootstrap': 'max', 'prior_mean': c.prior_mean,
+            'targets': 'lambda' if paper else c.targets,
         }
 
     def get_arrays(self):

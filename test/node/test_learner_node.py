@@ -95,9 +95,9 @@ def test_learner_targets_match_the_headless_navigation_preset(ros):
     from rvmtd_ros.experiment import register
 
     register()
-    assert _node(LearnerNode, ros).learner.targets == preset_learner_opts(
+    assert _node(LearnerNode, ros).learner.config.targets == preset_learner_opts(
         get_preset('nav-s1'))['targets'] == 'joint'
-    assert _node(LearnerNode, ros, targets='lambda').learner.targets == 'lambda'
+    assert _node(LearnerNode, ros, targets='lambda').learner.config.targets == 'lambda'
 
 
 def test_the_action_kernel_is_a_parameter(ros):

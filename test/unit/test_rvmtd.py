@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
-from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.rvmtd import RVMTD, JointTargets, LambdaTargets, PaperTargets
 
 
 class ChainEnv:
@@ -37,7 +37,7 @@ def _closed_form(n, gamma):
 def test_paper_targets_equal_the_observed_discounted_returns_of_a_terminal_episode():
     gamma = 0.9
     rng = np.random.default_rng(0)
-    L = RVMTD(_chain_kernel(), nu=0.5, gamma=gamma, variant='rvmtd-paper')
+    L = RVMTD(_chain_kernel(), nu=0.5, gamma=gamma, targets='paper')
     # Hand-made episode: states revisit, so only some pairs enter the dictionary.
     S = np.array([0.0, 0.1, 3.0, 3.05, 6.0, 6.0, 9.0, 9.1])
     R = rng.normal(size=S.size)
@@ -67,11 +67,10 @@ def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
     assert L.strategy.stats_.yy == pytest.approx(G @ G)
 
 
-@pytest.mark.parametrize('opts', [dict(variant='rvmtd'), dict(variant='rvmtd-paper'),
-                                  dict(variant='rvmtd', targets='joint')])
-def test_chain_mdp_value_is_recovered(opts):
+@pytest.mark.parametrize('targets', ['lambda', 'paper', 'joint'])
+def test_chain_mdp_value_is_recovered(targets):
     n, gamma = 12, 0.9
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=0.9, forget=1.0, **opts)
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=0.9, forget=1.0, targets=targets)
     env = ChainEnv(n)
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -84,7 +83,7 @@ def test_chain_mdp_value_is_recovered(opts):
 
 def test_cut_off_episode_is_bootstrapped_not_minimum_norm():
     # A cut-off episode of -1 rewards must never yield positive values.
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.99, variant='rvmtd-paper')
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.99, targets='paper')
     L.begin_episode()
     for t in range(5):
         L.update([float(t)], 0, -1.0, [float(t + 1)], 0 if t < 4 else None, False)
@@ -155,7 +154,7 @@ def test_prior_mean_survives_save_and_load(tmp_path):
         run_episode(ChainEnv(8), L, rng, 0.0)
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
-    assert L2.prior_mean == 'mean' and L2.offset_ == L.offset_ != 0.0
+    assert L2.config.prior_mean == 'mean' and L2.offset_ == L.offset_ != 0.0
     S = np.linspace(0, 10, 7).reshape(-1, 1)
     assert np.array_equal(L2.q_values_batch(S), L.q_values_batch(S))
 
@@ -164,14 +163,14 @@ def test_prior_mean_is_checked():
     with pytest.raises(ValueError, match='prior_mean'):
         RVMTD(_chain_kernel(), nu=1e-3, prior_mean='median')
     with pytest.raises(ValueError, match='prior_mean'):
-        RVMTD(_chain_kernel(), nu=1e-3, variant='rvmtd-paper', prior_mean='mean')
+        RVMTD(_chain_kernel(), nu=1e-3, targets='paper', prior_mean='mean')
 
 
-@pytest.mark.parametrize('variant', ['rvmtd', 'rvmtd-paper'])
-def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
+@pytest.mark.parametrize('targets', ['lambda', 'paper'])
+def test_bootstrapped_values_are_capped_at_the_optimistic_bound(targets):
     """A model that overshoots the bound (here: planted positive weights) must not pass the
     overshoot into the targets: -1 rewards bootstrapped from it stay negative."""
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, variant=variant, optimistic_value=0.0,
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets=targets, optimistic_value=0.0,
               lam=0.0, forget=1.0, refit_every=0)
     L.rv_states_ = np.array([[float(t)] for t in range(6)])
     L.rv_actions_ = np.zeros(6, dtype=int)
@@ -182,7 +181,7 @@ def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
     for t in range(4):  # cut off: the last step bootstraps too
         L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
     L.end_episode()
-    if variant == 'rvmtd':
+    if targets == 'lambda':
         # lambda 0: targets -1 + 0.9 min(Q(s'), 0) = -1 exactly
         assert np.allclose(L.strategy.stats_.d, -1.0)
     else:
@@ -272,12 +271,29 @@ def test_joint_targets_are_checked_and_saved(tmp_path):
 
     with pytest.raises(ValueError, match='targets'):
         RVMTD(_chain_kernel(), nu=0.1, targets='td')
-    with pytest.raises(ValueError, match='targets'):
-        RVMTD(_chain_kernel(), nu=0.1, variant='rvmtd-paper', targets='joint')
+    with pytest.raises(ValueError, match="prior_mean='mean' needs targets='lambda'"):
+        RVMTD(_chain_kernel(), nu=0.1, targets='joint', prior_mean='mean')
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint')
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=True)
     L.end_episode()
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
-    assert L2.targets == 'joint'
+    assert L2.config.targets == 'joint' and L2.rvm_max_iter == L.rvm_max_iter
     assert np.allclose(L2.q_values([1.0]), L.q_values([1.0]))
+
+
+def test_methods_for_users_are_target_kinds_of_one_model():
+    from rvmtd_core.experiment import make_learner
+
+    k = _chain_kernel()
+    paper = make_learner('rvmtd-paper', k, 0.1, targets='joint', sigma=2.0)
+    assert paper.method == 'rvmtd-paper' and paper.config.targets == 'paper'
+    assert isinstance(paper.strategy, PaperTargets) and paper.rvm_max_iter == 1000
+    joint = make_learner('rvmtd', k, 0.1, 0.9, targets='joint', lam=0.5)
+    assert joint.method == 'rvmtd' and isinstance(joint.strategy, JointTargets)
+    assert joint.gamma == 0.9 and joint.rvm_max_iter == 50
+    assert isinstance(make_learner('rvmtd', k, 0.1).strategy, LambdaTargets)
+    with pytest.raises(ValueError, match="'paper' is the method 'rvmtd-paper'"):
+        make_learner('rvmtd', k, 0.1, targets='paper')
+    with pytest.raises(ValueError, match='unknown learner options lamda'):
+        make_learner('gptd', k, 0.1, lamda=0.5)

@@ -21,12 +21,29 @@ def test_bad_hyper_parameters_name_the_input(cls, kwargs, name):
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    ({'lam': 2.0}, 'lambda'), ({'forget': 0.0}, 'forget'), ({'variant': 'x'}, 'variant'),
-    ({'refit_every': -1}, 'refit_every'), ({'bootstrap': 'mean'}, 'bootstrap'),
+    ({'lam': 2.0}, 'lam'), ({'forget': 0.0}, 'forget'), ({'targets': 'x'}, 'targets'),
+    ({'refit_every': -1}, 'refit_every'), ({'refit_every': 1.5}, 'refit_every'),
+    ({'optimistic_value': float('nan')}, 'optimistic_value'), ({'noise_var': 0.0}, 'noise_var'),
+    ({'max_dictionary': 0}, 'max_dictionary'), ({'prior_mean': 'median'}, 'prior_mean'),
+    # options this version does not have are refused by name, not ignored
+    ({'variant': 'rvmtd'}, 'no option variant'), ({'bootstrap': 'sarsa'}, 'no option bootstrap'),
 ])
 def test_bad_rvmtd_options(kwargs, name):
     with pytest.raises(ValueError, match=name):
         RVMTD(_kernel(), nu=0.01, **kwargs)
+
+
+def test_a_learner_takes_its_configuration_or_options_by_name():
+    from rvmtd_core.gptd import GPTDConfig
+    from rvmtd_core.rvmtd import RVMTDConfig
+
+    c = RVMTDConfig(nu=0.01, targets='joint')
+    assert RVMTD(_kernel(), c).config is c
+    assert RVMTD(_kernel(), c, refit_every=5).config == RVMTDConfig(nu=0.01, targets='joint',
+                                                                     refit_every=5)
+    assert GPTD(_kernel(), GPTDConfig(sigma=0.5)).config.sigma == 0.5
+    with pytest.raises(TypeError, match='RVMTDConfig.*by name'):
+        RVMTD(_kernel(), 0.01)  # nu given by position, as older versions took it
 
 
 def test_bad_gptd_sigma():
