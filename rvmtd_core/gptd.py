@@ -167,14 +167,14 @@ class GPTD(Learner):
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())
         arrays.update({'alpha': self.alpha_, 'C': self.C_,
-                       'scalars': np.array([self.episodes_], dtype=float)})
+                       'episodes': np.array([self.episodes_])})
         return arrays
 
     def set_arrays(self, arrays):
         self.dictionary.set_state(arrays)
         self.alpha_ = np.asarray(arrays['alpha'], dtype=float)
         self.C_ = np.asarray(arrays['C'], dtype=float)
-        self.episodes_ = int(np.asarray(arrays['scalars']).reshape(-1)[0])
+        self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
         n = len(self.dictionary)
         if self.alpha_.shape != (n,) or self.C_.shape != (n, n):
             raise ValueError('GPTD arrays in the model file have inconsistent shapes')

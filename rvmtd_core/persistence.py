@@ -1,5 +1,10 @@
 """Saving and loading learners: one ``.npz`` of arrays plus a JSON header, no pickle.
 
+The header holds the learner's class and configuration (its kernel's and the fields of its
+:class:`~rvmtd_core.rvmtd.RVMTDConfig` or :class:`~rvmtd_core.gptd.GPTDConfig`). Format
+version 2 has them so; version 1 files (RVMTD's method as ``variant``, a ``bootstrap``
+option, the statistics' scalars in one positional array) are read and converted.
+
 Files are written atomically (a temporary file in the same folder, flushed, fsynced and
 renamed over the target), so a crash mid-save leaves the previous model intact.
 """
@@ -17,7 +22,8 @@ from rvmtd_core.kernels import StateActionKernel
 from rvmtd_core.rvmtd import RVMTD
 
 FORMAT = 'rvmtd-model'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READS = (1, 2)
 _CLASSES = {'RVMTD': RVMTD, 'GPTD': GPTD}
 
 
@@ -36,6 +42,27 @@ def _rvmtd_options_v1(config):
     elif variant != 'rvmtd':
         raise ValueError(f'unknown RVMTD variant {variant!r}')
     return config
+
+
+def _arrays_v1(learner, arrays):
+    """A version-1 file's arrays as version 2 names them."""
+    arrays = dict(arrays)
+    scalars = np.asarray(arrays.pop('scalars'), dtype=float).reshape(-1)
+    if isinstance(learner, GPTD):
+        arrays['episodes'] = scalars[:1]
+        return arrays
+    yy, n, ysum, episodes = scalars[:4]
+    arrays['episodes'] = np.array([episodes])
+    # files from before prior_mean have no offset and no 'e': a zero prior mean
+    arrays['offset'] = np.array([scalars[4] if scalars.size > 4 else 0.0])
+    C, d, G, b, y = (arrays.pop(k) for k in ('C', 'd', 'G', 'b', 'y'))
+    e = arrays.pop('e', np.zeros(np.asarray(d).size))
+    if learner.config.targets == 'paper':
+        arrays['paper_y'] = y
+    else:
+        arrays.update(rows_C=C, rows_d=d, rows_G=G, rows_b=b, rows_e=e,
+                      rows_moments=np.array([yy, n, ysum]))
+    return arrays
 
 
 def atomic_write_bytes(path, write):
@@ -106,22 +133,24 @@ def load_model(path):
     if header.get('format') != FORMAT:
         raise ValueError(f'model file {path!r} is not an rvmtd model (format '
                          f'{header.get("format")!r})')
-    if header.get('version') != FORMAT_VERSION:
-        raise ValueError(f'model file {path!r} has format version {header.get("version")!r}; '
-                         f'this version reads {FORMAT_VERSION}')
+    version = header.get('version')
+    if version not in READS:
+        raise ValueError(f'model file {path!r} has format version {version!r}; this version '
+                         f'reads {", ".join(map(str, READS))}')
     cls = _CLASSES.get(header.get('class'))
     if cls is None:
         raise ValueError(f'model file {path!r} holds an unknown learner {header.get("class")!r}')
     config = dict(header['config'])
     kernel = StateActionKernel.from_config(config.pop('kernel'))
     try:
-        if cls is RVMTD:
+        if version == 1 and cls is RVMTD:
             config = _rvmtd_options_v1(config)
         learner = cls(kernel, **config)
-    except ValueError as exc:
-        raise ValueError(f'model file {path!r}: {exc}') from exc
-    try:
+        if version == 1:
+            arrays = _arrays_v1(learner, arrays)
         learner.set_arrays(arrays)
     except KeyError as exc:
         raise ValueError(f'model file {path!r} lacks the array {exc.args[0]!r}') from exc
+    except ValueError as exc:
+        raise ValueError(f'model file {path!r}: {exc}') from exc
     return learner, header.get('extra', {})

@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from rvmtd_core.config import (
+    as_dict,
     count,
     non_negative_int,
     open_unit_interval,
@@ -210,6 +211,25 @@ class RowStatistics:
         self.ysum = f * self.ysum + rows.ysum
         self.e = f * self.e + rows.e
 
+    def to_arrays(self, prefix):
+        """The statistics as named arrays, for a model file."""
+        return {prefix + 'C': self.C, prefix + 'd': self.d, prefix + 'G': self.G,
+                prefix + 'b': self.b, prefix + 'e': self.e,
+                prefix + 'moments': np.array([self.yy, self.n, self.ysum])}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix, max_size):
+        """The statistics :meth:`to_arrays` wrote, over at most ``max_size`` entries."""
+        C, d, G, b, e = (np.asarray(arrays[prefix + k], dtype=float) for k in 'CdGbe')
+        yy, n, ysum = (float(v) for v in np.asarray(arrays[prefix + 'moments']).reshape(-1))
+        M = d.size
+        if (M > max_size or C.shape != (M, M) or G.shape != (M, M) or b.shape != (M,)
+                or e.shape != (M,)):
+            raise ValueError(f'model file: row statistics of inconsistent shapes (C {C.shape},'
+                             f' d {d.shape}, G {G.shape}, b {b.shape}, e {e.shape}) for a '
+                             f'dictionary of {max_size}')
+        return cls(C, d, G, b, yy, n, ysum, e)
+
     def fit(self, rvm, extra=None):
         """Fit ``rvm`` (warm-started) to these rows, plus the rows ``extra`` if given
         (without keeping them)."""
@@ -314,6 +334,14 @@ class Targets:
         """Close the episode's equations and refit."""
         raise NotImplementedError
 
+    def get_arrays(self):
+        """What the strategy has learned, as named arrays (none before it has)."""
+        raise NotImplementedError
+
+    def set_arrays(self, arrays, size):
+        """Take back what :meth:`get_arrays` gave, for a dictionary of ``size`` entries."""
+        raise NotImplementedError
+
 
 class RowTargets(Targets):
     """Every visited pair becomes a regression row, kept as :class:`RowStatistics`.
@@ -337,6 +365,13 @@ class RowTargets(Targets):
             self.stats_ = RowStatistics.empty()
         self.stats_.grow(K)
         return self.stats_
+
+    def get_arrays(self):
+        return self.stats_.to_arrays('rows_') if hasattr(self, 'stats_') else {}
+
+    def set_arrays(self, arrays, size):
+        if 'rows_d' in arrays:
+            self.stats_ = RowStatistics.from_arrays(arrays, 'rows_', size)
 
     def step(self, model, ep, s, r, added, idx, coef):
         if added:
@@ -531,6 +566,17 @@ class PaperTargets(Targets):
         ab[1, :] = 1.0
         return solve_banded((0, 1), ab, R)
 
+    def get_arrays(self):
+        return {'paper_y': self.y_} if hasattr(self, 'y_') else {}
+
+    def set_arrays(self, arrays, size):
+        if 'paper_y' in arrays:
+            y = np.asarray(arrays['paper_y'], dtype=float)
+            if y.ndim != 1 or y.size > size:
+                raise ValueError(f'model file: {y.size} paper targets for a dictionary of '
+                                 f'{size}')
+            self.y_ = y
+
     def _close(self, model, ep):
         y = self.solve(model, ep)
         old = getattr(self, 'y_', np.zeros(0))
@@ -701,46 +747,23 @@ class RVMTD(Learner):
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
-        c = self.config
-        paper = c.targets == 'paper'
-        return {
-            'kernel': self.kernel.to_config(), 'nu': c.nu, 'gamma': c.gamma,
-            'variant': c.method, 'lam': c.lam, 'forget': c.forget,
-            'optimistic_value': c.optimistic_value, 'max_dictionary': c.max_dictionary,
-            'rvm_max_iter': self.rvm_max_iter, 'noise_var': c.noise_var,
-            'refit_every': c.refit_every, 'bootstrap': 'max', 'prior_mean': c.prior_mean,
-            'targets': 'lambda' if paper else c.targets,
-        }
+        return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
-        st = getattr(self.strategy, 'stats_', None) or RowStatistics.empty()
-        arrays.update({
-            'C': st.C, 'd': st.d, 'G': st.G, 'b': st.b, 'e': st.e,
-            'y': getattr(self.strategy, 'y_', np.zeros(0)),
-            'scalars': np.array([st.yy, st.n, st.ysum, self.episodes_, self.offset],
-                                dtype=float),
-        })
+        arrays['episodes'] = np.array([self.episodes_])
+        if self.fitted:
+            arrays['offset'] = np.array([self.offset_])
+        arrays.update(self.strategy.get_arrays())
         return arrays
 
     def set_arrays(self, arrays):
         self.dictionary.set_state(arrays)
         self.rvm.set_state(arrays)
-        scalars = np.asarray(arrays['scalars'], dtype=float)
-        yy, n, ysum, episodes = scalars[:4]
-        if isinstance(self.strategy, RowTargets):
-            d = np.asarray(arrays['d'], dtype=float)
-            # files from before prior_mean have no 'e' and no offset: a zero prior mean
-            e = np.asarray(arrays.get('e', np.zeros(d.size)), dtype=float)
-            if e.size != d.size:
-                raise ValueError(f'model file: e has {e.size} entries, d {d.size}')
-            self.strategy.stats_ = RowStatistics(
-                np.asarray(arrays['C'], dtype=float), d, np.asarray(arrays['G'], dtype=float),
-                np.asarray(arrays['b'], dtype=float), float(yy), float(n), float(ysum), e)
-        else:
-            self.strategy.y_ = np.asarray(arrays['y'], dtype=float)
-        self.episodes_ = int(episodes)
+        self.strategy.set_arrays(arrays, len(self.dictionary))
+        self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
-        self._publish_model(float(scalars[4]) if scalars.size > 4 else 0.0)
+        if 'offset' in arrays:
+            self._publish_model(float(np.asarray(arrays['offset']).reshape(-1)[0]))

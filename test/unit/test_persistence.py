@@ -109,3 +109,74 @@ def test_format_1_files_load_to_the_values_they_had(name):
     continue_episode(L, want['low'], want['high'])
     assert np.allclose(L.q_values_batch(S, explore=False), want['q_after'], rtol=1e-9,
                        atol=1e-9)
+
+
+def _rewrite_header(src, dst, change):
+    """Copy the model file ``src`` to ``dst`` with ``change(header)`` applied."""
+    import json
+
+    with np.load(src) as data:
+        arrays = {k: data[k] for k in data.files}
+    header = json.loads(arrays['__header__'].tobytes().decode())
+    change(header)
+    arrays['__header__'] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    np.savez(dst, **arrays)
+
+
+def test_files_are_written_in_format_2_with_the_configuration_by_field(tmp_path):
+    import json
+
+    from rvmtd_core.config import as_dict
+
+    L = _trained('rvmtd-paper', 1)
+    save_model(tmp_path / 'm.npz', L)
+    with np.load(tmp_path / 'm.npz') as data:
+        header = json.loads(data['__header__'].tobytes().decode())
+        assert 'scalars' not in data.files and 'paper_y' in data.files
+    assert header['version'] == 2 and header['class'] == 'RVMTD'
+    config = dict(header['config'])
+    config.pop('kernel')
+    assert config == as_dict(L.config) and config['targets'] == 'paper'
+    M, _ = load_model(tmp_path / 'm.npz')
+    assert M.config == L.config and M.method == 'rvmtd-paper'
+
+
+def test_format_1_options_this_version_lacks_and_unknown_versions_are_refused(tmp_path):
+    src = V1_DIR / 'mc-rvmtd-lambda-mean.npz'
+
+    def sarsa(h):
+        h['config']['bootstrap'] = 'sarsa'
+
+    _rewrite_header(src, tmp_path / 'sarsa.npz', sarsa)
+    with pytest.raises(ValueError, match="sarsa.npz.*bootstrap 'sarsa'"):
+        load_model(tmp_path / 'sarsa.npz')
+
+    def future(h):
+        h['version'] = 3
+
+    _rewrite_header(src, tmp_path / 'future.npz', future)
+    with pytest.raises(ValueError, match='future.npz.*version 3; this version reads 1, 2'):
+        load_model(tmp_path / 'future.npz')
+
+    def bad_option(h):
+        h['version'] = 2
+        h['config'] = {'kernel': h['config']['kernel'], 'nu': -1.0}
+
+    _rewrite_header(src, tmp_path / 'bad.npz', bad_option)
+    with pytest.raises(ValueError, match='bad.npz.*nu: must be'):
+        load_model(tmp_path / 'bad.npz')
+
+
+@pytest.mark.parametrize('method', ['rvmtd', 'rvmtd-paper'])
+def test_an_unfitted_model_is_saved_and_loaded_unfitted(tmp_path, method):
+    preset = PRESETS['mountain-car']
+    kernel = StateActionKernel(GaussianKernel(preset.state_variances),
+                               preset.action_kernel(MountainCarEnv()))
+    L = make_learner(method, kernel, preset.nu, optimistic_value=0.0)
+    assert not L.fitted and not hasattr(L, 'rv_weights_')
+    save_model(tmp_path / 'm.npz', L)
+    M, _ = load_model(tmp_path / 'm.npz')
+    assert not M.fitted and M.relevance_vectors == 0
+    assert np.array_equal(M.q_values([-0.5, 0.0], explore=False), np.zeros(3))
+    run_episode(MountainCarEnv(max_steps=30), M, np.random.default_rng(0), 0.1)
+    assert M.fitted and M.episodes_ == 1

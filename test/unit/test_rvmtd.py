@@ -278,7 +278,7 @@ def test_joint_targets_are_checked_and_saved(tmp_path):
     L.end_episode()
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
-    assert L2.config.targets == 'joint' and L2.rvm_max_iter == L.rvm_max_iter
+    assert L2.config == L.config and L2.config.targets == 'joint'
     assert np.allclose(L2.q_values([1.0]), L.q_values([1.0]))
 
 
@@ -297,3 +297,18 @@ def test_methods_for_users_are_target_kinds_of_one_model():
         make_learner('rvmtd', k, 0.1, targets='paper')
     with pytest.raises(ValueError, match='unknown learner options lamda'):
         make_learner('gptd', k, 0.1, lamda=0.5)
+
+
+@pytest.mark.parametrize('targets, explored', [('lambda', -3.0), ('joint', -3.0),
+                                               ('paper', 0.0)])
+def test_before_any_fit_values_are_zero_or_the_optimistic_bound(targets, explored):
+    L = RVMTD(_chain_kernel(), nu=1e-3, optimistic_value=-3.0, targets=targets)
+    assert not L.fitted and not hasattr(L, 'rv_weights_') and L.relevance_vectors == 0
+    S = np.array([[0.0], [4.0]])
+    assert np.array_equal(L.q_values_batch(S), np.full((2, 1), explored))
+    assert np.array_equal(L.q_values_batch(S, explore=False), np.zeros((2, 1)))
+    mean, std = L.predict(S, np.zeros(2, dtype=int), return_std=True)
+    assert np.array_equal(mean, np.zeros(2)) and np.array_equal(std, np.zeros(2))
+    _joint_episode(L, [-1.0, -1.0], terminal=True)
+    L.end_episode()
+    assert L.fitted and L.q_values([0.0], explore=False)[0] < 0
