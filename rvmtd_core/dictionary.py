@@ -63,14 +63,6 @@ class ALDDictionary:
         delta = ktt - float(k @ coef)
         return delta, coef, k
 
-    def residuals(self, S, A):
-        """Vectorised ALD residuals of many pairs, shape ``(m,)``, and their kernel vectors."""
-        F = self.features(S, A)
-        ktt = self.kernel.diag(S, A)
-        if F.shape[1] == 0:
-            return ktt, F
-        return ktt - np.einsum('ij,ij->i', F @ self.K_inv_, F), F
-
     def add(self, s, a, k=None, coef=None, delta=None):
         """Append a pair unconditionally, growing ``K`` and ``K^{-1}`` by blocks.
 
