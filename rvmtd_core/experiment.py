@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 from rvmtd_core.control import EpsilonSchedule, run_episode
+from rvmtd_core.gptd import GPTDConfig
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel
 from rvmtd_core.persistence import atomic_write_bytes
 from rvmtd_core.plots import plot_results
@@ -30,6 +31,7 @@ from rvmtd_core.presets import (
     preset_learner_opts,
 )
 from rvmtd_core.results import merge_rows, read_results, summarise, write_results
+from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_core.threads import limit_blas_threads
 
 
@@ -91,23 +93,25 @@ def build_parser():
     p.add_argument('--state-var', type=float, nargs='+', default=None,
                    help="Gaussian state-kernel variances (default: the paper's for the task)")
     p.add_argument('--nu', type=float, default=None, help='ALD threshold (default: paper)')
-    p.add_argument('--gamma', type=float, default=0.99)
+    p.add_argument('--gamma', type=float, default=RVMTDConfig.gamma)
     p.add_argument('--epsilon', type=float, default=None,
                    help='initial exploration rate (default 0 for rvmtd, whose optimism '
                         'explores, and 0.1 for the others)')
     p.add_argument('--epsilon-decay', type=float, default=0.9)
     p.add_argument('--epsilon-min', type=float, default=0.0)
-    p.add_argument('--lam', type=float, default=0.9, help='rvmtd: lambda of the targets')
+    p.add_argument('--lam', type=float, default=RVMTDConfig.lam,
+                   help='rvmtd: lambda of the targets')
     p.add_argument('--forget', type=float, default=None,
-                   help='rvmtd: weight kept per step by older observations (default 0.999, '
-                        "or the task's)")
+                   help='rvmtd: weight kept per step by older observations (default '
+                        f"{RVMTDConfig.forget}, or the task's)")
     p.add_argument('--refit-every', type=int, default=None,
-                   help="rvmtd: steps between refits (default 100, or the task's)")
+                   help=f'rvmtd: steps between refits (default {RVMTDConfig.refit_every}, '
+                        "or the task's)")
     p.add_argument('--targets', choices=('lambda', 'joint'), default=None,
                    help="rvmtd: 'lambda' (bootstrapped lambda-returns) or 'joint' (partial "
                         "returns to the episode's last pair, fitted jointly); default the "
                         "task's (joint for the robot tasks, lambda otherwise)")
-    p.add_argument('--sigma', type=float, default=1.0, help='gptd: noise std')
+    p.add_argument('--sigma', type=float, default=GPTDConfig.sigma, help='gptd: noise std')
     p.add_argument('--optimistic-value', type=float, default=None,
                    help='rvmtd: value of pairs the dictionary cannot represent, an upper '
                         'bound on the return (default: 0 for mountain car, none otherwise)')

@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
+from rvmtd_core.config import as_dict
 from rvmtd_core.envs import CartPoleEnv, MountainCarEnv
-from rvmtd_core.gptd import GPTD
+from rvmtd_core.gptd import GPTD, GPTDConfig
 from rvmtd_core.kernels import discrete_action_kernel, gaussian_action_kernel
-from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.rvmtd import RVMTD, RVMTDConfig
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
 
@@ -121,22 +122,35 @@ def default_epsilon(method):
     return 0.0 if method == 'rvmtd' else 0.1
 
 
-def make_learner(method, kernel, nu, gamma=0.99, *, optimistic_value=None, lam=0.9,
-                 forget=0.999, sigma=1.0, refit_every=100, targets='lambda'):
-    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``; ``targets`` is
-    :class:`~rvmtd_core.rvmtd.RVMTD`'s (``rvmtd`` only)."""
-    if method in ('rvmtd', 'rvmtd-paper'):
-        return RVMTD(kernel, nu, gamma, variant=method, lam=lam, forget=forget,
-                     optimistic_value=optimistic_value, refit_every=refit_every,
-                     targets=targets if method == 'rvmtd' else 'lambda')
+def make_learner(method, kernel, nu, gamma=None, **options):
+    """Build a learner by name: ``rvmtd``, ``rvmtd-paper`` or ``gptd``.
+
+    :param gamma: the discount factor; ``None``: the learner's default.
+    :param options: fields of :class:`~rvmtd_core.rvmtd.RVMTDConfig` or
+        :class:`~rvmtd_core.gptd.GPTDConfig`; those of the other learner are ignored, so one
+        set serves every method. ``rvmtd-paper`` is RVMTD with ``targets='paper'``.
+    """
+    options = dict(options, nu=nu, **({} if gamma is None else {'gamma': gamma}))
+    rvmtd_names, gptd_names = set(as_dict(RVMTDConfig())), set(as_dict(GPTDConfig()))
+    unknown = sorted(set(options) - rvmtd_names - gptd_names)
+    if unknown:
+        raise ValueError(f'unknown learner options {", ".join(unknown)}')
     if method == 'gptd':
-        return GPTD(kernel, nu, gamma, sigma=sigma)
-    raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+        return GPTD(kernel, **{k: v for k, v in options.items() if k in gptd_names})
+    if method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS}, got {method!r}')
+    options = {k: v for k, v in options.items() if k in rvmtd_names}
+    if method == 'rvmtd-paper':
+        options['targets'] = 'paper'
+    elif options.get('targets') == 'paper':
+        raise ValueError("method 'rvmtd' has targets 'lambda' or 'joint'; 'paper' is the "
+                         "method 'rvmtd-paper'")
+    return RVMTD(kernel, **options)
 
 
 def preset_learner_opts(preset):
     """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
-    on the command line: its optimistic value and its options over the defaults
-    (forgetting 0.999, a refit every 100 steps, lambda-return targets)."""
-    return {'optimistic_value': preset.optimistic_value, 'forget': 0.999, 'refit_every': 100,
-            'targets': 'lambda', **preset.learner_opts}
+    on the command line: its optimistic value and its options over RVMTD's defaults."""
+    d = RVMTDConfig()
+    return {'optimistic_value': preset.optimistic_value, 'forget': d.forget,
+            'refit_every': d.refit_every, 'targets': d.targets, **preset.learner_opts}

@@ -1,9 +1,13 @@
 """RVMTD: value-function approximation through sparse Bayesian modelling (paper Sec. 3).
 
-Two variants share the ALD dictionary (Eq. 9), the product state-action kernel (Sec. 3.2)
-and the fast RVM (Sec. 3.1); they differ in what the RVM is fitted to.
+One model, :class:`RVMTD`: the ALD dictionary (Eq. 9), the product state-action kernel
+(Sec. 3.2), the fast RVM (Sec. 3.1) and ``Q(x) = sum_j w_j k(x, x_j)`` over the dictionary.
+What the RVM is fitted to is the option ``targets`` of :class:`RVMTDConfig`, one strategy
+class each: ``'paper'`` (:class:`PaperTargets`, the method ``rvmtd-paper``), ``'lambda'``
+(:class:`LambdaTargets`) and ``'joint'`` (:class:`JointTargets`), the last two the method
+``rvmtd``.
 
-``rvmtd-paper`` is the paper as written. Each dictionary entry ``i`` gets one equation
+``paper`` is the paper as written. Each dictionary entry ``i`` gets one equation
 ``R_i = V_i - gamma^{k_i} V_{i+1}`` (Eq. 12) from the partial discounted return between it
 and the next entry (Eq. 10). At the end of an episode that reached a terminal state its
 last row is ``(0 ... 0 1)`` (Eq. 30), so the episode's block of ``H`` is square upper
@@ -14,10 +18,9 @@ bootstrapping, ``R_n + gamma^{k_n} max_a Q(s_T, a)`` with the model from before 
 episode (never a minimum-norm least-squares solution, which invents positive values).
 The RVM then fits ``y = Phi w`` with ``Phi = K`` over the dictionary (Eq. 17).
 
-``rvmtd`` (the default) keeps the same model ``Q(x) = sum_j w_j k(x, x_j)`` over the
-dictionary with the same sparse Bayesian prior, but observes every visited pair rather
-than only the pairs that enter the dictionary. Each visited pair ``x_t`` becomes one
-regression row with the target the lambda-return
+``lambda`` (the default) keeps the same model with the same sparse Bayesian prior, but
+observes every visited pair rather than only the pairs that enter the dictionary. Each
+visited pair ``x_t`` becomes one regression row with the target the lambda-return
 ``G_t = r_t + gamma ((1 - lambda) max_a Q(s_{t+1}, a) + lambda G_{t+1})``, computed at
 the end of the episode with the model from before it; a cut-off episode bootstraps its
 last step the same way. Rows are kept as sufficient statistics in the dictionary's ALD
@@ -32,131 +35,606 @@ optimism is what drives exploration before the goal has ever been reached, since
 carry no gradient until then. The RVM refit warm-starts from the previous relevance
 vectors and noise level.
 
-``rvmtd`` with ``targets='joint'`` keeps every visited pair as a row but bootstraps from
-nothing: each row equates the observed partial discounted return from pair ``x_t`` to the
-episode's last pair ``x_L``, ``sum_{j<L-t} gamma^j r_{t+j}``, with
-``Q(x_t) - gamma^{L-t} Q(x_L)``, so ``x_L``'s value is a parameter of the same fit (the
-paper's ``R = H V + N`` of Eq. 14 with ``V = Phi w`` solved jointly, the noise on the
-values rather than on the rewards). In an episode that reached a terminal state the rows
-are ``Q(x_t) = G_t``, its observed discounted returns: the paper's ``y = H^{-1} R`` for every
-visited pair rather than for the dictionary entries only. The model's own fit errors never
-come back as targets; within an episode the rows so far, anchored at the latest pair, are
-refitted every ``refit_every`` steps without being committed, and committed at its end.
+``joint`` keeps every visited pair as a row but bootstraps from nothing: each row equates
+the observed partial discounted return from pair ``x_t`` to the episode's last pair
+``x_L``, ``sum_{j<L-t} gamma^j r_{t+j}``, with ``Q(x_t) - gamma^{L-t} Q(x_L)``, so
+``x_L``'s value is a parameter of the same fit (the paper's ``R = H V + N`` of Eq. 14 with
+``V = Phi w`` solved jointly, the noise on the values rather than on the rewards). In an
+episode that reached a terminal state the rows are ``Q(x_t) = G_t``, its observed
+discounted returns: the paper's ``y = H^{-1} R`` for every visited pair rather than for the
+dictionary entries only. The model's own fit errors never come back as targets; within an
+episode the rows so far, anchored at the latest pair, are refitted every ``refit_every``
+steps without being committed, and committed at its end.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
-from rvmtd_core._validation import check_finite, check_unit_interval
+from rvmtd_core.config import (
+    as_dict,
+    count,
+    non_negative_int,
+    open_unit_interval,
+    option,
+    optional,
+    positive,
+    unit_interval,
+    validate,
+)
 from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.learner import Learner
+from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM
 from scipy.linalg import solve_banded
 
-VARIANTS = ('rvmtd', 'rvmtd-paper')
-TARGETS = ('lambda', 'joint')
+TARGETS = ('paper', 'lambda', 'joint')
+
+
+@dataclass(frozen=True)
+class RVMTDConfig:
+    """The options of :class:`RVMTD`; see the module docstring for the target kinds.
+
+    Why ``prior_mean='mean'``: with rewards that are never positive, the zero prior makes
+    every region the sparse model leaves uncovered look like the goal; where the dictionary
+    is large and the model sparse, the greedy policy then settles on such regions instead
+    of exploring (optimism is the ALD rule's job). Options that the chosen ``targets`` does
+    not use are kept but have no effect; ``prior_mean='mean'`` with other targets than
+    ``'lambda'`` is refused.
+    """
+
+    targets: str = option(
+        'lambda', "what the RVM is fitted to: 'lambda' (bootstrapped lambda-returns of every "
+        "visited pair), 'joint' (partial returns to the episode's last pair, its value fitted "
+        "jointly) or 'paper' (the paper's equations per dictionary entry: rvmtd-paper)",
+        choices=TARGETS)
+    nu: float = option(0.1, 'ALD threshold of the dictionary (Eq. 9)', positive)
+    gamma: float = option(0.99, 'discount factor', unit_interval)
+    lam: float = option(0.9, "lambda of the lambda-return targets ('lambda' only)",
+                        unit_interval)
+    forget: float = option(
+        0.999, 'weight kept by older rows per step observed since (not for paper); 0.999 '
+        'keeps about 0.9 after 100 steps, whatever the refit schedule', open_unit_interval)
+    optimistic_value: float | None = option(
+        None, 'an upper bound on the return (0 where rewards are never positive): pairs the '
+        'dictionary cannot represent are valued at it (not for paper), and bootstrapped '
+        'values are capped at it; None for neither', optional(finite))
+    refit_every: int = option(
+        100, 'steps between refits within an episode (not for paper), so that a greedy '
+        'policy cannot circle for a whole episode on a frozen model; 0: at episode ends only',
+        non_negative_int)
+    max_dictionary: int | None = option(None, 'cap on the dictionary size; None for none',
+                                        optional(count))
+    noise_var: float | None = option(
+        None, 'fixed RVM noise variance 1 / beta; None re-estimates it (Eq. 25)',
+        optional(positive))
+    rvm_max_iter: int | None = option(
+        None, 'cap on fast-RVM iterations per refit; None: 50 for lambda and joint, whose '
+        'frequent warm-started refits carry the optimisation on from one to the next, 1000 '
+        'for paper, which refits once per episode', optional(count))
+    prior_mean: str = option(
+        'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
+        "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
+        'targets, so such a region is valued at the mean return', choices=('zero', 'mean'))
+
+    def __post_init__(self):
+        validate(self)
+        if self.prior_mean == 'mean' and self.targets != 'lambda':
+            raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
+                             f'{self.targets!r}')
+        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
+                             'noise_var'))
+
+    @property
+    def method(self):
+        """The method's name for users: ``'rvmtd-paper'`` or ``'rvmtd'``."""
+        return 'rvmtd-paper' if self.targets == 'paper' else 'rvmtd'
+
+
+@dataclass
+class RowStatistics:
+    """Sufficient statistics of regression rows kept in the dictionary's ALD coordinates.
+
+    A row with ALD coefficients ``c`` (``K^{-1} k`` over the dictionary) has the features
+    ``phi = K c``; for rows ``A`` (one ``c`` a row) with targets ``y``:
+
+    :ivar C: ``A^T A``. :ivar d: ``A^T y``.
+    :ivar G: ``Phi^T Phi = K C K``. :ivar b: ``Phi^T y = K d``.
+    :ivar yy: ``y^T y``. :ivar n: the number (total weight) of rows. :ivar ysum: ``sum y``.
+    :ivar e: ``A^T 1``, so that ``Phi^T 1 = K e``.
+    """
+
+    C: np.ndarray
+    d: np.ndarray
+    G: np.ndarray
+    b: np.ndarray
+    yy: float
+    n: float
+    ysum: float
+    e: np.ndarray
+
+    @classmethod
+    def empty(cls):
+        """No rows, over an empty dictionary."""
+        return cls(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 0)), np.zeros(0), 0.0, 0.0, 0.0,
+                   np.zeros(0))
+
+    @classmethod
+    def from_rows(cls, A, y, K):
+        """The statistics of rows ``A`` ``(T, M)`` with targets ``y`` over the Gram matrix
+        ``K`` ``(M, M)`` of the dictionary."""
+        P = A @ K
+        return cls(A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
+                   float(y.sum()), A.sum(axis=0))
+
+    @property
+    def size(self):
+        """The number of dictionary entries the statistics cover."""
+        return self.b.size
+
+    def grow(self, K):
+        """Extend to the entries of the dictionary of Gram matrix ``K`` beyond :attr:`size`.
+
+        Old rows have no component along a new entry in ALD coordinates (``C`` is
+        zero-padded); their features along it are ``k_new^T c_r``, so the new columns of
+        ``G`` are ``K C_old K[:m, new]``.
+        """
+        M = K.shape[0]
+        m = self.b.size
+        if M <= m:
+            return
+        C = np.zeros((M, M))
+        C[:m, :m] = self.C
+        X = self.C @ K[:m, m:]  # (m, M - m)
+        G = np.zeros((M, M))
+        G[:m, :m] = self.G
+        G[:, m:] = K[:, :m] @ X
+        G[m:, :m] = G[:m, m:].T
+        b = np.zeros(M)
+        b[:m] = self.b
+        b[m:] = K[m:, :m] @ self.d[:m] if self.d.size else 0.0
+        self.C, self.G, self.b = C, G, b
+        self.d = np.append(self.d, np.zeros(M - self.d.size))
+        self.e = np.append(self.e, np.zeros(M - self.e.size))
+
+    def commit(self, rows, steps, forget):
+        """Add the statistics ``rows``, the old ones down-weighted by ``forget`` per step
+        observed (``steps``: per step, so the refit schedule does not change it)."""
+        f = forget ** steps
+        self.C = f * self.C + rows.C
+        self.d = f * self.d + rows.d
+        self.G = f * self.G + rows.G
+        self.b = f * self.b + rows.b
+        self.yy = f * self.yy + rows.yy
+        self.n = f * self.n + rows.n
+        self.ysum = f * self.ysum + rows.ysum
+        self.e = f * self.e + rows.e
+
+    def to_arrays(self, prefix):
+        """The statistics as named arrays, for a model file."""
+        return {prefix + 'C': self.C, prefix + 'd': self.d, prefix + 'G': self.G,
+                prefix + 'b': self.b, prefix + 'e': self.e,
+                prefix + 'moments': np.array([self.yy, self.n, self.ysum])}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix, max_size):
+        """The statistics :meth:`to_arrays` wrote, over at most ``max_size`` entries."""
+        C, d, G, b, e = (np.asarray(arrays[prefix + k], dtype=float) for k in 'CdGbe')
+        yy, n, ysum = (float(v) for v in np.asarray(arrays[prefix + 'moments']).reshape(-1))
+        M = d.size
+        if (M > max_size or C.shape != (M, M) or G.shape != (M, M) or b.shape != (M,)
+                or e.shape != (M,)):
+            raise ValueError(f'model file: row statistics of inconsistent shapes (C {C.shape},'
+                             f' d {d.shape}, G {G.shape}, b {b.shape}, e {e.shape}) for a '
+                             f'dictionary of {max_size}')
+        return cls(C, d, G, b, yy, n, ysum, e)
+
+    def fit(self, rvm, extra=None):
+        """Fit ``rvm`` (warm-started) to these rows, plus the rows ``extra`` if given
+        (without keeping them)."""
+        if extra is None:
+            rvm.fit_gram(self.G, self.b, self.yy, self.n, self.ysum, warm_start=True)
+        else:
+            rvm.fit_gram(self.G + extra.G, self.b + extra.b, self.yy + extra.yy,
+                         self.n + extra.n, self.ysum + extra.ysum, warm_start=True)
+
+
+@dataclass
+class Segment:
+    """One dictionary entry's equation (Eq. 12): the partial discounted return from it to
+    the next entry (Eq. 10) over ``steps`` steps."""
+
+    entry: int
+    partial_return: float = 0.0
+    steps: int = 0
+
+
+@dataclass
+class Episode:
+    """What every target kind keeps of the episode in progress.
+
+    :ivar last_state: the latest transition's next state (``None`` before the first).
+    :ivar last_allowed: its action mask (1 = allowed).
+    :ivar terminal: the latest transition ended in a terminal state.
+    """
+
+    last_state: np.ndarray | None = None
+    last_allowed: np.ndarray | None = None
+    terminal: bool = False
+
+
+@dataclass
+class RowEpisode(Episode):
+    """The episode's visited pairs not yet committed as rows (``lambda`` and ``joint``).
+
+    :ivar states: the visited states, one per step.
+    :ivar rewards: the rewards, one per step.
+    :ivar coefs: each step's ALD coefficients over the dictionary of its time.
+    :ivar allowed: each step's action mask of its next state.
+    """
+
+    states: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    coefs: list = field(default_factory=list)
+    allowed: list = field(default_factory=list)
+
+    @property
+    def steps(self):
+        """Steps held as rows."""
+        return len(self.rewards)
+
+    def coef_matrix(self, size):
+        """The ALD coefficients as rows ``(steps, size)``, zero-padded to ``size`` entries."""
+        coef = np.zeros((len(self.coefs), size))
+        for t, c in enumerate(self.coefs):
+            coef[t, :c.size] = c
+        return coef
+
+    def clear_rows(self):
+        """Forget the rows held (committed elsewhere); the latest state stays."""
+        self.states, self.rewards, self.coefs, self.allowed = [], [], [], []
+
+
+@dataclass
+class PaperEpisode(Episode):
+    """The equations of the dictionary entries this episode added (``paper``)."""
+
+    segments: list = field(default_factory=list)
+
+
+class Targets:
+    """What the RVM of an :class:`RVMTD` is fitted to: one subclass per target kind.
+
+    A target kind turns the episode's transitions into regression data, keeps what it has
+    learned from past episodes and refits the model's RVM on it; the model holds the
+    dictionary, the RVM and the values.
+
+    :cvar name: the kind, as ``RVMTD``'s ``targets`` option spells it.
+    :cvar optimistic: pairs the dictionary cannot represent are valued at the optimistic
+        bound (when the model has one).
+    :cvar rvm_max_iter: the default cap on fast-RVM iterations per refit.
+    """
+
+    name = ''
+    optimistic = True
+    rvm_max_iter = 50
+
+    def begin(self):
+        """A fresh record of an episode."""
+        raise NotImplementedError
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        """Take one transition from ``s`` with reward ``r`` (``ep.last_*`` and
+        ``ep.terminal`` already describe where it went); ``added``, ``idx``, ``coef``: the
+        dictionary's answer for the pair (was it added, where, its ALD coefficients)."""
+        raise NotImplementedError
+
+    def end(self, model, ep):
+        """Close the episode's equations and refit."""
+        raise NotImplementedError
+
+    def get_arrays(self):
+        """What the strategy has learned, as named arrays (none before it has)."""
+        raise NotImplementedError
+
+    def set_arrays(self, arrays, size):
+        """Take back what :meth:`get_arrays` gave, for a dictionary of ``size`` entries."""
+        raise NotImplementedError
+
+
+class RowTargets(Targets):
+    """Every visited pair becomes a regression row, kept as :class:`RowStatistics`.
+
+    :param gamma: discount factor. :param forget: weight kept by older rows per step.
+    :param refit_every: steps between refits within an episode, 0 for none.
+    :ivar stats_: the committed rows' statistics, from the first refit on.
+    """
+
+    def __init__(self, gamma, forget, refit_every):
+        self.gamma = gamma
+        self.forget = forget
+        self.refit_every = refit_every
+
+    def begin(self):
+        return RowEpisode()
+
+    def statistics(self, K):
+        """The committed statistics (none yet: empty), grown to the dictionary ``K``."""
+        if not hasattr(self, 'stats_'):
+            self.stats_ = RowStatistics.empty()
+        self.stats_.grow(K)
+        return self.stats_
+
+    def get_arrays(self):
+        return self.stats_.to_arrays('rows_') if hasattr(self, 'stats_') else {}
+
+    def set_arrays(self, arrays, size):
+        if 'rows_d' in arrays:
+            self.stats_ = RowStatistics.from_arrays(arrays, 'rows_', size)
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        if added:
+            coef = np.zeros(len(model.dictionary))
+            coef[idx] = 1.0
+        ep.states.append(s)
+        ep.rewards.append(r)
+        ep.coefs.append(coef)
+        ep.allowed.append(ep.last_allowed)
+        if self.refit_every and not ep.terminal and self._refit_due(ep.steps):
+            self._refit_within(model, ep)
+
+    def end(self, model, ep):
+        if ep.rewards:
+            self._refit_at_end(model, ep)
+
+    def _discounted_returns(self, R):
+        G = np.empty(R.size)
+        g = 0.0
+        for t in range(R.size - 1, -1, -1):
+            g = R[t] + self.gamma * g
+            G[t] = g
+        return G
+
+
+class LambdaTargets(RowTargets):
+    """Rows of bootstrapped lambda-returns
+    ``G_t = r_t + gamma ((1 - lambda) max_a Q(s_{t+1}, a) + lambda G_{t+1})``, computed
+    with the model of before; a cut-off episode bootstraps its last step fully. Every
+    ``refit_every`` steps the rows so far are committed and the RVM refitted.
+
+    :param lam: lambda. :param prior_mean: ``'zero'`` or ``'mean'`` (fit the targets minus
+        their running mean, the model's ``offset_``).
+    """
+
+    name = 'lambda'
+
+    def __init__(self, gamma, forget, refit_every, lam, prior_mean):
+        super().__init__(gamma, forget, refit_every)
+        self.lam = lam
+        self.prior_mean = prior_mean
+
+    def _refit_due(self, steps):
+        return steps >= self.refit_every
+
+    def _refit_within(self, model, ep):
+        self._commit(model, ep)
+        self._refit(model)
+        ep.clear_rows()
+
+    def _refit_at_end(self, model, ep):
+        self._commit(model, ep)
+        self._refit(model)
+
+    def lambda_returns(self, model, ep):
+        """The targets of the episode's rows, bootstrapped from ``model`` as it is."""
+        R = np.asarray(ep.rewards)
+        T = R.size
+        S = np.asarray(ep.states)
+        V_next = np.zeros(T)
+        if T > 1:
+            allowed = np.asarray(ep.allowed[:-1])  # masks of S[1:]
+            V_next[:-1] = np.where(allowed, model.q_values_batch(S[1:]), -np.inf).max(1)
+        V_next = model.cap(V_next)
+        V_next[-1] = model.bootstrap(ep)
+        # lambda-return, backwards; the last step bootstraps fully.
+        targets = np.empty(T)
+        g = V_next[-1]
+        for t in range(T - 1, -1, -1):
+            boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
+            g = R[t] + self.gamma * boot
+            targets[t] = g
+        return targets
+
+    def _commit(self, model, ep):
+        targets = self.lambda_returns(model, ep)
+        K = model.dictionary.K_
+        stats = self.statistics(K)
+        stats.commit(RowStatistics.from_rows(ep.coef_matrix(len(model.dictionary)), targets,
+                                             K), ep.steps, self.forget)
+
+    def _refit(self, model):
+        st = self.stats_
+        if self.prior_mean == 'mean' and st.n > 0:
+            # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
+            m = st.ysum / st.n
+            K = model.dictionary.K_
+            model.rvm.fit_gram(st.G, st.b - m * (K @ st.e), st.yy - 2 * m * st.ysum + m * m * st.n,
+                               st.n, 0.0, warm_start=True)
+            model._publish_model(float(m))
+        else:
+            st.fit(model.rvm)
+            model._publish_model(model.offset)
+
+
+class JointTargets(RowTargets):
+    """Rows of partial returns to the episode's last pair, whose value is fitted jointly.
+
+    Terminal: row ``c_t``, target ``G_t`` (the observed discounted return). Otherwise,
+    anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
+    ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
+    Within an episode the rows so far are fitted every ``refit_every`` steps without being
+    committed; they are committed at its end.
+    """
+
+    name = 'joint'
+
+    def _refit_due(self, steps):
+        return steps % self.refit_every == 0
+
+    def _refit_within(self, model, ep):
+        self._fit(model, ep, commit=False)
+
+    def _refit_at_end(self, model, ep):
+        self._fit(model, ep, commit=True)
+
+    def rows(self, ep, size):
+        """The episode's rows in ALD coordinates ``(T', size)`` and their targets."""
+        R = np.asarray(ep.rewards, dtype=float)
+        T = R.size
+        coef = ep.coef_matrix(size)
+        G = self._discounted_returns(R)
+        if ep.terminal:
+            return coef, G
+        disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
+        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+
+    def _fit(self, model, ep, commit):
+        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
+        A, y = self.rows(ep, len(model.dictionary))
+        K = model.dictionary.K_
+        stats = self.statistics(K)
+        rows = RowStatistics.from_rows(A, y, K)
+        if commit:
+            stats.commit(rows, ep.steps, self.forget)
+            stats.fit(model.rvm)
+        else:
+            stats.fit(model.rvm, extra=rows)
+        model._publish_model()
+
+
+class PaperTargets(Targets):
+    """The paper's equations: one row per dictionary entry (Eq. 12), solved per episode.
+
+    At the end of an episode the entries it added get the targets ``y = H^{-1} R`` of the
+    banded system of Eq. 14 and 30 (``H`` upper bidiagonal, ``R`` the partial returns);
+    a cut-off episode closes its last row by bootstrapping. The RVM is refitted on every
+    entry with a target, ``y = K w`` (Eq. 17).
+
+    :param gamma: discount factor.
+    :ivar y_: one target per dictionary entry (NaN for those of no closed episode), from
+        the first episode's end on.
+    """
+
+    name = 'paper'
+    optimistic = False
+    rvm_max_iter = 1000
+
+    def __init__(self, gamma):
+        self.gamma = gamma
+
+    def begin(self):
+        return PaperEpisode()
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        if added:
+            ep.segments.append(Segment(idx))
+        if ep.segments:
+            seg = ep.segments[-1]
+            seg.partial_return += self.gamma ** seg.steps * r  # Eq. 10
+            seg.steps += 1
+
+    def end(self, model, ep):
+        if not ep.segments:
+            return
+        self._close(model, ep)
+        have = np.isfinite(self.y_)
+        model.rvm.fit(model.dictionary.K_[have], self.y_[have], warm_start=True)
+        model._publish_model()
+
+    def solve(self, model, ep):
+        """The targets of the episode's segments: ``H^{-1} R``."""
+        segs = ep.segments
+        n = len(segs)
+        R = np.array([sg.partial_return for sg in segs])
+        disc = np.array([self.gamma ** sg.steps for sg in segs])
+        # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
+        R[-1] += disc[-1] * model.bootstrap(ep)
+        # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
+        ab = np.zeros((2, n))
+        ab[0, 1:] = -disc[:-1]
+        ab[1, :] = 1.0
+        return solve_banded((0, 1), ab, R)
+
+    def get_arrays(self):
+        return {'paper_y': self.y_} if hasattr(self, 'y_') else {}
+
+    def set_arrays(self, arrays, size):
+        if 'paper_y' in arrays:
+            y = np.asarray(arrays['paper_y'], dtype=float)
+            if y.ndim != 1 or y.size > size:
+                raise ValueError(f'model file: {y.size} paper targets for a dictionary of '
+                                 f'{size}')
+            self.y_ = y
+
+    def _close(self, model, ep):
+        y = self.solve(model, ep)
+        old = getattr(self, 'y_', np.zeros(0))
+        self.y_ = np.full(len(model.dictionary), np.nan)
+        self.y_[:old.size] = old
+        for sg, yi in zip(ep.segments, y):
+            self.y_[sg.entry] = yi
+
+
+def make_targets(config):
+    """The strategy of ``config``'s target kind."""
+    if config.targets == 'paper':
+        return PaperTargets(config.gamma)
+    if config.targets == 'joint':
+        return JointTargets(config.gamma, config.forget, config.refit_every)
+    return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
+                         config.prior_mean)
 
 
 class RVMTD(Learner):
     """Sparse Bayesian TD learner of ``Q(s, a)``.
 
     :param kernel: a :class:`~rvmtd_core.kernels.StateActionKernel`.
-    :param nu: ALD threshold (Eq. 9), > 0.
-    :param gamma: discount factor in [0, 1].
-    :param variant: ``'rvmtd'`` (default) or ``'rvmtd-paper'``; see the module docstring.
-    :param lam: lambda of the lambda-return targets (``rvmtd`` only), in [0, 1].
-    :param forget: weight kept by older observations per step observed since (``rvmtd``
-        only), (0, 1]; 0.999 keeps about 0.9 after 100 steps, whatever the refit schedule.
-    :param optimistic_value: an upper bound on the return (0 where rewards are never
-        positive): pairs the dictionary cannot represent are valued at it (``rvmtd`` only),
-        and bootstrapped values are capped at it; ``None`` for neither.
-    :param refit_every: ``rvmtd`` also refits every this many steps within an episode
-        (closing the steps so far by bootstrapping), so a greedy policy cannot circle for a
-        whole episode on a frozen model; 0 refits at episode ends only.
-    :param max_dictionary: optional cap on the dictionary size.
-    :param bootstrap: ``'max'`` bootstraps targets from ``max_a Q(s', a)`` (Q-learning);
-        ``'sarsa'`` from the action actually taken next.
-    :param noise_var: fixed RVM noise variance ``1 / beta``; ``None`` re-estimates it
-        (Eq. 25).
-    :param prior_mean: ``'zero'`` (default): the RVM models ``Q`` itself, so a region
-        without relevance vectors is valued 0; ``'mean'`` (``rvmtd`` only): it models
-        ``Q`` minus the running (forgotten) mean of the targets, so such a region is valued
-        at the mean return instead. With rewards that are never positive, the zero prior
-        makes every region the sparse model leaves uncovered look like the goal; where the
-        dictionary is large and the model sparse, the greedy policy then settles on such
-        regions instead of exploring (optimism is the ALD rule's job).
-    :param targets: ``rvmtd`` only: ``'lambda'`` (default), bootstrapped lambda-returns;
-        ``'joint'``, partial returns to the episode's last pair with its value fitted jointly
-        (see the module docstring; ``lam`` and ``bootstrap`` do not apply).
-    :param rvm_max_iter: cap on fast-RVM iterations per refit; default 50 for ``rvmtd``,
-        whose frequent warm-started refits carry the optimisation on from one to the next,
-        and 1000 for ``rvmtd-paper``, which refits once per episode.
+    :param config: an :class:`RVMTDConfig`; default its defaults.
+    :param options: fields of the configuration to change, by name:
+        ``RVMTD(kernel, nu=0.01, targets='joint')``.
+    :ivar strategy: the :class:`Targets` of the configuration's target kind.
+    :ivar rv_states_, rv_actions_, rv_weights_, offset_: the fitted model (its relevance
+        vectors and prior mean), from the first fit on.
     """
 
-    def __init__(self, kernel, nu, gamma=0.99, variant='rvmtd', lam=0.9, forget=0.999,
-                 optimistic_value=None, refit_every=100, max_dictionary=None,
-                 noise_var=None, bootstrap='max', rvm_max_iter=None, prior_mean='zero',
-                 targets='lambda'):
-        super().__init__(kernel, gamma)
-        if variant not in VARIANTS:
-            raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
-        self.variant = variant
-        self.method = variant
-        self.nu = float(nu)
-        self.lam = check_unit_interval('lambda', lam)
-        self.forget = check_unit_interval('forget', forget, open_low=True)
-        if optimistic_value is not None:
-            optimistic_value = float(check_finite('optimistic_value', optimistic_value))
-        self.optimistic_value = optimistic_value
-        if int(refit_every) < 0:
-            raise ValueError(f'refit_every must be >= 0, got {refit_every!r}')
-        self.refit_every = int(refit_every)
-        self.max_dictionary = max_dictionary
-        if rvm_max_iter is None:
-            rvm_max_iter = 50 if variant == 'rvmtd' else 1000
-        self.rvm_max_iter = int(rvm_max_iter)
-        self.dictionary = ALDDictionary(kernel, nu, max_dictionary)
-        if bootstrap not in ('max', 'sarsa'):
-            raise ValueError(f"bootstrap must be 'max' or 'sarsa', got {bootstrap!r}")
-        self.bootstrap = bootstrap
-        if prior_mean not in ('zero', 'mean'):
-            raise ValueError(f"prior_mean must be 'zero' or 'mean', got {prior_mean!r}")
-        if prior_mean == 'mean' and variant != 'rvmtd':
-            raise ValueError("prior_mean='mean' needs variant 'rvmtd'")
-        self.prior_mean = prior_mean
-        if targets not in TARGETS:
-            raise ValueError(f'targets must be one of {TARGETS}, got {targets!r}')
-        if targets == 'joint' and variant != 'rvmtd':
-            raise ValueError("targets='joint' needs variant 'rvmtd'")
-        if targets == 'joint' and prior_mean != 'zero':
-            raise ValueError("targets='joint' needs prior_mean='zero'")
-        self.targets = targets
-        self.offset_ = 0.0
-        self.noise_var = None if noise_var is None else float(noise_var)
-        self.rvm = FastRVM(max_iter=rvm_max_iter, fit_noise=noise_var is None,
-                           noise_var=noise_var)
-        # learned model, in predict-ready form
-        self.rv_states_ = np.zeros((0, kernel.n_dims))
-        self.rv_actions_ = np.zeros(0, dtype=int)
-        self.rv_weights_ = np.zeros(0)
-        # rvmtd: sufficient statistics in ALD coordinates
-        self.C_ = np.zeros((0, 0))
-        self.d_ = np.zeros(0)
-        self.G_ = np.zeros((0, 0))
-        self.b_ = np.zeros(0)
-        self.yy_ = 0.0
-        self.n_ = 0.0
-        self.ysum_ = 0.0
-        self.e_ = np.zeros(0)  # sum of the rows' ALD coefficients: Phi^T 1 = K e
-        # rvmtd-paper: one target per dictionary entry (NaN until its episode ends)
-        self.y_ = np.zeros(0)
+    def __init__(self, kernel, config=None, **options):
+        config = build_config(RVMTDConfig, config, options)
+        super().__init__(kernel, config.gamma)
+        self.config = config
+        self.method = config.method
+        self.dictionary = ALDDictionary(kernel, config.nu, config.max_dictionary)
+        self.strategy = make_targets(config)
+        self.rvm_max_iter = (self.strategy.rvm_max_iter if config.rvm_max_iter is None
+                             else config.rvm_max_iter)
+        self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
+                           noise_var=config.noise_var)
         self._episode = None
 
     # ------------------------------------------------------------------ values
     @property
+    def fitted(self):
+        """Whether the model has been fitted (or loaded) at least once."""
+        return hasattr(self, 'rv_weights_')
+
+    @property
+    def offset(self):
+        """The prior mean of ``Q`` (0 until fitted, and for ``prior_mean='zero'``)."""
+        return self.offset_ if self.fitted else 0.0
+
+    @property
     def relevance_vectors(self):
-        return int(self.rv_weights_.size)
+        return int(self.rv_weights_.size) if self.fitted else 0
 
     def q_values(self, s, explore=True):
         s = np.asarray(s, dtype=float).reshape(1, -1)
@@ -172,17 +650,18 @@ class RVMTD(Learner):
         """
         S = np.atleast_2d(np.asarray(S, dtype=float))
         table = self.kernel.action_kernel.table
-        if self.rv_weights_.size:
+        if self.relevance_vectors:
             ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
             Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
         else:
             Q = np.zeros((S.shape[0], self.n_actions))
-        Q = Q + self.offset_
-        if explore and self.optimistic_value is not None and self.variant == 'rvmtd':
-            Q = np.where(self._novel(S), self.optimistic_value, Q)
+        Q = Q + self.offset
+        bound = self.config.optimistic_value
+        if explore and bound is not None and self.strategy.optimistic:
+            Q = np.where(self.novel(S), bound, Q)
         return Q
 
-    def _novel(self, S):
+    def novel(self, S):
         """ALD residual above ``nu`` for every (state, action), shape ``(m, n_actions)``."""
         m, na = S.shape[0], self.n_actions
         D = self.dictionary
@@ -193,69 +672,64 @@ class RVMTD(Learner):
         F = ks[:, None, :] * table[:, D.actions_][None, :, :]  # (m, na, n)
         F = F.reshape(m * na, -1)
         resid = np.tile(table.diagonal(), m) - np.einsum('ij,ij->i', F @ D.K_inv_, F)
-        return (resid > self.nu).reshape(m, na)
+        return (resid > self.config.nu).reshape(m, na)
+
+    def predict(self, S, A, return_std=False):
+        """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
+
+        :param S: states ``(m, d)``; :param A: actions ``(m,)``.
+        """
+        S, A = np.atleast_2d(S), np.atleast_1d(A)
+        if not self.fitted:
+            zero = np.zeros(S.shape[0])
+            return (zero, zero.copy()) if return_std else zero
+        F = self.kernel(S, A, self.rv_states_, self.rv_actions_)
+        out = self.rvm.predict_relevant(F, return_std)
+        if return_std:
+            return out[0] + self.offset_, out[1]
+        return out + self.offset_
+
+    def bootstrap(self, ep):
+        """The value the episode's last transition leads to: 0 at a terminal state, else
+        ``max_a Q(s', a)`` over the allowed actions, capped at the optimistic bound."""
+        if ep.terminal or ep.last_state is None:
+            return 0.0
+        return float(self.cap(self.q_values(ep.last_state)[ep.last_allowed].max()))
+
+    def cap(self, v):
+        """Bootstrapped values held at or under the optimistic bound, when one is given.
+
+        The bound is an upper bound on any return; a regression can overshoot it between
+        relevance vectors, and a max over actions bootstrapping from such an overshoot feeds
+        it back into the targets, where it grows from refit to refit."""
+        bound = self.config.optimistic_value
+        return v if bound is None else np.minimum(v, bound)
 
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
-        self._episode = {'S': [], 'A': [], 'R': [], 'coef': [], 'segments': [],
-                         'terminal': False, 'last': None, 'allowed': []}
+        self._episode = self.strategy.begin()
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         """Observe one transition.
 
         :param allowed_next: action mask of ``s_next`` (1 = allowed), or ``None`` for all:
-            the ``'max'`` bootstrap maximises over the allowed actions only."""
+            the bootstrap maximises over the allowed actions only."""
         if self._episode is None:
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         ep = self._episode
-        ep['last_allowed'] = allowed_actions(allowed_next, self.n_actions)
+        ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
-        if self.variant == 'rvmtd':
-            if added:
-                coef = np.zeros(len(self.dictionary))
-                coef[idx] = 1.0
-            ep['S'].append(s)
-            ep['A'].append(a)
-            ep['R'].append(r)
-            ep['coef'].append(coef)
-            ep['allowed'].append(ep['last_allowed'])
-            ep['last'] = s_next
-            ep['terminal'] = bool(terminal)
-            if self.targets == 'joint':
-                if self.refit_every and len(ep['R']) % self.refit_every == 0 and not terminal:
-                    self._refit_joint(ep, commit=False)
-                return
-            if self.refit_every and len(ep['R']) >= self.refit_every and not terminal:
-                self._accumulate(ep)
-                self._refit_rows()
-                ep['S'], ep['A'], ep['R'], ep['coef'], ep['allowed'] = [], [], [], [], []
-            return
-        else:
-            if added:
-                self.y_ = np.append(self.y_, np.nan)
-                ep['segments'].append([idx, 0.0, 0])  # entry, partial return, k
-            if ep['segments']:
-                seg = ep['segments'][-1]
-                seg[1] += self.gamma ** seg[2] * r  # Eq. 10
-                seg[2] += 1
-        ep['terminal'] = bool(terminal)
-        ep['last'] = s_next
+        ep.last_state = s_next
+        ep.terminal = bool(terminal)
+        self.strategy.step(self, ep, s, r, added, idx, coef)
 
     def end_episode(self):
         """Close the episode's equations and refit the RVM (warm-started)."""
         ep = self._episode
         if ep is None:
             raise RuntimeError('end_episode() called outside an episode')
-        if self.variant == 'rvmtd':
-            if ep['R'] and self.targets == 'joint':
-                self._refit_joint(ep, commit=True)
-            elif ep['R']:
-                self._accumulate(ep)
-                self._refit_rows()
-        elif ep['segments']:
-            self._close_segments(ep)
-            self._refit_paper()
+        self.strategy.end(self, ep)
         self._episode = None
         self.episodes_ += 1
 
@@ -263,215 +737,33 @@ class RVMTD(Learner):
         """Drop the episode in progress without learning from it."""
         self._episode = None
 
-    def _bootstrap(self, ep):
-        if ep['terminal'] or ep['last'] is None:
-            return 0.0
-        return float(self._cap(self.q_values(ep['last'])[ep['last_allowed']].max()))
-
-    def _cap(self, v):
-        """Bootstrapped values held at or under the optimistic bound, when one is given.
-
-        The bound is an upper bound on any return; a regression can overshoot it between
-        relevance vectors, and a max over actions bootstrapping from such an overshoot feeds
-        it back into the targets, where it grows from refit to refit."""
-        return v if self.optimistic_value is None else np.minimum(v, self.optimistic_value)
-
-    def _joint_rows(self, ep):
-        """The episode's ``'joint'`` rows in ALD coordinates ``(T', M)`` and their targets.
-
-        Terminal: row ``c_t``, target ``G_t`` (the observed discounted return). Otherwise,
-        anchored at the last pair ``L``: row ``c_t - gamma^{L-t} c_L``, target
-        ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
-        """
-        R = np.asarray(ep['R'], dtype=float)
-        T = R.size
-        coef = self._coef_matrix(ep)
-        G = np.empty(T)
-        g = 0.0
-        for t in range(T - 1, -1, -1):
-            g = R[t] + self.gamma * g
-            G[t] = g
-        if ep['terminal']:
-            return coef, G
-        disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
-        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
-
-    def _refit_joint(self, ep, commit):
-        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
-        A, y = self._joint_rows(ep)
-        self._grow_stats(A.shape[1])
-        part = self._row_stats(A, y)
-        if commit:
-            self._commit(part, len(ep['R']))
-            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
-        else:
-            self.rvm.fit_gram(self.G_ + part[2], self.b_ + part[3], self.yy_ + part[4],
-                              self.n_ + part[5], self.ysum_ + part[6], warm_start=True)
-        self._publish_model()
-
-    def _accumulate(self, ep):
-        R = np.asarray(ep['R'])
-        T = R.size
-        S = np.asarray(ep['S'])
-        V_next = np.zeros(T)
-        if T > 1:
-            if self.bootstrap == 'max':
-                allowed = np.asarray(ep['allowed'][:-1])  # masks of S[1:]
-                V_next[:-1] = np.where(allowed, self.q_values_batch(S[1:]), -np.inf).max(1)
-            else:
-                A = np.asarray(ep['A'])
-                V_next[:-1] = self.predict(S[1:], A[1:])
-        V_next = self._cap(V_next)
-        V_next[-1] = self._bootstrap(ep)
-        # lambda-return, backwards; the last step bootstraps fully.
-        targets = np.empty(T)
-        g = V_next[-1]
-        for t in range(T - 1, -1, -1):
-            boot = V_next[t] if t == T - 1 else (1 - self.lam) * V_next[t] + self.lam * g
-            g = R[t] + self.gamma * boot
-            targets[t] = g
-        Acoef = self._coef_matrix(ep)
-        self._grow_stats(Acoef.shape[1])
-        self._commit(self._row_stats(Acoef, targets), T)
-
-    def _coef_matrix(self, ep):
-        """The episode's ALD coefficients as rows ``(T, M)``, zero-padded to the dictionary."""
-        coef = np.zeros((len(ep['coef']), len(self.dictionary)))
-        for t, c in enumerate(ep['coef']):
-            coef[t, :c.size] = c
-        return coef
-
-    def _row_stats(self, A, y):
-        """Sufficient statistics of rows ``A`` (ALD coordinates) with targets ``y``, in the
-        order of ``(C, d, G, b, yy, n, ysum, e)``; the rows' features are ``phi = K c``."""
-        P = A @ self.dictionary.K_
-        return (A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
-                float(y.sum()), A.sum(axis=0))
-
-    def _commit(self, stats, steps):
-        """Add rows' statistics, the old ones down-weighted by ``forget`` per step observed
-        (per step, so the refit schedule does not change it)."""
-        f = self.forget ** steps
-        (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_) = (
-            f * old + new for old, new in zip(
-                (self.C_, self.d_, self.G_, self.b_, self.yy_, self.n_, self.ysum_, self.e_),
-                stats))
-
-    def _grow_stats(self, M):
-        """Extend C, G = K C K and b = K d to new dictionary entries.
-
-        Old rows have no component along a new entry in ALD coordinates (C is zero-padded);
-        their features along it are ``k_new^T c_r``, so the new columns of ``G`` are
-        ``K C_old K[:m, new]``.
-        """
-        m = self.b_.size
-        if M <= m:
-            return
-        K = self.dictionary.K_
-        C = np.zeros((M, M))
-        C[:m, :m] = self.C_
-        X = self.C_ @ K[:m, m:]  # (m, M - m)
-        G = np.zeros((M, M))
-        G[:m, :m] = self.G_
-        G[:, m:] = K[:, :m] @ X
-        G[m:, :m] = G[:m, m:].T
-        b = np.zeros(M)
-        b[:m] = self.b_
-        b[m:] = K[m:, :m] @ self.d_[:m] if self.d_.size else 0.0
-        self.C_, self.G_, self.b_ = C, G, b
-        self.d_ = np.append(self.d_, np.zeros(M - self.d_.size))
-        self.e_ = np.append(self.e_, np.zeros(M - self.e_.size))
-
-    def _refit_rows(self):
-        if self.prior_mean == 'mean' and self.n_ > 0:
-            # fit t - m: Phi^T (t - m 1) = b - m K e; (t - m)^T (t - m) = tt - 2 m sum t + m^2 n
-            m = self.ysum_ / self.n_
-            K = self.dictionary.K_
-            self.rvm.fit_gram(self.G_, self.b_ - m * (K @ self.e_),
-                              self.yy_ - 2 * m * self.ysum_ + m * m * self.n_, self.n_, 0.0,
-                              warm_start=True)
-            self.offset_ = float(m)
-        else:
-            self.rvm.fit_gram(self.G_, self.b_, self.yy_, self.n_, self.ysum_, warm_start=True)
-        self._publish_model()
-
-    def _close_segments(self, ep):
-        segs = ep['segments']
-        n = len(segs)
-        R = np.array([sg[1] for sg in segs])
-        disc = np.array([self.gamma ** sg[2] for sg in segs])
-        # The last row: terminal -> (0 ... 0 1) (Eq. 30); cut off -> bootstrapped tail.
-        R[-1] += disc[-1] * self._bootstrap(ep)
-        # Upper bidiagonal H: diagonal 1, superdiagonal -gamma^{k_i} (Eq. 14, 30).
-        ab = np.zeros((2, n))
-        ab[0, 1:] = -disc[:-1]
-        ab[1, :] = 1.0
-        y = solve_banded((0, 1), ab, R)
-        for sg, yi in zip(segs, y):
-            self.y_[sg[0]] = yi
-
-    def _refit_paper(self):
-        have = np.isfinite(self.y_)
-        Phi = self.dictionary.K_[have]
-        self.rvm.fit(Phi, self.y_[have], warm_start=True)
-        self._publish_model()
-
-    def _publish_model(self):
+    def _publish_model(self, offset=0.0):
+        """Take the RVM's relevance vectors (and the prior mean ``offset``) as the model."""
         r = self.rvm.relevant_
         self.rv_states_ = self.dictionary.states_[r]
         self.rv_actions_ = self.dictionary.actions_[r]
         self.rv_weights_ = self.rvm.weights_.copy()
-
-    def predict(self, S, A, return_std=False):
-        """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.
-
-        :param S: states ``(m, d)``; :param A: actions ``(m,)``.
-        """
-        F = self.kernel(np.atleast_2d(S), np.atleast_1d(A), self.rv_states_, self.rv_actions_)
-        out = self.rvm.predict_relevant(F, return_std)
-        if return_std:
-            return out[0] + self.offset_, out[1]
-        return out + self.offset_
+        self.offset_ = float(offset)
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
-        return {
-            'kernel': self.kernel.to_config(), 'nu': self.nu, 'gamma': self.gamma,
-            'variant': self.variant, 'lam': self.lam, 'forget': self.forget,
-            'optimistic_value': self.optimistic_value, 'max_dictionary': self.max_dictionary,
-            'rvm_max_iter': self.rvm_max_iter, 'noise_var': self.noise_var,
-            'refit_every': self.refit_every, 'bootstrap': self.bootstrap,
-            'prior_mean': self.prior_mean, 'targets': self.targets,
-        }
+        return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
     def get_arrays(self):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
-        arrays.update({
-            'C': self.C_, 'd': self.d_, 'G': self.G_, 'b': self.b_, 'y': self.y_,
-            'e': self.e_,
-            'scalars': np.array([self.yy_, self.n_, self.ysum_, self.episodes_, self.offset_],
-                                dtype=float),
-        })
+        arrays['episodes'] = np.array([self.episodes_])
+        if self.fitted:
+            arrays['offset'] = np.array([self.offset_])
+        arrays.update(self.strategy.get_arrays())
         return arrays
 
     def set_arrays(self, arrays):
         self.dictionary.set_state(arrays)
         self.rvm.set_state(arrays)
-        self.C_ = np.asarray(arrays['C'], dtype=float)
-        self.d_ = np.asarray(arrays['d'], dtype=float)
-        self.G_ = np.asarray(arrays['G'], dtype=float)
-        self.b_ = np.asarray(arrays['b'], dtype=float)
-        self.y_ = np.asarray(arrays['y'], dtype=float)
-        scalars = np.asarray(arrays['scalars'], dtype=float)
-        yy, n, ysum, episodes = scalars[:4]
-        self.yy_, self.n_, self.ysum_, self.episodes_ = float(yy), float(n), float(ysum), int(
-            episodes)
-        # files from before prior_mean have no 'e' and no offset: a zero prior mean
-        self.offset_ = float(scalars[4]) if scalars.size > 4 else 0.0
-        self.e_ = np.asarray(arrays.get('e', np.zeros(self.d_.size)), dtype=float)
-        if self.e_.size != self.d_.size:
-            raise ValueError(f'model file: e has {self.e_.size} entries, d {self.d_.size}')
+        self.strategy.set_arrays(arrays, len(self.dictionary))
+        self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
-        self._publish_model()
+        if 'offset' in arrays:
+            self._publish_model(float(np.asarray(arrays['offset']).reshape(-1)[0]))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
-from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.rvmtd import RVMTD, JointTargets, LambdaTargets, PaperTargets
 
 
 class ChainEnv:
@@ -37,7 +37,7 @@ def _closed_form(n, gamma):
 def test_paper_targets_equal_the_observed_discounted_returns_of_a_terminal_episode():
     gamma = 0.9
     rng = np.random.default_rng(0)
-    L = RVMTD(_chain_kernel(), nu=0.5, gamma=gamma, variant='rvmtd-paper')
+    L = RVMTD(_chain_kernel(), nu=0.5, gamma=gamma, targets='paper')
     # Hand-made episode: states revisit, so only some pairs enter the dictionary.
     S = np.array([0.0, 0.1, 3.0, 3.05, 6.0, 6.0, 9.0, 9.1])
     R = rng.normal(size=S.size)
@@ -49,7 +49,7 @@ def test_paper_targets_equal_the_observed_discounted_returns_of_a_terminal_episo
     assert len(L.dictionary) == 4
     L.end_episode()
     returns = [sum(gamma ** j * R[t + j] for j in range(S.size - t)) for t in entered_at]
-    assert np.allclose(L.y_, returns, atol=1e-12)
+    assert np.allclose(L.strategy.y_, returns, atol=1e-12)
 
 
 def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
@@ -62,16 +62,15 @@ def test_default_targets_are_monte_carlo_returns_when_lambda_is_one():
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry, so C = I and d = G
-    assert np.allclose(L.C_, np.eye(4))
-    assert np.allclose(L.d_, G)
-    assert L.yy_ == pytest.approx(G @ G)
+    assert np.allclose(L.strategy.stats_.C, np.eye(4))
+    assert np.allclose(L.strategy.stats_.d, G)
+    assert L.strategy.stats_.yy == pytest.approx(G @ G)
 
 
-@pytest.mark.parametrize('opts', [dict(variant='rvmtd'), dict(variant='rvmtd-paper'),
-                                  dict(variant='rvmtd', targets='joint')])
-def test_chain_mdp_value_is_recovered(opts):
+@pytest.mark.parametrize('targets', ['lambda', 'paper', 'joint'])
+def test_chain_mdp_value_is_recovered(targets):
     n, gamma = 12, 0.9
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=0.9, forget=1.0, **opts)
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, lam=0.9, forget=1.0, targets=targets)
     env = ChainEnv(n)
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -84,13 +83,13 @@ def test_chain_mdp_value_is_recovered(opts):
 
 def test_cut_off_episode_is_bootstrapped_not_minimum_norm():
     # A cut-off episode of -1 rewards must never yield positive values.
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.99, variant='rvmtd-paper')
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.99, targets='paper')
     L.begin_episode()
     for t in range(5):
         L.update([float(t)], 0, -1.0, [float(t + 1)], 0 if t < 4 else None, False)
     L.end_episode()
-    assert np.all(L.y_ < 0)
-    assert np.allclose(L.y_, [-(1 - 0.99 ** (5 - t)) / 0.01 for t in range(5)])
+    assert np.all(L.strategy.y_ < 0)
+    assert np.allclose(L.strategy.y_, [-(1 - 0.99 ** (5 - t)) / 0.01 for t in range(5)])
 
 
 def test_optimism_values_unrepresented_pairs_at_the_bound():
@@ -117,8 +116,9 @@ def test_incremental_sufficient_statistics_equal_their_definition():
     K = L.dictionary.K_
     assert len(L.dictionary) > 30
     # G = Phi^T Phi with phi_t = K c_t, i.e. K C K; b = K d
-    assert np.allclose(L.G_, K @ L.C_ @ K, rtol=1e-8, atol=1e-8 * np.abs(L.G_).max())
-    assert np.allclose(L.b_, K @ L.d_, rtol=1e-8, atol=1e-8 * np.abs(L.b_).max())
+    st = L.strategy.stats_
+    assert np.allclose(st.G, K @ st.C @ K, rtol=1e-8, atol=1e-8 * np.abs(st.G).max())
+    assert np.allclose(st.b, K @ st.d, rtol=1e-8, atol=1e-8 * np.abs(st.b).max())
 
 
 def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the_mean():
@@ -133,7 +133,8 @@ def test_prior_mean_fits_the_centred_targets_and_values_uncovered_regions_at_the
         L.update([float(t)], 0, R[t], [float(t + 1)], None if t == 4 else 0, t == 4)
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(5 - t)) for t in range(5)])
-    assert np.allclose(L.e_, np.ones(5))  # each pair its own entry: c_t = unit vectors
+    # each pair its own entry: c_t = unit vectors
+    assert np.allclose(L.strategy.stats_.e, np.ones(5))
     assert L.offset_ == pytest.approx(G.mean())
     # the same fit from the design matrix itself, on the centred targets
     ref = FastRVM(max_iter=L.rvm_max_iter).fit(L.dictionary.K_, G - G.mean())
@@ -153,7 +154,7 @@ def test_prior_mean_survives_save_and_load(tmp_path):
         run_episode(ChainEnv(8), L, rng, 0.0)
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
-    assert L2.prior_mean == 'mean' and L2.offset_ == L.offset_ != 0.0
+    assert L2.config.prior_mean == 'mean' and L2.offset_ == L.offset_ != 0.0
     S = np.linspace(0, 10, 7).reshape(-1, 1)
     assert np.array_equal(L2.q_values_batch(S), L.q_values_batch(S))
 
@@ -162,28 +163,29 @@ def test_prior_mean_is_checked():
     with pytest.raises(ValueError, match='prior_mean'):
         RVMTD(_chain_kernel(), nu=1e-3, prior_mean='median')
     with pytest.raises(ValueError, match='prior_mean'):
-        RVMTD(_chain_kernel(), nu=1e-3, variant='rvmtd-paper', prior_mean='mean')
+        RVMTD(_chain_kernel(), nu=1e-3, targets='paper', prior_mean='mean')
 
 
-@pytest.mark.parametrize('variant', ['rvmtd', 'rvmtd-paper'])
-def test_bootstrapped_values_are_capped_at_the_optimistic_bound(variant):
+@pytest.mark.parametrize('targets', ['lambda', 'paper'])
+def test_bootstrapped_values_are_capped_at_the_optimistic_bound(targets):
     """A model that overshoots the bound (here: planted positive weights) must not pass the
     overshoot into the targets: -1 rewards bootstrapped from it stay negative."""
-    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, variant=variant, optimistic_value=0.0,
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets=targets, optimistic_value=0.0,
               lam=0.0, forget=1.0, refit_every=0)
     L.rv_states_ = np.array([[float(t)] for t in range(6)])
     L.rv_actions_ = np.zeros(6, dtype=int)
     L.rv_weights_ = np.full(6, 50.0)
+    L.offset_ = 0.0
     assert L.q_values([3.0], explore=False)[0] > 40  # the planted overshoot
     L.begin_episode()
     for t in range(4):  # cut off: the last step bootstraps too
         L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
     L.end_episode()
-    if variant == 'rvmtd':
+    if targets == 'lambda':
         # lambda 0: targets -1 + 0.9 min(Q(s'), 0) = -1 exactly
-        assert np.allclose(L.d_, -1.0)
+        assert np.allclose(L.strategy.stats_.d, -1.0)
     else:
-        assert np.all(L.y_[np.isfinite(L.y_)] < 0)
+        assert np.all(L.strategy.y_[np.isfinite(L.strategy.y_)] < 0)
 
 
 def test_the_bootstrap_maximises_over_the_allowed_actions_only():
@@ -198,6 +200,7 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L.rv_states_ = np.array([[5.0], [5.0]])
         L.rv_actions_ = np.array([0, 1])
         L.rv_weights_ = np.array([-10.0, -2.0])
+        L.offset_ = 0.0
         return L
 
     q = planted().q_values([5.0], explore=False)
@@ -206,8 +209,7 @@ def test_the_bootstrap_maximises_over_the_allowed_actions_only():
         L = planted()
         L.begin_episode()
         L.update([0.0], 0, -1.0, [5.0], 0, False, allowed_next=mask)
-        L._accumulate(L._episode)
-        assert L.d_ == pytest.approx([-1.0 + 0.9 * boot])
+        assert L.strategy.lambda_returns(L, L._episode) == pytest.approx([-1.0 + 0.9 * boot])
 
 
 def _joint_episode(L, R, terminal):
@@ -227,9 +229,9 @@ def test_joint_targets_of_a_terminal_episode_are_its_observed_discounted_returns
     L.end_episode()
     G = np.array([sum(gamma ** j * R[t + j] for j in range(4 - t)) for t in range(4)])
     # every pair is its own dictionary entry (ALD coefficients e_t): C = I, d = G
-    assert np.allclose(L.C_, np.eye(4))
-    assert np.allclose(L.d_, G)
-    assert L.n_ == 4
+    assert np.allclose(L.strategy.stats_.C, np.eye(4))
+    assert np.allclose(L.strategy.stats_.d, G)
+    assert L.strategy.stats_.n == 4
 
 
 def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
@@ -245,22 +247,23 @@ def test_joint_rows_of_a_cut_off_episode_are_anchored_at_its_last_pair():
         A[t, t] = 1.0
         A[t, 3] = -gamma ** (3 - t)
         y[t] = sum(gamma ** j * R[t + j] for j in range(3 - t))
-    assert np.allclose(L.C_, A.T @ A)
-    assert np.allclose(L.d_, A.T @ y)
+    assert np.allclose(L.strategy.stats_.C, A.T @ A)
+    assert np.allclose(L.strategy.stats_.d, A.T @ y)
     K = L.dictionary.K_
-    assert np.allclose(L.G_, K @ L.C_ @ K)
-    assert np.allclose(L.b_, K @ L.d_)
+    assert np.allclose(L.strategy.stats_.G, K @ L.strategy.stats_.C @ K)
+    assert np.allclose(L.strategy.stats_.b, K @ L.strategy.stats_.d)
 
 
 def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', refit_every=1)
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
-    assert L.n_ == 0 and L.relevance_vectors > 0  # fitted on the provisional rows only
+    # fitted on the provisional rows only
+    assert L.strategy.stats_.n == 0 and L.relevance_vectors > 0
     L.abort_episode()
-    assert L.n_ == 0
+    assert L.strategy.stats_.n == 0
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)
     L.end_episode()
-    assert L.n_ == pytest.approx(2.0)  # three pairs anchored at the last: two rows
+    assert L.strategy.stats_.n == pytest.approx(2.0)  # three pairs anchored at the last: two rows
 
 
 def test_joint_targets_are_checked_and_saved(tmp_path):
@@ -268,12 +271,44 @@ def test_joint_targets_are_checked_and_saved(tmp_path):
 
     with pytest.raises(ValueError, match='targets'):
         RVMTD(_chain_kernel(), nu=0.1, targets='td')
-    with pytest.raises(ValueError, match='targets'):
-        RVMTD(_chain_kernel(), nu=0.1, variant='rvmtd-paper', targets='joint')
+    with pytest.raises(ValueError, match="prior_mean='mean' needs targets='lambda'"):
+        RVMTD(_chain_kernel(), nu=0.1, targets='joint', prior_mean='mean')
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint')
     _joint_episode(L, [-1.0, -1.0, -1.0], terminal=True)
     L.end_episode()
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
-    assert L2.targets == 'joint'
+    assert L2.config == L.config and L2.config.targets == 'joint'
     assert np.allclose(L2.q_values([1.0]), L.q_values([1.0]))
+
+
+def test_methods_for_users_are_target_kinds_of_one_model():
+    from rvmtd_core.experiment import make_learner
+
+    k = _chain_kernel()
+    paper = make_learner('rvmtd-paper', k, 0.1, targets='joint', sigma=2.0)
+    assert paper.method == 'rvmtd-paper' and paper.config.targets == 'paper'
+    assert isinstance(paper.strategy, PaperTargets) and paper.rvm_max_iter == 1000
+    joint = make_learner('rvmtd', k, 0.1, 0.9, targets='joint', lam=0.5)
+    assert joint.method == 'rvmtd' and isinstance(joint.strategy, JointTargets)
+    assert joint.gamma == 0.9 and joint.rvm_max_iter == 50
+    assert isinstance(make_learner('rvmtd', k, 0.1).strategy, LambdaTargets)
+    with pytest.raises(ValueError, match="'paper' is the method 'rvmtd-paper'"):
+        make_learner('rvmtd', k, 0.1, targets='paper')
+    with pytest.raises(ValueError, match='unknown learner options lamda'):
+        make_learner('gptd', k, 0.1, lamda=0.5)
+
+
+@pytest.mark.parametrize('targets, explored', [('lambda', -3.0), ('joint', -3.0),
+                                               ('paper', 0.0)])
+def test_before_any_fit_values_are_zero_or_the_optimistic_bound(targets, explored):
+    L = RVMTD(_chain_kernel(), nu=1e-3, optimistic_value=-3.0, targets=targets)
+    assert not L.fitted and not hasattr(L, 'rv_weights_') and L.relevance_vectors == 0
+    S = np.array([[0.0], [4.0]])
+    assert np.array_equal(L.q_values_batch(S), np.full((2, 1), explored))
+    assert np.array_equal(L.q_values_batch(S, explore=False), np.zeros((2, 1)))
+    mean, std = L.predict(S, np.zeros(2, dtype=int), return_std=True)
+    assert np.array_equal(mean, np.zeros(2)) and np.array_equal(std, np.zeros(2))
+    _joint_episode(L, [-1.0, -1.0], terminal=True)
+    L.end_episode()
+    assert L.fitted and L.q_values([0.0], explore=False)[0] < 0
