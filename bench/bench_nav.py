@@ -28,7 +28,6 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core import presets, results
-from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
@@ -42,9 +41,7 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
     preset = nav.get_preset(env_name)
     t0 = time.perf_counter()
     rows, learner = core.run_seed(
-        preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
-        state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(presets.default_epsilon(method), 0.9, 0.0), eval_every=0,
+        preset, env_name, method, seed, episodes,
         learner_opts={**presets.preset_learner_opts(preset), **(overrides or {})},
         on_episode=on_episode)
     return rows, learner, time.perf_counter() - t0

@@ -25,7 +25,6 @@ import tempfile
 import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core import presets, results
-from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 
@@ -71,11 +70,7 @@ def run_case(name, env_name, method, episodes, overrides, seed=3):
 
     preset = nav.get_preset(env_name)
     opts = {**presets.preset_learner_opts(preset), **overrides}
-    rows, learner = core.run_seed(
-        preset, env_name, method, seed, episodes, gamma=0.99, nu=preset.nu,
-        state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(presets.default_epsilon(method), 0.9, 0.0), eval_every=0,
-        learner_opts=opts)
+    rows, learner = core.run_seed(preset, env_name, method, seed, episodes, learner_opts=opts)
     _print(name, rows, learner, _grid(learner, preset.make_env()))
 
 

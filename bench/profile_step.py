@@ -17,8 +17,6 @@ import pstats
 import time
 
 from rvmtd_core import experiment as core
-from rvmtd_core import presets
-from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.threads import limit_blas_threads
 
 # part -> (file suffix, function name) of the functions whose cumulative time it is
@@ -50,11 +48,7 @@ def main():
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
-    rows, _ = core.run_seed(
-        preset, env_name, a.method, a.seed, a.episodes, gamma=0.99, nu=preset.nu,
-        state_variances=preset.state_variances,
-        schedule=EpsilonSchedule(presets.default_epsilon(a.method), 0.9, 0.0), eval_every=0,
-        learner_opts=presets.preset_learner_opts(preset))
+    rows, _ = core.run_seed(preset, env_name, a.method, a.seed, a.episodes)
     prof.disable()
     wall = time.perf_counter() - t0
     steps = sum(int(r['steps']) for r in rows)

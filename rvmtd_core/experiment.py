@@ -35,17 +35,34 @@ from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_core.threads import limit_blas_threads
 
 
+def default_schedule(method):
+    """The exploration ``rvmtd-experiment`` gives ``method`` without ``--epsilon*`` flags:
+    :class:`~rvmtd_core.control.EpsilonSchedule`'s decay and floor from the method's
+    initial rate (:func:`~rvmtd_core.presets.default_epsilon`)."""
+    return EpsilonSchedule(default_epsilon(method))
+
+
 def outcome_of(result):
     return 'goal' if result.terminated else ('timeout' if result.truncated else 'stopped')
 
 
-def run_seed(preset, env_name, method, seed, episodes, *, gamma, nu, state_variances,
-             schedule, eval_every, learner_opts, progress=None, on_episode=None):
-    """Train one seed; return one result row per episode.
+def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
+             state_variances=None, schedule=None, eval_every=0, learner_opts=None,
+             progress=None, on_episode=None):
+    """Train one seed; return ``(rows, learner)``, one result row per episode.
+
+    Every setting left ``None`` takes the task's (``nu``, ``state_variances``, the learner
+    options of :func:`~rvmtd_core.presets.preset_learner_opts`) or the learner's and the
+    exploration's defaults (``gamma``; ``schedule``: :func:`default_schedule`), as
+    ``rvmtd-experiment`` does when no flag is given.
 
     :param on_episode: optional ``on_episode(episode, learner, result)``, called after each
         episode (numbered from 1) with its :class:`~rvmtd_core.control.EpisodeResult`.
     """
+    nu = preset.nu if nu is None else nu
+    state_variances = preset.state_variances if state_variances is None else state_variances
+    schedule = default_schedule(method) if schedule is None else schedule
+    learner_opts = preset_learner_opts(preset) if learner_opts is None else learner_opts
     env = preset.make_env()
     eval_env = preset.make_env()
     kernel = StateActionKernel(GaussianKernel(state_variances), preset.action_kernel(env))
@@ -97,8 +114,8 @@ def build_parser():
     p.add_argument('--epsilon', type=float, default=None,
                    help='initial exploration rate (default 0 for rvmtd, whose optimism '
                         'explores, and 0.1 for the others)')
-    p.add_argument('--epsilon-decay', type=float, default=0.9)
-    p.add_argument('--epsilon-min', type=float, default=0.0)
+    p.add_argument('--epsilon-decay', type=float, default=EpsilonSchedule.decay)
+    p.add_argument('--epsilon-min', type=float, default=EpsilonSchedule.minimum)
     p.add_argument('--lam', type=float, default=RVMTDConfig.lam,
                    help='rvmtd: lambda of the targets')
     p.add_argument('--forget', type=float, default=None,

@@ -121,7 +121,12 @@ def discrete_action_kernel(n_actions=3, values=(1.0, 0.5)):
     return TableActionKernel(table, name='discrete')
 
 
-def compass_action_kernel(n_headings=8, values=(1.0, 0.6, 0.3)):
+#: The paper's compass similarities (Sec. 4.2) of two headings 0, 45, 90 degrees apart;
+#: 0 further apart.
+COMPASS_SIMILARITIES = (1.0, 0.6, 0.3)
+
+
+def compass_action_kernel(n_headings=8, values=COMPASS_SIMILARITIES):
     """The paper's robot action kernel over compass headings (Sec. 4.2).
 
     1 for the same heading, 0.6 at 45 degrees, 0.3 at 90 degrees, 0 otherwise.

@@ -13,17 +13,31 @@ import sys
 from collections.abc import Mapping
 
 from rvmtd_core import experiment as core
+from rvmtd_core.gptd import GPTDConfig
 from rvmtd_core.kernels import compass_action_kernel
 from rvmtd_core.presets import PRESETS as CORE_PRESETS
 from rvmtd_core.presets import TaskPreset
 from rvmtd_core.presets import get_preset as _get_preset
+from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.nav_env import NavigationEnv
 
-#: Learner options of the navigation preset over the learners' defaults. A compass step is
+#: The navigation learner's settings, headless and in the learner node: the paper's
+#: Gaussian state kernel of variance 1 m^2 over (x, y) (Sec. 4.2), its ALD threshold, and
+#: 0 as the optimistic value (no reward is positive).
+NAV_STATE_VARIANCE = 1.0
+NAV_NU = 0.1
+NAV_OPTIMISTIC_VALUE = 0.0
+#: Learner options of the navigation task over the learners' defaults. A compass step is
 #: slow and a repeated collision costly: refit after every step. Joint targets:
 #: bootstrapped lambda-returns left the values shapeless here (docs/DESIGN.md, "Target
 #: kinds"; docs/RESULTS.md section 9).
 NAV_LEARNER_OPTS = {'refit_every': 1, 'targets': 'joint'}
+
+
+def nav_learner_configs():
+    """``(RVMTDConfig, GPTDConfig)`` the navigation task trains with by default."""
+    return (RVMTDConfig(nu=NAV_NU, optimistic_value=NAV_OPTIMISTIC_VALUE, **NAV_LEARNER_OPTS),
+            GPTDConfig(nu=NAV_NU))
 
 
 def nav_preset(world):
@@ -31,10 +45,10 @@ def nav_preset(world):
     paper's settings."""
     return TaskPreset(
         make_env=lambda: NavigationEnv(world),
-        state_variances=(1.0, 1.0),
+        state_variances=(NAV_STATE_VARIANCE, NAV_STATE_VARIANCE),
         action_kernel=lambda env: compass_action_kernel(),
-        nu=0.1,
-        optimistic_value=0.0,
+        nu=NAV_NU,
+        optimistic_value=NAV_OPTIMISTIC_VALUE,
         note=f'robot navigation in world {world}',
         learner_opts=dict(NAV_LEARNER_OPTS),
     )

@@ -30,11 +30,19 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core import config
 from rvmtd_core.control import EpsilonSchedule
-from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+from rvmtd_core.gptd import GPTDConfig
+from rvmtd_core.kernels import (
+    COMPASS_SIMILARITIES,
+    GaussianKernel,
+    StateActionKernel,
+    compass_action_kernel,
+)
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
-from rvmtd_core.presets import default_epsilon, make_learner
+from rvmtd_core.presets import METHODS, default_epsilon, make_learner
 from rvmtd_core.results import append_result, read_results, write_results
+from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
+from rvmtd_ros.experiment import NAV_OPTIMISTIC_VALUE, NAV_STATE_VARIANCE, nav_learner_configs
 from rvmtd_ros.scan_check import ScanCheck
 from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
@@ -55,26 +63,24 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+_RVMTD, _GPTD = nav_learner_configs()
+#: The learner options that are node parameters (RVMTD's; ``sigma`` GPTD's).
+LEARNER_PARAMS = ('nu', 'gamma', 'targets', 'lam', 'forget', 'refit_every')
+
 PARAMS = (
-    Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd',
-          one_of('rvmtd', 'rvmtd-paper', 'gptd')),
-    Param('state_variance', 1.0, 'Gaussian state-kernel variance (m^2), paper: 1', positive),
-    Param('action_kernel', [1.0, 0.6, 0.3, 0.0, 0.0], 'similarity of two compass headings '
-          '0, 45, 90, 135 and 180 degrees apart (paper: 1, 0.6, 0.3, 0, 0); it must make a '
-          'positive semi-definite kernel', lambda v: None if len(v) == 5 and all(
+    Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd', one_of(*METHODS)),
+    Param('state_variance', NAV_STATE_VARIANCE, 'Gaussian state-kernel variance (m^2), '
+          'paper: 1', positive),
+    Param('action_kernel', [*COMPASS_SIMILARITIES, 0.0, 0.0], 'similarity of two compass '
+          'headings 0, 45, 90, 135 and 180 degrees apart (paper: 1, 0.6, 0.3, 0, 0); it '
+          'must make a positive semi-definite kernel', lambda v: None if len(v) == 5 and all(
               isinstance(x, float) and math.isfinite(x) for x in v)
           else 'must be 5 finite numbers'),
-    Param('nu', 0.1, 'ALD threshold of the dictionary', positive),
-    Param('gamma', 0.99, 'discount factor', unit_interval),
     Param('epsilon', float('nan'), 'initial exploration rate; NaN: 0 for rvmtd (its '
           'optimism explores), 0.1 for the others, as rvmtd-experiment',
           lambda v: None if isinstance(v, float) and math.isnan(v) else unit_interval(v)),
-    Param('epsilon_decay', 0.9, 'exploration decay per episode', unit_interval),
-    Param('refit_every', 1, 'rvmtd: compass steps between refits within an episode', count),
-    Param('forget', 0.999, 'rvmtd: weight kept by older observations per step', unit_interval),
-    Param('targets', 'joint', "rvmtd: 'joint' (partial returns to the episode's last pair, "
-          "fitted jointly) or 'lambda' (bootstrapped lambda-returns), as rvmtd-experiment's "
-          '--targets', one_of('joint', 'lambda')),
+    Param('epsilon_decay', EpsilonSchedule.decay, 'exploration decay per episode',
+          unit_interval),
     Param('episodes', 300, 'episodes to run; the node exits after the last', count),
     Param('world', 's1', 'task: s1, s2 or a task YAML (landmark, goal radius)'),
     Param('goal_x', float('nan'), "goal x in the map frame; NaN takes the task file's"),
@@ -91,7 +97,8 @@ PARAMS = (
           'the next episode starts where the robot is'),
     Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
           'and the node says what it waits for', positive),
-) + config_params(NavigationConfig)
+) + config_params(RVMTDConfig, _RVMTD, only=LEARNER_PARAMS) + config_params(
+    GPTDConfig, _GPTD, only=('sigma',)) + config_params(NavigationConfig)
 
 
 class LearnerNode(Node):
@@ -131,14 +138,16 @@ class LearnerNode(Node):
             except ValueError as exc:
                 raise ValueError(f'parameter action_kernel: {exc}') from exc
             kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings)
-            self.learner = make_learner(cfg['method'], kernel, cfg['nu'], cfg['gamma'],
-                                        optimistic_value=0.0, forget=cfg['forget'],
-                                        refit_every=cfg['refit_every'],
-                                        targets=cfg['targets'])
+            options = {k: cfg[k] for k in LEARNER_PARAMS + ('sigma',)}
+            try:
+                self.learner = make_learner(cfg['method'], kernel,
+                                            optimistic_value=NAV_OPTIMISTIC_VALUE, **options)
+            except ValueError as exc:
+                raise ValueError(f'learner parameters: {exc}') from exc
         eps0 = cfg['epsilon']
         if math.isnan(eps0):
             eps0 = default_epsilon(self.learner.method)
-        self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'], 0.0)
+        self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'])
         stepper = CompassStepper(self.task, action_mask=self.nav.action_mask,
                                  mask_sonar_window=self.nav.mask_sonar_window)
         self.agent = NavigationAgent(self.learner, stepper, self.schedule, self.rng,

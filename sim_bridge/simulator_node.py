@@ -187,7 +187,7 @@ class SimulatorNode(Node):
 
     def _idle(self):
         if time.monotonic() - self.last_obs_wall > self.cfg['idle_republish']:
-            self._publish_observation(collided=False)
+            self._republish_observation()
 
     # ------------------------------------------------------------------ stepping
     def _advance(self, duration):
@@ -198,15 +198,26 @@ class SimulatorNode(Node):
 
     def _publish_observation(self, collided):
         w, t = self.world, self.world.time
-        self.pub_clock.publish(Clock(clock=conv.stamp(t)))
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
         msgs = self.msgs
-        for m in msgs.sonar_ranges(ranges, t, only=fire):
+        self._last_obs = (
+            Clock(clock=conv.stamp(t)), msgs.sonar_ranges(ranges, t, only=fire),
+            Bool(data=bool(collided)), msgs.odometry(w.pose, w.vel, t, 'map'),
+            msgs.odometry(w.odom_pose, w.vel, t, 'odom'), msgs.laser_scan(w.laser(), t))
+        self._republish_observation()
+
+    def _republish_observation(self):
+        """Publish the last observation (again: the sonar ring does not fire anew, so a
+        subscriber that joins late or missed it sees the same ring order as one that did
+        not)."""
+        clock, sonar, collided, truth, odom, scan = self._last_obs
+        self.pub_clock.publish(clock)
+        for m in sonar:
             self.pub_sonar.publish(m)
-        self.pub_collision.publish(Bool(data=bool(collided)))
-        self.pub_truth.publish(msgs.odometry(w.pose, w.vel, t, 'map'))
-        self.pub_odom.publish(msgs.odometry(w.odom_pose, w.vel, t, 'odom'))
-        self.pub_scan.publish(msgs.laser_scan(w.laser(), t))  # last: a full set
+        self.pub_collision.publish(collided)
+        self.pub_truth.publish(truth)
+        self.pub_odom.publish(odom)
+        self.pub_scan.publish(scan)  # last: a full set
         self.last_obs_wall = time.monotonic()
 
 

@@ -77,7 +77,8 @@ def test_learner_against_a_free_running_simulator(ros, tmp_path):
     (dict(action_kernel=[1.0, 1.0, 1.0, 1.0, -1.0]), 'action_kernel'),
     (dict(targets='td'), 'targets'), (dict(max_steps=0), 'max_steps'),
     (dict(mask_sonar_window=-1.0), 'mask_sonar_window'),
-    (dict(state_source='imu'), 'state_source'),
+    (dict(state_source='imu'), 'state_source'), (dict(sigma=-1.0), 'sigma'),
+    (dict(targets='paper'), 'targets'), (dict(forget=0.0), 'forget'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):
@@ -92,13 +93,26 @@ def test_exploration_defaults_match_the_headless_experiment(ros, method, eps):
     assert learner.schedule(0) == pytest.approx(0.3)
 
 
-def test_learner_targets_match_the_headless_navigation_preset(ros):
-    from rvmtd_core.presets import preset_learner_opts
+def test_the_default_learner_is_the_headless_navigation_tasks(ros):
+    """With no parameters the node builds the learner rvmtd-experiment --env nav-s1 trains,
+    for each method; a parameter changes its option."""
+    from rvmtd_core import experiment as core
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel
     from rvmtd_ros.experiment import get_preset
 
-    assert _node(LearnerNode, ros).learner.config.targets == preset_learner_opts(
-        get_preset('nav-s1'))['targets'] == 'joint'
+    preset = get_preset('nav-s1')
+    for method in ('rvmtd', 'rvmtd-paper', 'gptd'):
+        kernel = StateActionKernel(GaussianKernel(preset.state_variances),
+                                   preset.action_kernel(None))
+        headless = core.make_learner(method, kernel, preset.nu,
+                                     **core.preset_learner_opts(preset))
+        node = _node(LearnerNode, ros, method=method).learner
+        assert node.config == headless.config
+        assert np.array_equal(node.kernel.action_kernel.table,
+                              headless.kernel.action_kernel.table)
+    assert _node(LearnerNode, ros).learner.config.targets == 'joint'
     assert _node(LearnerNode, ros, targets='lambda').learner.config.targets == 'lambda'
+    assert _node(LearnerNode, ros, method='gptd', sigma=0.5).learner.config.sigma == 0.5
 
 
 def test_the_action_kernel_is_a_parameter(ros):

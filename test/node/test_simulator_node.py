@@ -44,7 +44,9 @@ def test_topics_types_frames_and_latched_map(ros):
     coll = ros.collect(Bool, 'collision')
     cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
     assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
-    cmd.publish(Twist())
+    for k in range(1, 5):  # one control period each: 4 transducers fire per period
+        cmd.publish(Twist())
+        assert ros.spin_until(lambda k=k: len({seconds(m.header.stamp) for m in scans}) >= k)
     assert ros.spin_until(lambda: scans and odom and truth and len(sonar) >= 16 and clock
                           and coll)
     s = scans[-1]
@@ -121,6 +123,19 @@ def test_sonar_ring_fires_in_sequence(ros, per_period):
     fired = [int(m.header.frame_id.split('_')[1]) for m in sonar[-4 * per_period:]]
     # the start-up observation fired the first transducers; the ring carries on from there
     assert fired == [(per_period + j) % 16 for j in range(4 * per_period)]
+
+
+def test_an_idle_lockstep_simulator_repeats_its_observation_without_firing_the_ring(ros):
+    """Repeats are for subscribers that join late: they must see the ring where a
+    subscriber that was there from the start sees it, or the learner's run would depend
+    on how long discovery took."""
+    make_sim(ros, lockstep=True, idle_republish=0.1)
+    sonar = ros.collect(Range, 'sonar', 64)
+    scans = ros.collect(LaserScan, 'scan')
+    assert ros.spin_until(lambda: len(scans) >= 4, 10)
+    assert len({seconds(m.header.stamp) for m in scans}) == 1  # the same observation
+    fired = {m.header.frame_id for m in sonar}
+    assert fired == {f'sonar_{i}' for i in range(4)}, fired
 
 
 def test_same_seed_gives_the_same_lockstep_trajectory(ros):
