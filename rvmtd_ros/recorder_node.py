@@ -5,12 +5,26 @@ Run: ``ros2 run rvmtd_ros recorder --ros-args -p bag_path:=runs/bag`` or ``rvmtd
 Messages are taken serialised (no decode, no re-encode) and written through the
 ``rosbags`` library, which writes bags Jazzy's ``ros2 bag`` reads. Episode boundaries are
 the ``episode_stats`` messages: each closes an episode. Ctrl-C closes the bag cleanly.
+
+Bags are compressed by MCAP chunk (zstd, ``compression:=zstd``, the default): about a
+seventh of the uncompressed bytes (``bench/bench_bag.py``). ``profile:=light`` records
+neither ``sonar`` nor ``odom`` and only every 5th ``scan`` (``scan_every``), keeping the
+trajectory (``ground_truth``), the commands, collisions and episode ends: about a
+twentieth. ``ros2 bag info`` and ``rosbags`` read both.
+
+The disk is checked before recording (a probe write of the bag's header, and
+``min_free_mb`` of free space) and then every second; when it runs low, or a write fails
+(a full disk, a file size limit), the bag is closed so that it stays readable, the node
+says so, and it stays up without recording: the rest of the run carries on.
 """
 
 from __future__ import annotations
 
+import errno
+import io
 import os
 import sys
+import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -18,6 +32,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan, Range
+from sim_bridge.params import Param, declare, non_negative, one_of
 from sim_bridge.run_node import run_node
 from std_msgs.msg import Bool, String
 
@@ -30,6 +45,67 @@ TOPICS = {
     'collision': (Bool, 'std_msgs/msg/Bool'),
     'episode_stats': (String, 'std_msgs/msg/String'),
 }
+#: Per profile: the topics left out, and the default ``scan_every``.
+PROFILES = {'full': ((), 1), 'light': (('sonar', 'odom'), 5)}
+
+PARAMS = (
+    Param('bag_path', 'rvmtd_bag', 'folder of the bag to write; it must not exist yet'),
+    Param('topics', list(TOPICS), 'topics to record, among ' + ', '.join(TOPICS),
+          lambda v: None if all(t in TOPICS for t in v)
+          else f'unknown {[t for t in v if t not in TOPICS]}; known: {list(TOPICS)}'),
+    Param('profile', 'full', "'full': every topic of topics; 'light': without sonar and "
+          'odom, and the scan every 5th message', one_of(*PROFILES)),
+    Param('scan_every', 0, "record every this many-th scan; 0: the profile's (full 1, "
+          'light 5)', lambda v: None if isinstance(v, int) and v >= 0
+          else 'must be an integer >= 0'),
+    Param('compression', 'zstd', "MCAP chunk compression: 'zstd' or 'none'",
+          one_of('zstd', 'none')),
+    Param('min_free_mb', 50.0, 'stop recording (closing the bag) when the disk has less '
+          'free space than this many MB', non_negative),
+)
+
+
+def free_mb(path):
+    """Free space (MB) for an unprivileged user on the file system holding ``path``."""
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize / 1e6
+
+
+class _WholeWrites(io.RawIOBase):
+    """An unbuffered file that writes all it is given or raises, and knows where the last
+    whole write ended, so a failed write can be cut off the file exactly."""
+
+    def __init__(self, path):
+        super().__init__()
+        self.fd = os.open(path, os.O_WRONLY)
+        self.pos = os.lseek(self.fd, 0, os.SEEK_END)
+
+    def writable(self):
+        return True
+
+    def write(self, data):
+        view = memoryview(data).cast('B')
+        done = 0
+        while done < len(view):
+            n = os.write(self.fd, view[done:])
+            if n == 0:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            done += n
+            self.pos += n
+        return done
+
+    def tell(self):
+        return self.pos
+
+    def cut(self, pos):
+        """Drop everything written after ``pos``."""
+        os.ftruncate(self.fd, pos)
+        self.pos = os.lseek(self.fd, pos, os.SEEK_SET)
+
+    def close(self):
+        if not self.closed:
+            os.close(self.fd)
+        super().close()
 
 
 class RecorderNode(Node):
@@ -37,50 +113,125 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('bag_path', 'rvmtd_bag', ParameterDescriptor(
-            description='folder of the bag to write; it must not exist yet'))
-        self.declare_parameter('topics', list(TOPICS), ParameterDescriptor(
-            description='topics to record, among ' + ', '.join(TOPICS)))
-        path = str(self.get_parameter('bag_path').value)
-        topics = list(self.get_parameter('topics').value)
-        unknown = [t for t in topics if t not in TOPICS]
-        if unknown:
-            raise ValueError(f'parameter topics: unknown {unknown}; known: {list(TOPICS)}')
+        self.writer = None
+        cfg = declare(self, PARAMS, ParameterDescriptor)
+        path = str(cfg['bag_path'])
+        dropped, scan_every = PROFILES[cfg['profile']]
+        topics = [t for t in cfg['topics'] if t not in dropped]
+        self.scan_every = cfg['scan_every'] or scan_every
+        self.min_free_mb = cfg['min_free_mb']
         if os.path.exists(path):
             raise ValueError(f'parameter bag_path: {path!r} exists; give a new folder, so no '
                              f'recording is overwritten')
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
         typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
         self.path = path
         self.counts = dict.fromkeys(topics, 0)
+        self.seen = dict.fromkeys(topics, 0)
+        self.stopped = None  # why recording stopped early
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if cfg['compression'] == 'zstd':
+            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self._open_and_probe()
+        self._last_check = time.monotonic()
+        self._conn_ids = {}
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         for topic in topics:
             msg_type, type_name = TOPICS[topic]
             conn = self.writer.add_connection(self.resolve_topic_name(topic), type_name,
                                               typestore=typestore)
+            self._conn_ids[topic] = conn.id
             self.create_subscription(msg_type, topic,
                                      lambda data, c=conn, t=topic: self._write(c, t, data),
                                      qos, raw=True)
-        self.get_logger().info(f'recording {", ".join(topics)} to {path}; waiting for '
-                               f'messages')
+        self.create_timer(1.0, self._check_disk)
+        self.get_logger().info(
+            f'recording {", ".join(topics)} to {path} ({cfg["profile"]} profile, '
+            f'{cfg["compression"]} compression{", scan every %d" % self.scan_every if self.scan_every > 1 else ""}); '  # noqa: E501
+            f'waiting for messages')
+
+    def _open_and_probe(self):
+        """Open the bag and write its header through to the disk, so an unwritable folder
+        or a full disk is found now rather than at the first chunk, an episode later."""
+        parent = os.path.dirname(os.path.abspath(self.path))
+        try:
+            if os.path.isdir(parent) and free_mb(parent) < self.min_free_mb:
+                raise OSError(errno.ENOSPC, f'only {free_mb(parent):.0f} MB free, under '
+                                            f'min_free_mb {self.min_free_mb:g}')
+            self.writer.open()
+            storage = self.writer.storage
+            storage.bio.flush()
+            os.fsync(storage.bio.fileno())
+            storage.bio.close()
+            storage.bio = _WholeWrites(storage.path)
+        except OSError as exc:
+            self.writer = None
+            raise ValueError(f'parameter bag_path: cannot write the bag {self.path!r}: '
+                             f'{exc.strerror or exc}') from exc
 
     def _write(self, conn, topic, data):
-        self.writer.write(conn, self.get_clock().now().nanoseconds, data)
+        if self.writer is None:
+            return
+        self.seen[topic] += 1
+        if topic == 'scan' and (self.seen[topic] - 1) % self.scan_every:
+            return
+        good = self.writer.storage.bio.tell()
+        try:
+            self.writer.write(conn, self.get_clock().now().nanoseconds, data)
+        except OSError as exc:
+            self._salvage(good, conn, f'writing failed: {exc.strerror or exc}')
+            return
         self.counts[topic] += 1
 
+    def _check_disk(self):
+        if self.writer is None:
+            return
+        try:
+            free = free_mb(self.path)
+        except OSError:
+            return
+        if free < self.min_free_mb:
+            self._stop_recording(f'the disk has only {free:.0f} MB free, under min_free_mb '
+                                 f'{self.min_free_mb:g}')
+
+    def _salvage(self, good, conn, why):
+        """After a failed write of message ``conn``: cut the partial chunk off the file,
+        forget the messages it held, and close the bag with what was written whole."""
+        storage = self.writer.storage
+        storage.bio.cut(good)
+        chunk = storage.chunk
+        for cid, msgs in chunk.msgs.items():
+            storage.channel_stats[cid] -= len(msgs)  # the failed message included
+            self.writer.counts[cid] -= len(msgs) - (cid == conn.id)  # that one not yet
+        self.counts = {t: self.writer.counts[cid] for t, cid in self._conn_ids.items()}
+        storage.chunk = type(chunk)(2**63 - 1, 0, io.BytesIO(), type(chunk.msgs)(list))
+        self._stop_recording(why + '; the messages since the last chunk written are lost')
+
+    def _stop_recording(self, why):
+        self.stopped = why
+        self.get_logger().error(f'recording stopped: {why}; closing the bag {self.path} so '
+                                f'it stays readable; the run carries on without it')
+        self.close()
+
     def close(self):
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
-            text = f'bag {self.path} closed: {self.counts}'
-            if self.context.ok():
-                self.get_logger().info(text)
-            else:  # after Ctrl-C the ROS logger has no context left to publish with
-                print(f'[recorder] {text}', flush=True)
+        if self.writer is None:
+            return
+        writer, self.writer = self.writer, None
+        try:
+            writer.close()
+        except OSError as exc:
+            self._say(f'bag {self.path}: closing failed ({exc.strerror or exc}); it may be '
+                      f'unreadable', error=True)
+            return
+        self._say(f'bag {self.path} closed: {self.counts}')
+
+    def _say(self, text, error=False):
+        if self.context.ok():
+            (self.get_logger().error if error else self.get_logger().info)(text)
+        else:  # after Ctrl-C the ROS logger has no context left to publish with
+            print(f'[recorder] {text}', flush=True)
 
 
 def main(args=None):

@@ -6,36 +6,98 @@ Starts the simulator (lockstep), the learner and the recorder as separate proces
 ROS domain of their own (localhost only), forwards Ctrl-C to them and ends every one. In
 ``--out`` it leaves ``results.csv``, ``summary.json``, ``fig4.png`` (mean return over the
 last 100 episodes), ``fig5.png`` (greedy trajectories of the learned model), the bag
-(``bag/``), the model (``model.npz``) and the nodes' logs (``logs/``). Rerunning into the
-same folder resumes from its model.
+(``bag/``), the model (``model.npz``), the run's settings (``run.json``) and the nodes'
+logs (``logs/``). Rerunning into the same folder resumes from its model.
+
+Stopping and resuming:
+
+- Ctrl-C (SIGINT), SIGTERM and SIGHUP stop the nodes cleanly (the learner saves its model,
+  the recorder closes its bag) and still summarise; a second Ctrl-C only says that the run
+  is stopping. SIGINT works even when the shell started ``rvmtd-train`` with it ignored.
+- The nodes die with ``rvmtd-train``: each is started with ``PR_SET_PDEATHSIG`` (SIGTERM),
+  so the kernel stops them however their parent ends, kill -9 included.
+- One run per output folder: ``rvmtd-train.lock`` in ``--out`` is held (``flock``) by the
+  run and its nodes; the kernel releases it when the last of them ends, so a dead run
+  never leaves it stuck.
+- A resume must use the settings in ``run.json`` (method, world, steps per episode, seed);
+  a different one is refused, naming it. A folder with results but no model is refused
+  rather than numbering episodes from 1 again.
+- A simulator that dies (kill -9, a crash) is restarted and the learner carries on; a
+  recorder that dies leaves the run going without a bag.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import ctypes
+import fcntl
 import json
+import math
 import os
 import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 from rvmtd_core.experiment import METHODS, read_results, summarise
-from rvmtd_core.persistence import atomic_write_bytes
+from rvmtd_core.persistence import atomic_write_bytes, load_model
 from rvmtd_core.threads import limit_blas_threads
 
+#: The settings of a run that a resume must repeat (``run.json``).
+SETTINGS = ('method', 'world', 'max_steps', 'seed')
+#: Valid ``ROS_DOMAIN_ID`` values: above 232 the DDS ports pass 65535 (ROS 2's own limit).
+DOMAIN_MAX = 232
+#: Domains a random pick is drawn from: those whose DDS ports lie outside Linux's ephemeral
+#: port range (32768-60999), as ROS 2's documentation advises, without 0 (everyone's default).
+RANDOM_DOMAINS = tuple(range(1, 102)) + tuple(range(215, DOMAIN_MAX + 1))
+LOCK_NAME = 'rvmtd-train.lock'
+MAX_SIMULATOR_RESTARTS = 10
+_PR_SET_PDEATHSIG = 1
 
-def _node(module, params, log_path, env):
+
+class TrainError(Exception):
+    """A problem with the user's input or folder: printed as one line, exit code 2."""
+
+
+def _say(text, err=False):
+    """Print, but never fail: after SIGHUP the terminal may be gone."""
+    try:
+        print(text, file=sys.stderr if err else sys.stdout, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+# ---------------------------------------------------------------------- child processes
+def _die_with_parent(parent_pid):
+    """A ``preexec_fn``: ask the kernel to SIGTERM the child when its parent ends.
+
+    Chosen over a watchdog thread in each node: it needs nothing from the nodes, acts at
+    once (no polling), and covers kill -9 of the parent, which no handler in it can. The
+    nodes take SIGTERM as Ctrl-C, so they still save the model and close the bag.
+    """
+    libc = ctypes.CDLL(None, use_errno=True)  # loaded before the fork: safe in the child
+
+    def preexec():
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(1)
+    return preexec
+
+
+def _node(module, params, log_path, env, keep_fds=()):
     cmd = [sys.executable, '-m', module, '--ros-args']
     for k, v in params.items():
         cmd += ['-p', f'{k}:={v}']
     log = open(log_path, 'a')
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                            start_new_session=True), log
+                            start_new_session=True, pass_fds=tuple(keep_fds),
+                            preexec_fn=_die_with_parent(os.getpid())), log
 
 
-def _stop(procs, timeout=10.0):
+def _stop(procs, timeout=8.0):
     for p, _ in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
@@ -49,6 +111,214 @@ def _stop(procs, timeout=10.0):
         log.close()
 
 
+def _last_line(path):
+    try:
+        with open(path, errors='replace') as f:
+            lines = [ln.strip() for ln in f if ln.strip()]
+    except OSError:
+        return ''
+    return lines[-1] if lines else ''
+
+
+# ---------------------------------------------------------------------- locks and domains
+def _try_lock(path, what):
+    """Open ``path`` (created if need be, readable by all) and ``flock`` it.
+
+    :return: the locked file descriptor, or ``None`` if someone else holds the lock.
+    """
+    while True:
+        try:
+            fd = os.open(path, os.O_RDONLY)
+            break
+        except FileNotFoundError:
+            try:
+                fd = os.open(path, os.O_RDONLY | os.O_CREAT | os.O_EXCL, 0o666)
+                try:
+                    os.fchmod(fd, 0o666)  # others on the host lock it too
+                except OSError:
+                    pass
+                break
+            except FileExistsError:
+                continue
+        except OSError as exc:
+            raise TrainError(f'cannot open the {what} lock {path}: {exc.strerror}') from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def lock_out(out):
+    """Lock the output folder for this run.
+
+    :return: the lock's file descriptor (pass it to the nodes: the lock lasts until the
+        last process holding it ends).
+    :raises TrainError: if another run holds it.
+    """
+    path = os.path.join(out, LOCK_NAME)
+    fd = _try_lock(path, 'output folder')
+    if fd is None:
+        try:
+            with open(path) as f:
+                holder = f.read().strip() or 'unknown'
+        except OSError:
+            holder = 'unknown'
+        raise TrainError(f'{out} is in use by another rvmtd-train run (pid {holder}, or its '
+                         f'nodes still shutting down); wait for it to end or give another '
+                         f'--out')
+    with open(path, 'w') as f:
+        f.write(f'{os.getpid()}\n')
+    return fd
+
+
+def domain_id_arg(text):
+    """argparse type of ``--domain-id``: an integer in 0..232."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 0 <= value <= DOMAIN_MAX:
+        raise argparse.ArgumentTypeError(
+            f'must be an integer in 0..{DOMAIN_MAX} (the ROS 2 domain range), got {text!r}')
+    return value
+
+
+def pick_domain(requested=None, lock_dir=None, rng=None):
+    """The ROS domain of a run, locked on this host so no two rvmtd-train runs share one.
+
+    :param requested: the user's ``--domain-id``; ``None``: a random free one of
+        :data:`RANDOM_DOMAINS`.
+    :param lock_dir: folder of the per-domain lock files (default: the temporary folder).
+    :return: ``(domain, lock_fd)``.
+    :raises TrainError: if the requested domain is in use by another run, or all are.
+    """
+    lock_dir = lock_dir or tempfile.gettempdir()
+
+    def lock(d):
+        return _try_lock(os.path.join(lock_dir, f'rvmtd-ros-domain-{d}.lock'), 'ROS domain')
+    if requested is not None:
+        fd = lock(requested)
+        if fd is None:
+            raise TrainError(f'--domain-id {requested}: another rvmtd-train run on this host '
+                             f'uses that domain, and their messages would mix; give another '
+                             f'or leave it out for a free one')
+        return requested, fd
+    candidates = list(RANDOM_DOMAINS)
+    (rng or random.SystemRandom()).shuffle(candidates)
+    for d in candidates:
+        fd = lock(d)
+        if fd is not None:
+            return d, fd
+    raise TrainError('every ROS domain is in use by rvmtd-train runs on this host')
+
+
+# ---------------------------------------------------------------------- the folder
+def check_results(path):
+    """Read ``results.csv`` strictly.
+
+    :return: its rows (empty if there is no file).
+    :raises TrainError: naming the file and line of the first one that is not a result row,
+        or whose episode number does not follow the one before.
+    """
+    if not os.path.exists(path):
+        return []
+    try:
+        with open(path, 'rb') as f:
+            raw = f.read()
+    except OSError as exc:
+        raise TrainError(f'{path}: cannot read: {exc.strerror}') from exc
+    lines = raw.splitlines()
+    for i, line in enumerate(lines, 1):
+        try:
+            line.decode('utf-8')
+        except UnicodeDecodeError:
+            raise TrainError(f'{path}, line {i}: not text (a corrupt results file?)') from None
+    try:
+        rows = read_results(path)
+    except (ValueError, csv.Error) as exc:
+        raise TrainError(str(exc) if str(exc).startswith(path) else f'{path}: {exc}') from exc
+    prev = 0
+    for i, row in enumerate(rows, 2):
+        if None in row or any(v is None for v in row.values()):
+            raise TrainError(f'{path}, line {i}: wrong number of fields')
+        try:
+            episode = int(row['episode'])
+            int(row['steps'])
+            ret = float(row['return'])
+        except (TypeError, ValueError):
+            raise TrainError(f'{path}, line {i}: episode, steps or return is not a number '
+                             f'({row["episode"]!r}, {row["steps"]!r}, {row["return"]!r})'
+                             ) from None
+        if not math.isfinite(ret):
+            raise TrainError(f'{path}, line {i}: return {row["return"]!r} is not finite')
+        if episode != prev + 1:
+            raise TrainError(f'{path}, line {i}: episode {episode} after episode {prev}; '
+                             f'episodes must be numbered 1, 2, 3, ...')
+        prev = episode
+    return rows
+
+
+def run_settings(args):
+    """The settings a resume must repeat; a world file by its absolute path."""
+    world = args.world
+    if os.path.exists(world):
+        world = os.path.abspath(world)
+    return {'method': args.method, 'world': world, 'max_steps': args.max_steps,
+            'seed': args.seed}
+
+
+def check_resume(out, settings, rows):
+    """Refuse a resume that would mix runs; write ``run.json`` at a first start.
+
+    :raises TrainError: naming every setting that differs from the saved run's, or a
+        folder whose results have no model to continue.
+    """
+    run_path = os.path.join(out, 'run.json')
+    model = os.path.join(out, 'model.npz')
+    saved = None
+    if os.path.exists(run_path):
+        try:
+            with open(run_path) as f:
+                saved = json.load(f)
+            if not isinstance(saved, dict):
+                raise ValueError('not a JSON object')
+        except (OSError, ValueError) as exc:
+            raise TrainError(f'{run_path}: unreadable run settings: {exc}') from exc
+    elif os.path.exists(model):  # a folder from before run.json: the model knows its method
+        try:
+            learner, _ = load_model(model)
+        except (OSError, ValueError) as exc:
+            raise TrainError(str(exc)) from exc
+        saved = {'method': learner.method}
+    if saved is not None:
+        diff = [f'--{k.replace("_", "-")} {saved[k]} (this run: {settings[k]})'
+                for k in SETTINGS if k in saved and saved[k] != settings[k]]
+        if diff:
+            raise TrainError(f'{out} holds a run with other settings: {", ".join(diff)}; '
+                             f'resume with those, or give another --out')
+    if rows and not os.path.exists(model):
+        raise TrainError(f'{out} has {len(rows)} episode(s) in results.csv but no model.npz to '
+                         f'continue them; give another --out (or move results.csv away)')
+    if saved is None or set(saved) != set(SETTINGS):
+        atomic_write_bytes(run_path, lambda f: f.write(
+            json.dumps(settings, indent=2).encode()))
+
+
+def prepare_out(out):
+    """Create ``--out`` (and ``logs/``), or say clearly why not."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise TrainError(f'--out {out}: is a file, not a folder')
+    try:
+        os.makedirs(os.path.join(out, 'logs'), exist_ok=True)
+    except OSError as exc:
+        raise TrainError(f'--out {out}: cannot create the folder: {exc.strerror}') from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise TrainError(f'--out {out}: the folder is not writable')
+
+
+# ---------------------------------------------------------------------- the command
 def build_parser():
     p = argparse.ArgumentParser(prog='rvmtd-train', description=__doc__.split('\n')[0])
     p.add_argument('--world', default='s1', help='s1, s2 or a task YAML')
@@ -57,13 +327,21 @@ def build_parser():
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--max-steps', type=int, default=100)
     p.add_argument('--out', default='runs/train')
-    p.add_argument('--domain-id', type=int, default=None,
-                   help='ROS_DOMAIN_ID for the run (default: a random one)')
+    p.add_argument('--domain-id', type=domain_id_arg, default=None,
+                   help=f'ROS_DOMAIN_ID for the run, 0..{DOMAIN_MAX} (default: a random one '
+                        f'no other rvmtd-train run on this host uses)')
     p.add_argument('--no-bag', action='store_true', help='do not record a bag')
+    p.add_argument('--bag-profile', default='full', choices=('full', 'light'),
+                   help="recorder profile: 'full' records every topic, 'light' every topic "
+                        "but sonar, and the scan every 5th control period")
     p.add_argument('--time-limit', type=float, default=None,
                    help='stop after this many seconds (the episode in progress is dropped, '
                         'every finished one is kept), then summarise')
     return p
+
+
+class _Stop(BaseException):
+    """A stop signal (SIGTERM, SIGHUP) taken like Ctrl-C."""
 
 
 def main(argv=None):
@@ -71,77 +349,166 @@ def main(argv=None):
     if args.episodes < 1:
         print('rvmtd-train: error: --episodes must be >= 1', file=sys.stderr)
         return 2
+    if args.max_steps < 1:
+        print('rvmtd-train: error: --max-steps must be >= 1', file=sys.stderr)
+        return 2
+    stopping = []
+
+    def raise_stop(signum, frame):
+        stopping.append(signum)
+        _set_handlers(already_stopping)  # a second signal must not interrupt the stopping
+        raise _Stop(signum)
+
+    def already_stopping(signum, frame):
+        stopping.append(signum)
+        _say('rvmtd-train: already stopping; the nodes are saving and closing', err=True)
+
+    # SIGINT raises even if the shell that started us ignored it (background jobs do)
+    previous = {s: signal.signal(s, raise_stop)
+                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    fds = []
+    try:
+        return _run(args, fds, stopping, already_stopping)
+    except TrainError as exc:
+        _say(f'rvmtd-train: error: {exc}', err=True)
+        return 2
+    except _Stop:  # a signal before the nodes started
+        return 128 + stopping[0]
+    finally:
+        for fd in fds:
+            os.close(fd)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _run(args, fds, stopping, already_stopping):
     limit_blas_threads()
     out = os.path.abspath(args.out)
-    os.makedirs(os.path.join(out, 'logs'), exist_ok=True)
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env['ROS_DOMAIN_ID'] = str(args.domain_id if args.domain_id is not None
-                               else random.randint(1, 100))
-    env.setdefault('ROS_LOG_DIR', os.path.join(out, 'logs', 'ros'))
+    prepare_out(out)
+    fds.append(lock_out(out))
     results = os.path.join(out, 'results.csv')
     model = os.path.join(out, 'model.npz')
+    rows = check_results(results)
+    check_resume(out, run_settings(args), rows)
+    done_before = len(rows)
+    if done_before >= args.episodes:
+        _say(f'{out} has {done_before} episodes already (--episodes {args.episodes}): '
+             f'nothing to train')
+        return _finish(out, results, model, None, args, None)
+    domain, domain_fd = pick_domain(args.domain_id)
+    fds.append(domain_fd)
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['RVMTD_TRAIN_OUT'] = out  # marks the run's processes
+    env.setdefault('ROS_LOG_DIR', os.path.join(out, 'logs', 'ros'))
     bag = os.path.join(out, 'bag')
     if os.path.exists(bag):
         bag = os.path.join(out, f'bag_{time.strftime("%Y%m%d-%H%M%S")}')
-    done_before = len(read_results(results)) if os.path.exists(results) else 0
+    logs = os.path.join(out, 'logs')
     procs = []
-    interrupted = False
+    signum = None
     t0 = time.monotonic()
+
+    def simulator(restarts):
+        seed = args.seed if args.seed < 0 else args.seed + restarts
+        return _node('sim_bridge.simulator_node',
+                     {'world': args.world, 'lockstep': 'true', 'seed': seed},
+                     os.path.join(logs, 'simulator.log'), env, fds)
     try:
+        recorder = None
         if not args.no_bag:
-            procs.append(_node('rvmtd_ros.recorder_node', {'bag_path': bag},
-                               os.path.join(out, 'logs', 'recorder.log'), env))
-        procs.append(_node('sim_bridge.simulator_node',
-                           {'world': args.world, 'lockstep': 'true', 'seed': args.seed},
-                           os.path.join(out, 'logs', 'simulator.log'), env))
-        learner, llog = _node('rvmtd_ros.learner_node', {
+            recorder = _node('rvmtd_ros.recorder_node',
+                             {'bag_path': bag, 'profile': args.bag_profile},
+                             os.path.join(logs, 'recorder.log'), env, fds)
+            procs.append(recorder)
+        sim = simulator(0)
+        procs.append(sim)
+        learner = _node('rvmtd_ros.learner_node', {
             'world': args.world, 'method': args.method, 'episodes': args.episodes,
             'max_steps': args.max_steps, 'seed': args.seed, 'model_path': model,
-            'results_path': results}, os.path.join(out, 'logs', 'learner.log'), env)
-        procs.append((learner, llog))
-        print(f'training {args.method} on {args.world} for {args.episodes} episodes '
-              f'(ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}); logs in {out}/logs', flush=True)
+            'results_path': results}, os.path.join(logs, 'learner.log'), env, fds)
+        procs.append(learner)
+        _say(f'training {args.method} on {args.world} for {args.episodes} episodes '
+             f'(ROS_DOMAIN_ID={domain}); logs in {logs}')
         last = -1
-        while learner.poll() is None:
+        restarts = 0
+        while learner[0].poll() is None:
             time.sleep(1.0)
             if args.time_limit and time.monotonic() - t0 > args.time_limit:
-                print(f'time limit of {args.time_limit:.0f} s reached: stopping', flush=True)
+                _say(f'time limit of {args.time_limit:.0f} s reached: stopping')
                 break
-            n = len(read_results(results)) - done_before if os.path.exists(results) else 0
+            try:
+                rows = read_results(results)
+            except (ValueError, OSError, UnicodeDecodeError, csv.Error):
+                rows = []
+            n = len(rows) - done_before
             if n != last and n > 0:
-                rows = read_results(results)[-min(n, 10):]
-                mean = sum(float(r['return']) for r in rows) / len(rows)
-                print(f'  episode {n + done_before}/{args.episodes}: mean return of the last '
-                      f'{len(rows)} {mean:.1f}  ({time.monotonic() - t0:.0f} s)', flush=True)
+                tail = rows[-min(n, 10):]
+                mean = sum(float(r['return']) for r in tail) / len(tail)
+                _say(f'  episode {n + done_before}/{args.episodes}: mean return of the last '
+                     f'{len(tail)} {mean:.1f}  ({time.monotonic() - t0:.0f} s)')
                 last = n
-            for p, _ in procs[:-1]:
-                if p.poll() is not None:
-                    raise RuntimeError(f'a node exited early (code {p.returncode}); see '
-                                       f'{out}/logs')
-        if learner.poll() is not None and learner.returncode != 0:
-            raise RuntimeError(f'the learner exited with code {learner.returncode}; see '
-                               f'{out}/logs/learner.log')
-    except KeyboardInterrupt:
-        interrupted = True
-        print('\ninterrupted: stopping the nodes (the model keeps every finished episode)',
-              file=sys.stderr)
+            if recorder is not None and recorder[0].poll() is not None:
+                _say(f'rvmtd-train: the recorder exited (code {recorder[0].returncode}: '
+                     f'{_last_line(os.path.join(logs, "recorder.log"))}); training carries '
+                     f'on without a bag', err=True)
+                recorder[1].close()
+                procs.remove(recorder)
+                recorder = None
+            if sim[0].poll() is not None:
+                code = sim[0].returncode
+                if code == 2 or restarts >= MAX_SIMULATOR_RESTARTS:
+                    raise RuntimeError(f'the simulator exited with code {code} '
+                                       f'({_last_line(os.path.join(logs, "simulator.log"))})')
+                restarts += 1
+                sim[1].close()
+                procs.remove(sim)
+                _say(f'rvmtd-train: the simulator exited (code {code}); restarting it '
+                     f'({restarts} of at most {MAX_SIMULATOR_RESTARTS}); the learner '
+                     f'carries on when it is back', err=True)
+                with open(os.path.join(logs, 'simulator.log'), 'a') as f:
+                    f.write(f'--- rvmtd-train: simulator exited with code {code}; '
+                            f'restart {restarts}\n')
+                sim = simulator(restarts)
+                procs.insert(len(procs) - 1, sim)
+        if learner[0].poll() is not None and learner[0].returncode != 0:
+            raise RuntimeError(f'the learner exited with code {learner[0].returncode} '
+                               f'({_last_line(os.path.join(logs, "learner.log"))}); see '
+                               f'{logs}/learner.log')
+    except _Stop as exc:
+        _set_handlers(already_stopping)
+        signum = exc.args[0]
+        _say(f'\n{signal.Signals(signum).name}: stopping the nodes (the model keeps every '
+             f'finished episode)', err=True)
     except RuntimeError as exc:
-        print(f'rvmtd-train: error: {exc}', file=sys.stderr)
+        _set_handlers(already_stopping)
+        _say(f'rvmtd-train: error: {exc}', err=True)
         _stop(procs)
         return 1
     finally:
+        _set_handlers(already_stopping)
         _stop(procs)
-    return _finish(out, results, model, bag, args, interrupted)
+    return _finish(out, results, model, bag, args, signum)
 
 
-def _finish(out, results, model, bag, args, interrupted):
+def _set_handlers(handler):
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, handler)
+
+
+def _finish(out, results, model, bag, args, signum):
     from rvmtd_ros.plot import fig4, fig5
 
+    code = 0 if signum is None else 128 + signum
     if not os.path.exists(results):
-        print('no episode finished; nothing to summarise', file=sys.stderr)
-        return 130 if interrupted else 1
-    rows = read_results(results)
+        _say('no episode finished; nothing to summarise', err=True)
+        return code or 1
+    try:
+        rows = check_results(results)
+    except TrainError as exc:
+        _say(f'rvmtd-train: no summary: {exc}', err=True)
+        return code or 1
     summary = summarise(rows)
     atomic_write_bytes(os.path.join(out, 'summary.json'),
                        lambda f: f.write(json.dumps(summary, indent=2).encode()))
@@ -150,14 +517,14 @@ def _finish(out, results, model, bag, args, interrupted):
         try:
             paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), model=model))
         except (ValueError, OSError) as exc:
-            print(f'rvmtd-train: no fig5: {exc}', file=sys.stderr)
-    print(f'results: {results}\nsummary: {os.path.join(out, "summary.json")}')
+            _say(f'rvmtd-train: no fig5: {exc}', err=True)
+    _say(f'results: {results}\nsummary: {os.path.join(out, "summary.json")}')
     for p in paths:
-        print(f'plot:    {p}')
-    print(f'model:   {model}')
-    if os.path.exists(bag):
-        print(f'bag:     {bag}')
-    return 130 if interrupted else 0
+        _say(f'plot:    {p}')
+    _say(f'model:   {model}')
+    if bag and os.path.exists(bag):
+        _say(f'bag:     {bag}')
+    return code
 
 
 if __name__ == '__main__':
