@@ -45,6 +45,8 @@ TOPICS = {
     'collision': (Bool, 'std_msgs/msg/Bool'),
     'episode_stats': (String, 'std_msgs/msg/String'),
 }
+#: Logged at the first message recorded (rvmtd-train waits for it before starting the learner).
+READY = 'messages are coming in'
 #: Per profile: the topics left out, and the default ``scan_every``.
 PROFILES = {'full': ((), 1), 'light': (('sonar', 'odom'), 5)}
 
@@ -131,6 +133,7 @@ class RecorderNode(Node):
         self.counts = dict.fromkeys(topics, 0)
         self.seen = dict.fromkeys(topics, 0)
         self.stopped = None  # why recording stopped early
+        self.receiving = False
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         if cfg['compression'] == 'zstd':
             self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -184,6 +187,9 @@ class RecorderNode(Node):
             self._salvage(good, conn, f'writing failed: {exc.strerror or exc}')
             return
         self.counts[topic] += 1
+        if not self.receiving:
+            self.receiving = True
+            self.get_logger().info(f'{READY} (first on {topic})')
 
     def _check_disk(self):
         if self.writer is None:

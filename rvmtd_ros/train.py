@@ -424,6 +424,8 @@ def _run(args, fds, stopping, already_stopping):
             procs.append(recorder)
         sim = simulator(0)
         procs.append(sim)
+        if recorder is not None:
+            recorder = _wait_recording(recorder, procs, logs)
         learner = _node('rvmtd_ros.learner_node', {
             'world': args.world, 'method': args.method, 'episodes': args.episodes,
             'max_steps': args.max_steps, 'seed': args.seed, 'model_path': model,
@@ -492,6 +494,33 @@ def _run(args, fds, stopping, already_stopping):
     return _finish(out, results, model, bag, args, signum)
 
 
+def _wait_recording(recorder, procs, logs, timeout=30.0):
+    """Wait until the recorder receives the simulator's messages, so that the bag holds the
+    first episode too (discovery takes seconds on a busy host; a lockstep episode can be
+    shorter). :return: the recorder, or ``None`` if it exited."""
+    from rvmtd_ros.recorder_node import READY
+
+    path = os.path.join(logs, 'recorder.log')
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if recorder[0].poll() is not None:
+            _say(f'rvmtd-train: the recorder exited (code {recorder[0].returncode}: '
+                 f'{_last_line(path)}); training carries on without a bag', err=True)
+            recorder[1].close()
+            procs.remove(recorder)
+            return None
+        try:
+            with open(path, errors='replace') as f:
+                if READY in f.read():
+                    return recorder
+        except OSError:
+            pass
+        time.sleep(0.1)
+    _say(f'rvmtd-train: the recorder has received nothing in {timeout:.0f} s; starting the '
+         f'learner anyway', err=True)
+    return recorder
+
+
 def _set_handlers(handler):
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(s, handler)
@@ -513,7 +542,12 @@ def _finish(out, results, model, bag, args, signum):
     atomic_write_bytes(os.path.join(out, 'summary.json'),
                        lambda f: f.write(json.dumps(summary, indent=2).encode()))
     paths = [fig4([results], os.path.join(out, 'fig4.png'))]
-    if os.path.exists(model):
+    if signum is not None and os.path.exists(model):
+        # greedy rollouts take tens of seconds: not when the user wants the run to end
+        _say(f'rvmtd-train: fig5 skipped on {signal.Signals(signum).name}; make it with: '
+             f'rvmtd-plot fig5 --world {args.world} --model {model} '
+             f'--out {os.path.join(out, "fig5.png")}', err=True)
+    elif os.path.exists(model):
         try:
             paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), model=model))
         except (ValueError, OSError) as exc:
