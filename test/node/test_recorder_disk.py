@@ -57,7 +57,8 @@ def _publish(ros, recorders, n):
         pubs['sonar'].publish(Range(range=1.0 + 0.01 * i))
         pubs['cmd_vel'].publish(Twist())
         ros.spin_for(0.002)
-    ros.spin_until(lambda: all(r.counts.get('ground_truth', n) >= n for r in recorders), 10)
+    ros.spin_until(lambda: all(c >= (1 if t == 'scan' else n) for r in recorders
+                               for t, c in r.counts.items() if t in pubs), 10)
 
 
 def test_bags_are_compressed_by_default_and_the_light_profile_keeps_less(ros, tmp_path):
