@@ -12,20 +12,31 @@ from rvmtd_core.experiment import read_results
 from rvmtd_core.persistence import load_model
 
 
+def _proc_info(pid):
+    with open(f'/proc/{pid}/environ', 'rb') as f:
+        env = dict(kv.split(b'=', 1) for kv in f.read().split(b'\0') if b'=' in kv)
+    with open(f'/proc/{pid}/cmdline', 'rb') as f:
+        return env, f.read()
+
+
 def _run_pids(out):
-    """Processes whose environment marks them as nodes of the run into ``out``."""
-    mark = f'RVMTD_TRAIN_OUT={out}'.encode()
-    pids = []
+    """Processes of the run into ``out``: those naming ``out`` on their command line (the
+    learner, the recorder) or marked in their environment, and the simulators in their ROS
+    domain."""
+    info = {}
     for d in os.listdir('/proc'):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f'/proc/{d}/environ', 'rb') as f:
-                if mark in f.read().split(b'\0'):
-                    pids.append(int(d))
-        except OSError:
-            pass
-    return pids
+        if d.isdigit() and int(d) != os.getpid():
+            try:
+                info[int(d)] = _proc_info(d)
+            except OSError:
+                pass
+    mine = {pid for pid, (env, cmd) in info.items()
+            if env.get(b'RVMTD_TRAIN_OUT') == str(out).encode()
+            or (str(out).encode() in cmd and b'rvmtd_ros.' in cmd and b'--ros-args' in cmd)}
+    domains = {info[pid][0].get(b'ROS_DOMAIN_ID') for pid in mine}
+    mine |= {pid for pid, (env, cmd) in info.items()
+             if b'sim_bridge.simulator_node' in cmd and env.get(b'ROS_DOMAIN_ID') in domains}
+    return sorted(mine)
 
 
 def _wait(cond, timeout):
@@ -147,20 +158,23 @@ def test_kill_9_of_rvmtd_train_ends_its_nodes_and_a_rerun_resumes(tmp_path):
 
 def test_a_killed_simulator_is_restarted_and_learning_carries_on(tmp_path):
     out = tmp_path / 'run'
-    proc = _train(out, '--no-bag')
+    proc = _train(out)
     try:
         assert _wait(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
-        sims = [p for p in _run_pids(out)
-                if b'simulator_node' in Path(f'/proc/{p}/cmdline').read_bytes()]
-        assert len(sims) == 1
+        node = {p: Path(f'/proc/{p}/cmdline').read_bytes() for p in _run_pids(out)}
+        sims = [p for p, cmd in node.items() if b'simulator_node' in cmd]
+        recs = [p for p, cmd in node.items() if b'recorder_node' in cmd]
+        assert len(sims) == len(recs) == 1
         n = len(_rows(out))
         os.kill(sims[0], signal.SIGKILL)
+        os.kill(recs[0], signal.SIGKILL)  # without a recorder the run goes on, too
         assert _wait(lambda: len(_rows(out)) >= n + 2, 40), _end(proc, 1)
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
         code, _, err = _end(proc)
         assert code == 128 + signal.SIGTERM, err
         assert 'the simulator exited (code -9); restarting it' in err
+        assert 'the recorder exited (code -9' in err and 'carries on without a bag' in err
     finally:
         _end(proc, 1)
     episodes = [int(r['episode']) for r in _rows(out)]
