@@ -24,7 +24,6 @@ import errno
 import io
 import os
 import sys
-import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -47,6 +46,9 @@ TOPICS = {
 }
 #: Logged at the first message recorded (rvmtd-train waits for it before starting the learner).
 READY = 'messages are coming in'
+#: Space set aside in the bag folder at start-up and freed to close the bag on a full disk
+#: (its summary: about 130 bytes per MiB of messages recorded, and ``metadata.yaml``).
+RESERVE_NAME = '.space_reserve'
 #: Per profile: the topics left out, and the default ``scan_every``.
 PROFILES = {'full': ((), 1), 'light': (('sonar', 'odom'), 5)}
 
@@ -64,6 +66,8 @@ PARAMS = (
           one_of('zstd', 'none')),
     Param('min_free_mb', 50.0, 'stop recording (closing the bag) when the disk has less '
           'free space than this many MB', non_negative),
+    Param('reserve_mb', 4.0, 'MB set aside in the bag folder at start-up and freed to close '
+          'the bag when a write fails on a full disk', non_negative),
 )
 
 
@@ -116,12 +120,14 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
         self.writer = None
+        self._reserve = None
         cfg = declare(self, PARAMS, ParameterDescriptor)
         path = str(cfg['bag_path'])
         dropped, scan_every = PROFILES[cfg['profile']]
         topics = [t for t in cfg['topics'] if t not in dropped]
         self.scan_every = cfg['scan_every'] or scan_every
         self.min_free_mb = cfg['min_free_mb']
+        self.reserve_bytes = int(cfg['reserve_mb'] * 1e6)
         if os.path.exists(path):
             raise ValueError(f'parameter bag_path: {path!r} exists; give a new folder, so no '
                              f'recording is overwritten')
@@ -138,7 +144,6 @@ class RecorderNode(Node):
         if cfg['compression'] == 'zstd':
             self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._open_and_probe()
-        self._last_check = time.monotonic()
         self._conn_ids = {}
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         for topic in topics:
@@ -150,10 +155,10 @@ class RecorderNode(Node):
                                      lambda data, c=conn, t=topic: self._write(c, t, data),
                                      qos, raw=True)
         self.create_timer(1.0, self._check_disk)
+        every = f', every {self.scan_every}th scan' if self.scan_every > 1 else ''
         self.get_logger().info(
             f'recording {", ".join(topics)} to {path} ({cfg["profile"]} profile, '
-            f'{cfg["compression"]} compression{", scan every %d" % self.scan_every if self.scan_every > 1 else ""}); '  # noqa: E501
-            f'waiting for messages')
+            f'{cfg["compression"]} compression{every}); waiting for messages')
 
     def _open_and_probe(self):
         """Open the bag and write its header through to the disk, so an unwritable folder
@@ -169,6 +174,13 @@ class RecorderNode(Node):
             os.fsync(storage.bio.fileno())
             storage.bio.close()
             storage.bio = _WholeWrites(storage.path)
+            self._reserve = os.path.join(self.path, RESERVE_NAME)
+            fd = os.open(self._reserve, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            try:
+                if self.reserve_bytes:
+                    os.posix_fallocate(fd, 0, self.reserve_bytes)
+            finally:
+                os.close(fd)
         except OSError as exc:
             self.writer = None
             raise ValueError(f'parameter bag_path: cannot write the bag {self.path!r}: '
@@ -225,6 +237,11 @@ class RecorderNode(Node):
         if self.writer is None:
             return
         writer, self.writer = self.writer, None
+        try:
+            if self._reserve:
+                os.unlink(self._reserve)  # room for the bag's summary, even on a full disk
+        except OSError:
+            pass
         try:
             writer.close()
         except OSError as exc:

@@ -105,8 +105,9 @@ def test_a_failing_write_closes_a_readable_bag_in_a_real_process(ros, tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
     proc = subprocess.Popen(
         [sys.executable, '-m', 'rvmtd_ros.recorder_node', '--ros-args', '-p',
-         f'bag_path:={bag}', '-p', 'compression:=none'], stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True, preexec_fn=small_files, env=os.environ.copy())
+         f'bag_path:={bag}', '-p', 'compression:=none', '-p', 'reserve_mb:=0.5'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=small_files,
+        env=os.environ.copy())
     try:
         pub = ros.probe.create_publisher(String, 'episode_stats', QOS)
         assert ros.spin_until(lambda: pub.get_subscription_count() >= 1, 20)
