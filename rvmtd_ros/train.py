@@ -168,8 +168,12 @@ def lock_out(out):
         raise TrainError(f'{out} is in use by another rvmtd-train run (pid {holder}, or its '
                          f'nodes still shutting down); wait for it to end or give another '
                          f'--out')
-    with open(path, 'w') as f:
-        f.write(f'{os.getpid()}\n')
+    try:
+        with open(path, 'w') as f:
+            f.write(f'{os.getpid()}\n')
+    except OSError as exc:
+        os.close(fd)
+        raise TrainError(f'cannot write the lock {path}: {exc.strerror}') from exc
     return fd
 
 
@@ -314,8 +318,13 @@ def prepare_out(out):
         os.makedirs(os.path.join(out, 'logs'), exist_ok=True)
     except OSError as exc:
         raise TrainError(f'--out {out}: cannot create the folder: {exc.strerror}') from exc
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise TrainError(f'--out {out}: the folder is not writable')
+    try:  # a probe write: found now, not when the first episode's results are saved
+        with tempfile.TemporaryFile(dir=out) as f:
+            f.write(b'probe')
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        raise TrainError(f'--out {out}: the folder is not writable: {exc.strerror}') from exc
 
 
 # ---------------------------------------------------------------------- the command

@@ -144,3 +144,10 @@ def test_first_start_stores_the_settings(tmp_path, capsys):
     assert code == 0 and time.monotonic() - t0 < 60
     assert json.loads((out / 'run.json').read_text()) == {
         'method': 'rvmtd', 'world': 's1', 'max_steps': 100, 'seed': 0}
+
+
+def test_an_out_that_cannot_be_created_is_refused_at_start(tmp_path, capsys):
+    (tmp_path / 'afile').write_text('x')
+    code, err = _main(capsys, '--out', str(tmp_path / 'afile' / 'run'), '--no-bag')
+    assert code == 2
+    assert 'cannot create the folder: Not a directory' in err
