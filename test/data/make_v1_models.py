@@ -20,9 +20,9 @@ import os
 import numpy as np
 from rvmtd_core.control import run_episode
 from rvmtd_core.envs import MountainCarEnv
-from rvmtd_core.experiment import PRESETS, make_learner
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.persistence import load_model, save_model
+from rvmtd_core.presets import PRESETS, make_learner
 from rvmtd_core.rvmtd import RVMTD
 
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'v1')

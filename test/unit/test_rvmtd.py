@@ -283,7 +283,7 @@ def test_joint_targets_are_checked_and_saved(tmp_path):
 
 
 def test_methods_for_users_are_target_kinds_of_one_model():
-    from rvmtd_core.experiment import make_learner
+    from rvmtd_core.presets import make_learner
 
     k = _chain_kernel()
     paper = make_learner('rvmtd-paper', k, 0.1, targets='joint', sigma=2.0)
