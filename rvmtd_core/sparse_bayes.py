@@ -11,8 +11,8 @@ so it runs either on a design matrix (:meth:`FastRVM.fit`) or on sufficient stat
 ``Phi^T Phi, Phi^T t`` accumulated elsewhere (:meth:`FastRVM.fit_gram`), which is how RVMTD
 uses one observation per visited pair without storing them.
 
-:func:`fit_batch_rvm` is the original fixed point (Eq. 23-25), slow but simple, kept as a
-reference for tests.
+The original RVM fixed point (Eq. 23-25) is kept with the tests
+(``test/unit/reference_rvm.py``), as a reference.
 """
 
 from __future__ import annotations
@@ -409,57 +409,9 @@ class FastRVM:
             raise ValueError('RVM arrays in the model file have inconsistent shapes')
 
 
-@dataclass
-class BatchRVMResult:
-    """Outcome of :func:`fit_batch_rvm`."""
-
-    relevant: np.ndarray
-    weights: np.ndarray
-    alpha: np.ndarray
-    beta: float
-    log_marginal_likelihood: float
-    n_iter: int
-
-
 def log_marginal_likelihood(Phi, t, alpha, beta):
     """Eq. 21 directly: ``log N(t | 0, Phi A^-1 Phi^T + beta^-1 I)`` over the given bases."""
     Phi = np.atleast_2d(Phi)
     C = Phi @ np.diag(1.0 / np.asarray(alpha)) @ Phi.T + np.eye(t.size) / beta
     _, logdet = np.linalg.slogdet(C)
     return float(-0.5 * (t.size * np.log(2 * np.pi) + logdet + t @ np.linalg.solve(C, t)))
-
-
-def fit_batch_rvm(Phi, t, max_iter=5000, tol=1e-6, alpha_max=1e12, fit_noise=True):
-    """The original RVM fixed point (Tipping 2001; paper Eq. 23-25), as a reference.
-
-    ``alpha_i = gamma_i / mu_i^2``, ``beta^-1 = ||t - Phi mu||^2 / (N - sum gamma)`` with
-    ``gamma_i = 1 - alpha_i Sigma_ii``; bases whose ``alpha`` passes ``alpha_max`` are pruned.
-    """
-    Phi = check_finite('Phi', Phi)
-    t = check_finite('targets', t).reshape(-1)
-    N, M = Phi.shape
-    beta = 1.0 / (0.01 * max(np.var(t), 1e-12))
-    alpha = np.full(M, 1.0 / M)
-    keep = np.arange(M)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007 (it is the reported iteration count)
-        P = Phi[:, keep]
-        Sigma = np.linalg.inv(beta * P.T @ P + np.diag(alpha))  # Eq. 23
-        mu = beta * Sigma @ P.T @ t
-        gamma = 1.0 - alpha * np.diag(Sigma)
-        new_alpha = gamma / np.maximum(mu * mu, 1e-300)  # Eq. 24
-        if fit_noise:
-            resid = t - P @ mu
-            beta = (N - gamma.sum()) / max(resid @ resid, 1e-300)  # Eq. 25
-        delta = np.max(np.abs(np.log(new_alpha) - np.log(alpha)))
-        alive = new_alpha < alpha_max
-        alpha = new_alpha[alive]
-        keep = keep[alive]
-        if delta < tol and alive.all():
-            break
-    P = Phi[:, keep]
-    Sigma = np.linalg.inv(beta * P.T @ P + np.diag(alpha))
-    mu = beta * Sigma @ P.T @ t
-    return BatchRVMResult(
-        keep, mu, alpha, float(beta), log_marginal_likelihood(P, t, alpha, beta), it
-    )

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
-from rvmtd_core.sparse_bayes import FastRVM, fit_batch_rvm, log_marginal_likelihood
+from reference_rvm import fit_batch_rvm
+from rvmtd_core.sparse_bayes import FastRVM, log_marginal_likelihood
 
 
 def _sinc(n, seed=0, noise=0.1):
