@@ -1,9 +1,19 @@
-"""Fit time of our FastRVM against fastrvm's C++ SparseBayes on the same noisy-sinc data.
+"""Fit time of FastRVM against its previous implementation and fastrvm's C++ SparseBayes.
 
-Both get the same precomputed design matrix (kernel time excluded), one thread each;
-prints the median over repeats and the ratio ours / fastrvm. Run from the repo root:
+Three cases, each timed in this one command with the candidates interleaved repeat by
+repeat, as the median CPU time of this process per fit (the machine is shared: wall time
+would count the waits for a core; ratios are what count):
 
-    .venv/bin/python bench/bench_rvm.py
+- noisy sinc, n = 150 and n = 1000, fitted on the precomputed design matrix (kernel time
+  excluded) by the previous ``FastRVM`` (``test/unit/reference_rvm.py``, the "before"),
+  the current one and fastrvm, one thread each;
+- a chain of warm-started ``fit_gram`` calls as RVMTD makes them (statistics of a growing
+  set of rows over a dictionary of M = 100 and 400 entries, at most 50 iterations each,
+  noise re-estimated), previous against current; fastrvm has no such entry point.
+
+Every case also reports whether the relevance vectors agree. Run from the repo root:
+
+    .venv/bin/python bench/bench_rvm.py [--repeats-150 30] [--repeats-1000 7]
 """
 
 from __future__ import annotations
@@ -13,46 +23,115 @@ import os
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+import argparse  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 from rvmtd_core.sparse_bayes import FastRVM  # noqa: E402
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test',
+                                'unit'))
+import reference_rvm  # noqa: E402
 
-def _data(n, seed=0):
+
+def _sinc(n, seed=0):
     rng = np.random.default_rng(seed)
     x = np.linspace(-10, 10, n)
     t = np.sinc(x / np.pi) + rng.normal(0, 0.1, n)
     return np.exp(-((x[:, None] - x[None, :]) ** 2) / 2.0), t
 
 
-def _median_time(fn, repeats):
-    times = []
+def rvmtd_like_chain(M, seed=0, batches=10, rows=300, width=0.08):
+    """Sufficient statistics ``(G, b, tt, n, t_sum)`` after each of ``batches`` batches of
+    rows: Gaussian features against M dictionary points in the unit square, targets a sum
+    of 40 bumps plus noise. Fitted warm-started with ``max_iter=50`` this keeps a third to
+    a half of the entries relevant and runs the 50 iterations, as RVMTD's refits do."""
+    rng = np.random.default_rng(seed)
+    D = rng.uniform(0, 1, (M, 2))
+    centres = rng.uniform(0, 1, (40, 2))
+    amp = rng.normal(0, 1, 40)
+    G, b = np.zeros((M, M)), np.zeros(M)
+    tt = n = t_sum = 0.0
+    out = []
+    for _ in range(batches):
+        X = rng.uniform(0, 1, (rows, 2))
+        P = np.exp(-((X[:, None] - D[None]) ** 2).sum(-1) / (2 * width ** 2))
+        bumps = np.exp(-((X[:, None] - centres[None]) ** 2).sum(-1) / (2 * 0.1 ** 2))
+        y = bumps @ amp + rng.normal(0, 0.3, rows)
+        G += P.T @ P
+        b += P.T @ y
+        tt, n, t_sum = tt + y @ y, n + rows, t_sum + y.sum()
+        out.append((G.copy(), b.copy(), tt, n, t_sum))
+    return out
+
+
+def _interleaved(fns, repeats):
+    """Median CPU seconds of each of ``fns`` over ``repeats`` rounds, and their last outputs."""
+    times = {name: [] for name in fns}
+    outs = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
+        for name, fn in fns.items():
+            t0 = time.process_time()
+            outs[name] = fn()
+            times[name].append(time.process_time() - t0)
+    return {name: float(np.median(v)) for name, v in times.items()}, outs
+
+
+def _fastrvm_fit(Phi, t):
+    from fastrvm import _sparsebayes_bindings as sb
+
+    eng = sb.SparseBayes(sb.Likelihood.Gaussian, 10000, False, False, False, True, False, None)
+    out = eng.inference(Phi, t)
+    return np.sort(np.asarray(out['relevant_idx']).ravel())
+
+
+def _chain_fit(cls, stats):
+    m = cls(max_iter=50)
+    rel = []
+    for s in stats:
+        m.fit_gram(*s, warm_start=True)
+        rel.append(m.relevant_.copy())
+    return rel
 
 
 def main():
-    from fastrvm import _sparsebayes_bindings as sb
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--repeats-150', type=int, default=30)
+    ap.add_argument('--repeats-1000', type=int, default=7)
+    ap.add_argument('--repeats-chain', type=int, default=5)
+    a = ap.parse_args()
 
-    print(f'{"n":>6s} {"ours ms":>9s} {"fastrvm ms":>11s} {"ratio":>7s} {"same RVs":>9s}')
-    for n, repeats in ((150, 30), (1000, 7)):
-        Phi, t = _data(n)
-        ours_t, ours = _median_time(
-            lambda Phi=Phi, t=t: FastRVM(max_iter=10000).fit(Phi, t), repeats)
+    print('fit on noisy sinc (CPU ms per fit, median)')
+    print(f'{"n":>6s} {"before":>8s} {"now":>8s} {"fastrvm":>8s} {"now/fastrvm":>12s} '
+          f'{"now/before":>11s} {"same RVs":>9s}')
+    for n, repeats in ((150, a.repeats_150), (1000, a.repeats_1000)):
+        Phi, t = _sinc(n)
+        med, out = _interleaved({
+            'before': lambda Phi=Phi, t=t: reference_rvm.FastRVM(max_iter=10000).fit(Phi, t),
+            'now': lambda Phi=Phi, t=t: FastRVM(max_iter=10000).fit(Phi, t),
+            'fastrvm': lambda Phi=Phi, t=t: _fastrvm_fit(Phi, t),
+        }, repeats)
+        same = (np.array_equal(out['now'].relevant_, out['fastrvm'])
+                and np.array_equal(out['now'].relevant_, out['before'].relevant_))
+        print(f'{n:6d} {med["before"] * 1e3:8.2f} {med["now"] * 1e3:8.2f} '
+              f'{med["fastrvm"] * 1e3:8.2f} {med["now"] / med["fastrvm"]:12.2f} '
+              f'{med["now"] / med["before"]:11.2f} {str(same):>9s}')
 
-        def ref_fit(Phi=Phi, t=t):
-            eng = sb.SparseBayes(sb.Likelihood.Gaussian, 10000, False, False, False, True,
-                                 False, None)
-            return eng.inference(Phi, t)
-
-        ref_t, ref = _median_time(ref_fit, repeats)
-        same = np.array_equal(ours.relevant_, np.sort(np.asarray(ref['relevant_idx']).ravel()))
-        print(f'{n:6d} {ours_t * 1e3:9.2f} {ref_t * 1e3:11.2f} {ours_t / ref_t:7.2f} '
-              f'{str(same):>9s}')
+    print('RVMTD-like chain of 10 warm-started fit_gram calls, max_iter 50 '
+          '(CPU ms per call, median)')
+    print(f'{"M":>6s} {"before":>8s} {"now":>8s} {"now/before":>11s} {"RVs":>5s} '
+          f'{"same RVs":>9s}')
+    for M in (100, 400):
+        stats = rvmtd_like_chain(M)
+        med, out = _interleaved({
+            'before': lambda stats=stats: _chain_fit(reference_rvm.FastRVM, stats),
+            'now': lambda stats=stats: _chain_fit(FastRVM, stats),
+        }, a.repeats_chain)
+        same = all(np.array_equal(x, y) for x, y in zip(out['now'], out['before']))
+        per = {k: v / len(stats) for k, v in med.items()}
+        print(f'{M:6d} {per["before"] * 1e3:8.2f} {per["now"] * 1e3:8.2f} '
+              f'{per["now"] / per["before"]:11.2f} {out["now"][-1].size:5d} {str(same):>9s}')
 
 
 if __name__ == '__main__':
