@@ -17,11 +17,11 @@ The original RVM fixed point (Eq. 23-25) is kept with the tests
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 from rvmtd_core._validation import check_finite
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 _ALIGN_TOL = 1e-3  # skip adding a basis with |cos| > 1 - tol to one in the model
 _MIN_DELTA_LOG_ALPHA = 1e-3
@@ -34,14 +34,19 @@ class _DesignColumns:
 
     def __init__(self, Phi, t):
         self.Phi = Phi
-        self.scale = np.sqrt((Phi * Phi).sum(0))
-        self.b = (Phi.T @ t) / np.where(self.scale > 0, self.scale, 1.0)
+        self.scale = np.sqrt(np.einsum('ij,ij->j', Phi, Phi))
+        self._safe = np.where(self.scale > 0, self.scale, 1.0)
+        self.b = (Phi.T @ t) / self._safe
 
-    def column(self, j):
-        return (self.Phi.T @ self.Phi[:, j]) / (self._safe_scale() * self.scale[j])
+    def column_into(self, j, out):
+        np.dot(self.Phi[:, j], self.Phi, out=out)
+        out /= self._safe
+        out /= self.scale[j]
 
-    def _safe_scale(self):
-        return np.where(self.scale > 0, self.scale, 1.0)
+    def rows(self, idx):
+        """Columns ``idx`` as rows, ``(len(idx), M)``."""
+        idx = np.asarray(idx, dtype=np.intp)
+        return (self.Phi[:, idx].T @ self.Phi) / (self.scale[idx, None] * self._safe)
 
 
 class _GramColumns:
@@ -54,8 +59,13 @@ class _GramColumns:
         self._safe = safe
         self.b = b / safe
 
-    def column(self, j):
-        return self.G[:, j] / (self._safe * self._safe[j])
+    def column_into(self, j, out):
+        np.divide(self.G[:, j], self._safe * self._safe[j], out=out)
+
+    def rows(self, idx):
+        """Columns ``idx`` as rows, ``(len(idx), M)``."""
+        idx = np.asarray(idx, dtype=np.intp)
+        return self.G[:, idx].T / (self._safe[idx, None] * self._safe)
 
 
 def _spd_inverse(H):
@@ -72,17 +82,257 @@ def _spd_inverse(H):
     return low + np.tril(low, -1).T
 
 
-@dataclass
-class _State:
-    active: list  # indices of bases in the model
-    alpha: np.ndarray  # their precisions (normalised scale)
-    GA: np.ndarray  # (|A|, M) normalised Gram rows of the model's bases
-    beta: float
-    excluded: np.ndarray = None  # in the model, or nearly parallel to a basis in it
-    Sigma: np.ndarray = None
-    mu: np.ndarray = None
-    S: np.ndarray = None
-    Q: np.ndarray = None
+class _Model:
+    """One fit's working state: the bases in the model and buffers reused every iteration.
+
+    The first ``k`` entries of ``act``, ``alpha`` and ``mu`` (and rows of ``GA``, the
+    normalised Gram rows) belong to the bases in the model, in the order they entered;
+    capacity grows by doubling. ``Sigma`` and ``GAA`` (the model's Gram block) are
+    contiguous ``(k, k)`` arrays; ``S`` and ``Q`` hold every basis' sparsity and quality.
+    """
+
+    def __init__(self, cols, active, alpha, beta, usable):
+        M = cols.b.size
+        k = len(active)
+        cap = min(M, max(2 * k, 16))
+        self.cols, self.b, self.M, self.k, self.beta = cols, cols.b, M, k, float(beta)
+        self.usable = usable
+        self.GA = np.empty((cap, M))
+        self.GA[:k] = cols.rows(active)
+        self.act = np.zeros(cap, dtype=np.intp)
+        self.act[:k] = active
+        self.alpha = np.zeros(cap)
+        self.alpha[:k] = alpha
+        self.mu = np.zeros(cap)
+        self.GAA = self.GA[:k].take(self.act[:k], axis=1)
+        self.S = np.empty(M)
+        self.Q = np.empty(M)
+        self.addable = np.empty(M)  # 1.0 where a basis may be added, else 0.0
+        self._R = np.empty(M)
+        self._tmp = np.empty(M)
+        self.refresh_excluded()
+        self.refactor()
+
+    def _grow(self):
+        cap = min(self.M, 2 * self.act.size)
+        for name in ('act', 'alpha', 'mu'):
+            old = getattr(self, name)
+            new = np.zeros(cap, dtype=old.dtype)
+            new[:old.size] = old
+            setattr(self, name, new)
+        GA = np.empty((cap, self.M))
+        GA[:self.k] = self.GA[:self.k]
+        self.GA = GA
+
+    def refresh_excluded(self):
+        """Bases that may not be added: in the model, nearly parallel to one in it, or null."""
+        excluded = (np.abs(self.GA[:self.k]) > 1.0 - _ALIGN_TOL).any(0)
+        excluded[self.act[:self.k]] = True
+        np.logical_and(self.usable, ~excluded, out=excluded)
+        self.addable[:] = excluded
+
+    def refactor(self):
+        """Sigma, mu, S, Q from scratch (Eq. 23 and the definitions of S and Q), through the
+        Cholesky factor of ``H = beta G_AA + diag(alpha)``: ``S = beta - beta^2
+        ||L^-1 g_m||^2`` costs half of ``diag(G Sigma G)``."""
+        k, beta = self.k, self.beta
+        GA = self.GA[:k]
+        H = beta * self.GAA
+        H.flat[::k + 1] += self.alpha[:k]
+        c, info = lapack.dpotrf(H, lower=True, clean=True)
+        if info == 0:
+            X, info = lapack.dtrtrs(c, GA, lower=True)
+        if info == 0:
+            inv, info = lapack.dpotri(c, lower=True)  # lower triangle; the upper stays zero
+        if info == 0:
+            Sigma = inv + inv.T
+            Sigma.flat[::k + 1] *= 0.5
+            np.einsum('im,im->m', X, X, out=self.S)
+            self.S *= -beta * beta
+            self.S += beta
+        else:  # not numerically positive definite: the pseudo-inverse
+            Sigma = _spd_inverse(beta * self.GAA + np.diag(self.alpha[:k]))
+            BPhi = beta * GA
+            np.subtract(beta, np.einsum('im,im->m', BPhi, Sigma @ BPhi), out=self.S)
+        self.Sigma = Sigma
+        self.mu[:k] = beta * (Sigma @ self.b.take(self.act[:k]))
+        np.multiply(self.b, beta, out=self.Q)
+        self.Q -= beta * (self.mu[:k] @ GA)
+
+    # -------------------------------------------------------------- action selection
+    def select(self):
+        """The action with the largest increase of the log marginal likelihood.
+
+        The increase of re-estimating a basis in the model, and of adding one out of it,
+        are both ``(R - 1 - log R) / 2`` with ``R = Q^2 / S`` (S and Q as the model stands),
+        so one vector of ``R`` ranks them all; a basis in the model needs ``theta = q^2 - s
+        > 0``, that is ``R > 1 - S / alpha``; one out of it ``R > 1`` with ``S > 0``. Any
+        deletion, or a value these shortcuts cannot rank, goes through :meth:`select_direct`.
+
+        :return: ``(kind, index, new_alpha)`` with ``index`` a position in the model for
+            'reestimate' and 'delete', a basis for 'add'; ``None`` when nothing improves.
+        """
+        k = self.k
+        S, Q, R = self.S, self.Q, self._R
+        np.multiply(Q, Q, out=R)
+        np.divide(R, S, out=R)
+        act = self.act[:k]
+        a = self.alpha[:k]
+        SA = S.take(act)
+        RA = R.take(act)
+        v = SA / a
+        v += RA
+        if not (v.min() > 1.0 and SA.min() > 0.0):
+            return self.select_direct()
+        g = np.log(RA)
+        np.subtract(RA, g, out=g)
+        i = int(g.argmax())
+        best = 0.5 * (float(g[i]) - 1.0)
+        if not math.isfinite(best):
+            return self.select_direct()
+        choice = None
+        if best > 0.0:
+            Si, Qi, ai = float(SA[i]), float(Q[act[i]]), float(a[i])
+            denom = ai - Si
+            s, q = ai * Si / denom, ai * Qi / denom
+            choice = ('reestimate', i, s * s / (q * q - s))
+        else:
+            best = 0.0
+        R *= self.addable
+        j = int(R.argmax())
+        r = float(R[j])
+        if not math.isfinite(r):
+            return self.select_direct()
+        if r > 1.0:
+            Sj = float(S[j])
+            if not Sj > 0.0:
+                return self.select_direct()
+            dL = 0.5 * (r - 1.0 - math.log(r))
+            if dL > best:
+                Qj = float(Q[j])
+                choice = ('add', j, Sj * Sj / (Qj * Qj - Sj))
+        return choice
+
+    def select_direct(self):
+        """:meth:`select` by the direct formulas (SparseBayes' deltaML), deletions first."""
+        k = self.k
+        act = self.act[:k]
+        a = self.alpha[:k]
+        SA, QA = self.S[act], self.Q[act]
+        denom = a - SA
+        sA = a * SA / denom  # Eq. 27 for the bases in the model
+        qA = a * QA / denom
+        thetaA = qA * qA - sA
+        if k > 1 and (thetaA <= 0).any():
+            # Deletions take priority (SparseBayes' PriorityDeletion).
+            de = np.flatnonzero(thetaA <= 0)
+            dL = -0.5 * (qA[de] ** 2 / (sA[de] + a[de]) - np.log1p(sA[de] / a[de]))
+            return 'delete', int(de[np.argmax(dL)]), np.inf
+        best, choice = 0.0, None
+        re = np.flatnonzero(thetaA > 0)
+        if re.size:
+            na = sA[re] ** 2 / thetaA[re]
+            d = 1.0 / na - 1.0 / a[re]
+            dL = 0.5 * (QA[re] ** 2 * d / (SA[re] * d + 1.0) - np.log1p(SA[re] * d))
+            dL[~np.isfinite(dL)] = -np.inf
+            i = int(np.argmax(dL))
+            if dL[i] > best:
+                best, choice = dL[i], ('reestimate', int(re[i]), float(na[i]))
+        # Add: out of the model (s = S, q = Q there), theta > 0, not nearly parallel to
+        # a basis in the model, with S > 0 (numerically meaningful).
+        S, Q = self.S, self.Q
+        Q2 = Q * Q
+        cand = np.flatnonzero((self.addable > 0) & (S > 0) & (Q2 > S))
+        if cand.size:
+            ratio = Q2[cand] / S[cand]
+            dL = 0.5 * (ratio - 1.0 - np.log(ratio))
+            i = int(np.argmax(dL))
+            if dL[i] > best:
+                j = int(cand[i])
+                choice = ('add', j, float(S[j] ** 2 / (Q2[j] - S[j])))
+        return choice
+
+    # -------------------------------------------------------------- actions
+    def reestimate(self, pos, new_alpha):
+        """Rank-one update of Sigma, mu, S, Q for a new ``alpha`` of the basis at ``pos``."""
+        k, beta = self.k, self.beta
+        Sigma = self.Sigma
+        Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
+        kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / (new_alpha - float(self.alpha[pos])))
+        mu_j = float(self.mu[pos])
+        blas.dger(-kappa, Sigma_j, Sigma_j, a=Sigma.T, overwrite_a=True)
+        blas.daxpy(Sigma_j, self.mu[:k], a=-kappa * mu_j)
+        tmp = Sigma_j @ self.GA[:k]  # (Sigma_j^T Phi_A^T phi_m) / beta, all m
+        blas.daxpy(tmp, self.Q, a=kappa * mu_j * beta)
+        np.multiply(tmp, tmp, out=tmp)
+        blas.daxpy(tmp, self.S, a=kappa * beta * beta)
+        self.alpha[pos] = new_alpha
+
+    def add(self, j, new_alpha):
+        """Block growth of Sigma and mu, rank-one update of S and Q, for basis ``j``."""
+        if self.k == self.act.size:
+            self._grow()
+        k, beta = self.k, self.beta
+        col = self.GA[k]
+        self.cols.column_into(j, col)
+        act = self.act[:k]
+        colA = col.take(act)
+        tmp = beta * (self.Sigma @ colA)
+        s_ii = 1.0 / (new_alpha + float(self.S[j]))
+        Sigma = np.empty((k + 1, k + 1))
+        Sigma[:k, :k] = self.Sigma
+        Sigma[:k, :k] += s_ii * np.multiply.outer(tmp, tmp)
+        Sigma[:k, k] = Sigma[k, :k] = -s_ii * tmp
+        Sigma[k, k] = s_ii
+        mu_i = s_ii * float(self.Q[j])
+        mCi = np.multiply(col, beta, out=self._tmp)
+        mCi -= beta * (tmp @ self.GA[:k])
+        self.mu[:k] -= mu_i * tmp
+        self.mu[k] = mu_i
+        blas.daxpy(mCi, self.Q, a=-mu_i)
+        np.multiply(mCi, mCi, out=mCi)
+        blas.daxpy(mCi, self.S, a=-s_ii)
+        GAA = np.empty((k + 1, k + 1))
+        GAA[:k, :k] = self.GAA
+        GAA[:k, k] = GAA[k, :k] = colA
+        GAA[k, k] = col[j]
+        self.Sigma, self.GAA = Sigma, GAA
+        self.act[k] = j
+        self.alpha[k] = new_alpha
+        self.k = k + 1
+        self.addable[np.abs(col) > 1.0 - _ALIGN_TOL] = 0.0
+        self.addable[j] = 0.0
+
+    def delete(self, pos):
+        """Rank-one downdate of Sigma, mu, S, Q removing the basis at ``pos``."""
+        k, beta = self.k, self.beta
+        Sigma_jj = float(self.Sigma[pos, pos])
+        Sigma_j = self.Sigma[pos].copy()
+        mu_j = float(self.mu[pos])
+        jPm = beta * (Sigma_j @ self.GA[:k])
+        blas.daxpy(jPm, self.Q, a=mu_j / Sigma_jj)
+        np.multiply(jPm, jPm, out=jPm)
+        blas.daxpy(jPm, self.S, a=1.0 / Sigma_jj)
+        Sigma = self.Sigma - np.multiply.outer(Sigma_j, Sigma_j / Sigma_jj)
+        mu = self.mu[:k] - mu_j / Sigma_jj * Sigma_j
+        keep = np.arange(k) != pos
+        self.Sigma = Sigma[np.ix_(keep, keep)]
+        self.GAA = self.GAA[np.ix_(keep, keep)]
+        self.mu[:k - 1] = mu[keep]
+        for arr in (self.act, self.alpha):
+            arr[pos:k - 1] = arr[pos + 1:k].copy()
+        self.GA[pos:k - 1] = self.GA[pos + 1:k].copy()
+        self.k = k - 1
+        self.refresh_excluded()
+
+    def noise_estimate(self, tt, n, beta_max):
+        """Eq. 25: ``(N - sum gamma) / ||t - Phi mu||^2``, capped to ``[1e-300, beta_max]``."""
+        k = self.k
+        mu = self.mu[:k]
+        gamma_sum = k - float(self.alpha[:k] @ self.Sigma.diagonal())
+        err = tt - 2.0 * float(mu @ self.b.take(self.act[:k])) + float(mu @ self.GAA @ mu)
+        err = max(err, 1e-300)
+        return min(max((n - gamma_sum) / err, 1e-300), beta_max)
 
 
 class FastRVM:
@@ -179,33 +429,38 @@ class FastRVM:
         var_t = max(var_t, 1e-12 * max(tt / n, 1e-300))
         beta_max = _BETA_MAX_FACTOR / var_t
         usable = cols.scale > 0
-        st = self._initial_state(cols, var_t, warm_start, usable)
-        self._refresh_excluded(st)
-        self._full_stats(st, cols)
+        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+            m = _Model(cols, *self._initial_state(cols, var_t, warm_start, usable), usable)
+            it = self._iterate(m, tt, n, beta_max)
+        self.n_iter_ = it
+        self._finish(m, cols, tt, n)
+        return self
+
+    def _iterate(self, m, tt, n, beta_max):
+        """Add / delete / re-estimate until converged or ``max_iter``; return the count."""
+        update_beta = self._update_beta
         it = 0
         for it in range(1, self.max_iter + 1):
-            action = self._select(st, cols, usable)
+            action = m.select()
             if action is None:
-                if self._update_beta(st, cols, tt, n, beta_max, it, force=True):
+                if update_beta(m, tt, n, beta_max, it, force=True):
                     continue
                 break
             kind, j, new_alpha = action
             if kind == 'reestimate':
-                pos = st.active.index(j)
-                converged = abs(np.log(new_alpha) - np.log(st.alpha[pos])) < _MIN_DELTA_LOG_ALPHA
-                self._reestimate(st, pos, new_alpha)
+                converged = abs(math.log(new_alpha) - math.log(float(m.alpha[j]))) \
+                    < _MIN_DELTA_LOG_ALPHA
+                m.reestimate(j, new_alpha)
                 if converged:
-                    if self._update_beta(st, cols, tt, n, beta_max, it, force=True):
+                    if update_beta(m, tt, n, beta_max, it, force=True):
                         continue
                     break
             elif kind == 'add':
-                self._add(st, cols, j, new_alpha)
+                m.add(j, new_alpha)
             else:
-                self._delete(st, st.active.index(j))
-            self._update_beta(st, cols, tt, n, beta_max, it)
-        self.n_iter_ = it
-        self._finish(st, cols, tt, n)
-        return self
+                m.delete(j)
+            update_beta(m, tt, n, beta_max, it)
+        return it
 
     def _clear(self):
         self.relevant_ = np.zeros(0, dtype=int)
@@ -216,6 +471,8 @@ class FastRVM:
         self.n_iter_ = 0
 
     def _initial_state(self, cols, var_t, warm_start, usable):
+        """``(active, alpha, beta)`` to start from: the previous fit's relevance vectors, or
+        the single basis best aligned with the targets."""
         beta = 1.0 / self.noise_var if self.noise_var else 1.0 / (0.01 * var_t)
         if warm_start and self.relevant_.size and self.beta_:
             keep = [
@@ -227,163 +484,49 @@ class FastRVM:
                 active = [j for j, _ in keep]
                 # alpha_ holds weight precisions; the normalised basis has alpha / scale^2.
                 alpha = np.array([a / cols.scale[j] ** 2 for j, a in keep])
-                GA = np.vstack([cols.column(j) for j in active])
                 beta = self.beta_ if self.fit_noise else beta
-                return _State(active, alpha, GA, beta)
+                return active, alpha, beta
         # Eq. 28 for the single basis best aligned with the targets.
         bj = np.where(usable, np.abs(cols.b), -np.inf)
         j = int(np.argmax(bj))
         p = beta  # normalised column: beta ||phi||^2 = beta
         q = beta * cols.b[j]
         alpha = p * p / (q * q - p) if q * q > p else 1e3
-        return _State([j], np.array([alpha]), cols.column(j)[None, :], beta)
+        return [j], np.array([alpha]), beta
 
-    @staticmethod
-    def _refresh_excluded(st):
-        st.excluded = (np.abs(st.GA) > 1.0 - _ALIGN_TOL).any(0)
-        st.excluded[st.active] = True
-
-    def _full_stats(self, st, cols):
-        """Recompute Sigma, mu, S, Q from scratch (Eq. 23 and the S, Q definitions)."""
-        A = st.active
-        G_AA = st.GA[:, A]
-        H = st.beta * G_AA + np.diag(st.alpha)
-        st.Sigma = _spd_inverse(H)
-        st.mu = st.beta * st.Sigma @ cols.b[A]
-        BPhi = st.beta * st.GA
-        st.S = st.beta - np.einsum('im,im->m', BPhi, st.Sigma @ BPhi)
-        st.Q = st.beta * cols.b - BPhi.T @ st.mu
-
-    def _select(self, st, cols, usable):
-        """Pick the action with the largest increase of the log marginal likelihood.
-
-        :return: ``(kind, index, new_alpha)`` or ``None`` when nothing improves it.
-        """
-        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
-            A = st.active
-            a = st.alpha
-            SA, QA = st.S[A], st.Q[A]
-            denom = a - SA
-            sA = a * SA / denom  # Eq. 27 for the bases in the model
-            qA = a * QA / denom
-            thetaA = qA * qA - sA
-            if len(A) > 1 and (thetaA <= 0).any():
-                # Deletions take priority (SparseBayes' PriorityDeletion).
-                de = np.flatnonzero(thetaA <= 0)
-                dL = -0.5 * (qA[de] ** 2 / (sA[de] + a[de]) - np.log1p(sA[de] / a[de]))
-                return 'delete', A[int(de[np.argmax(dL)])], np.inf
-            best, choice = 0.0, None
-            re = np.flatnonzero(thetaA > 0)
-            if re.size:
-                na = sA[re] ** 2 / thetaA[re]
-                d = 1.0 / na - 1.0 / a[re]
-                dL = 0.5 * (QA[re] ** 2 * d / (SA[re] * d + 1.0) - np.log1p(SA[re] * d))
-                dL[~np.isfinite(dL)] = -np.inf
-                k = int(np.argmax(dL))
-                if dL[k] > best:
-                    best, choice = dL[k], ('reestimate', A[int(re[k])], float(na[k]))
-            # Add: out of the model (s = S, q = Q there), theta > 0, not nearly parallel to
-            # a basis in the model, with S > 0 (numerically meaningful).
-            S, Q = st.S, st.Q
-            Q2 = Q * Q
-            cand = np.flatnonzero(usable & ~st.excluded & (S > 0) & (Q2 > S))
-            if cand.size:
-                ratio = Q2[cand] / S[cand]
-                dL = 0.5 * (ratio - 1.0 - np.log(ratio))
-                k = int(np.argmax(dL))
-                if dL[k] > best:
-                    j = int(cand[k])
-                    best, choice = dL[k], ('add', j, float(S[j] ** 2 / (Q2[j] - S[j])))
-            return choice
-
-    def _reestimate(self, st, pos, new_alpha):
-        Sigma_j = st.Sigma[:, pos].copy()
-        kappa = 1.0 / (Sigma_j[pos] + 1.0 / (new_alpha - st.alpha[pos]))
-        mu_j = st.mu[pos]
-        st.Sigma -= kappa * np.outer(Sigma_j, Sigma_j)
-        st.mu -= kappa * mu_j * Sigma_j
-        tmp = st.beta * (Sigma_j @ st.GA)
-        st.S += kappa * tmp * tmp
-        st.Q += kappa * mu_j * tmp
-        st.alpha[pos] = new_alpha
-
-    def _add(self, st, cols, j, new_alpha):
-        col = cols.column(j)
-        A = st.active
-        BPhi_j = st.beta * col
-        tmp = st.Sigma @ BPhi_j[A]
-        s_ii = 1.0 / (new_alpha + st.S[j])
-        s_i = -s_ii * tmp
-        n = len(A)
-        Sigma = np.empty((n + 1, n + 1))
-        Sigma[:n, :n] = st.Sigma + s_ii * np.outer(tmp, tmp)
-        Sigma[:n, n] = Sigma[n, :n] = s_i
-        Sigma[n, n] = s_ii
-        mu_i = s_ii * st.Q[j]
-        mCi = BPhi_j - st.beta * (tmp @ st.GA)
-        st.mu = np.append(st.mu - mu_i * tmp, mu_i)
-        st.S -= s_ii * mCi * mCi
-        st.Q -= mu_i * mCi
-        st.Sigma = Sigma
-        st.GA = np.vstack([st.GA, col[None, :]])
-        st.alpha = np.append(st.alpha, new_alpha)
-        st.active = A + [j]
-        st.excluded |= np.abs(col) > 1.0 - _ALIGN_TOL
-        st.excluded[j] = True
-
-    def _delete(self, st, pos):
-        Sigma_jj = st.Sigma[pos, pos]
-        Sigma_j = st.Sigma[:, pos].copy()
-        mu_j = st.mu[pos]
-        jPm = st.beta * (Sigma_j @ st.GA)
-        st.S += jPm * jPm / Sigma_jj
-        st.Q += jPm * mu_j / Sigma_jj
-        Sigma = st.Sigma - np.outer(Sigma_j, Sigma_j) / Sigma_jj
-        mu = st.mu - mu_j / Sigma_jj * Sigma_j
-        keep = np.arange(len(st.active)) != pos
-        st.Sigma = Sigma[np.ix_(keep, keep)]
-        st.mu = mu[keep]
-        st.GA = st.GA[keep]
-        st.alpha = st.alpha[keep]
-        st.active = [a for i, a in enumerate(st.active) if i != pos]
-        self._refresh_excluded(st)
-
-    def _update_beta(self, st, cols, tt, n, beta_max, it, force=False):
-        """Eq. 25: beta = (N - sum gamma) / ||t - Phi mu||^2; return True if it moved."""
+    def _update_beta(self, m, tt, n, beta_max, it, force=False):
+        """Eq. 25 on its schedule (or when ``force``); refactorise and return True if beta
+        moved."""
         if not self.fit_noise:
             return False
         if not force and not (it <= 10 or it % self.beta_every == 0):
             return False
-        A = st.active
-        gamma = 1.0 - st.alpha * np.diag(st.Sigma)
-        err = tt - 2.0 * st.mu @ cols.b[A] + st.mu @ st.GA[:, A] @ st.mu
-        err = max(err, 1e-300)
-        new_beta = min(max((n - gamma.sum()) / err, 1e-300), beta_max)
-        changed = abs(np.log(new_beta) - np.log(st.beta)) > _MIN_DELTA_LOG_BETA
-        st.beta = new_beta
+        new_beta = m.noise_estimate(tt, n, beta_max)
+        changed = abs(math.log(new_beta) - math.log(m.beta)) > _MIN_DELTA_LOG_BETA
+        m.beta = new_beta
         if changed:
-            self._full_stats(st, cols)
+            m.refactor()
         return changed
 
-    def _finish(self, st, cols, tt, n):
-        A = np.asarray(st.active)
+    def _finish(self, m, cols, tt, n):
+        k = m.k
+        A = m.act[:k].copy()
         order = np.argsort(A)
         A = A[order]
         scale = cols.scale[A]
-        Sigma = st.Sigma[np.ix_(order, order)]
-        mu = st.mu[order]
-        alpha = st.alpha[order]
+        Sigma = m.Sigma[np.ix_(order, order)]
+        mu = m.mu[:k][order]
+        alpha = m.alpha[:k][order]
         self.relevant_ = A
         self.weights_ = mu / scale
         self.alpha_ = alpha * scale**2
         self.Sigma_ = Sigma / np.outer(scale, scale)
-        self.beta_ = float(st.beta)
-        G_AA = st.GA[order][:, A]
-        H = st.beta * G_AA + np.diag(alpha)
+        self.beta_ = float(m.beta)
+        H = m.beta * m.GAA[np.ix_(order, order)] + np.diag(alpha)
         _, logdet = np.linalg.slogdet(H)
-        fit = st.beta * tt - st.beta * mu @ cols.b[A]
+        fit = m.beta * tt - m.beta * mu @ cols.b[A]
         self.log_marginal_likelihood_ = float(
-            -0.5 * (n * np.log(2 * np.pi) - n * np.log(st.beta) - np.log(alpha).sum()
+            -0.5 * (n * np.log(2 * np.pi) - n * np.log(m.beta) - np.log(alpha).sum()
                     + logdet + fit)
         )
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import reference_rvm
 from reference_rvm import fit_batch_rvm
 from rvmtd_core.sparse_bayes import FastRVM, log_marginal_likelihood
 
@@ -97,3 +98,110 @@ def test_spd_inverse_is_the_symmetric_inverse_and_falls_back_when_singular():
     Y = rng.standard_normal((5, 2))
     P = Y @ Y.T
     np.testing.assert_allclose(_spd_inverse(P), np.linalg.pinv(P), atol=1e-10)
+
+
+# ---------------------------------------------------------------- against the previous FastRVM
+def _rvmtd_like_chain(M, seed, batches=6, rows=200, width=0.08):
+    """Statistics after each batch of rows: Gaussian features against M dictionary points
+    in the unit square, targets a sum of bumps plus noise (many relevance vectors)."""
+    rng = np.random.default_rng(seed)
+    D = rng.uniform(0, 1, (M, 2))
+    centres = rng.uniform(0, 1, (30, 2))
+    amp = rng.normal(0, 1, 30)
+    G, b = np.zeros((M, M)), np.zeros(M)
+    tt = n = t_sum = 0.0
+    for _ in range(batches):
+        X = rng.uniform(0, 1, (rows, 2))
+        P = np.exp(-((X[:, None] - D[None]) ** 2).sum(-1) / (2 * width ** 2))
+        bumps = np.exp(-((X[:, None] - centres[None]) ** 2).sum(-1) / (2 * 0.1 ** 2))
+        y = bumps @ amp + rng.normal(0, 0.3, rows)
+        G += P.T @ P
+        b += P.T @ y
+        tt, n, t_sum = tt + y @ y, n + rows, t_sum + y.sum()
+        yield G.copy(), b.copy(), tt, n, t_sum
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
+
+
+def _assert_same_fit(new, old, rtol=1e-8, sigma_rtol=1e-6):
+    np.testing.assert_array_equal(new.relevant_, old.relevant_)
+    assert new.n_iter_ == old.n_iter_
+    assert _rel(new.weights_, old.weights_) < rtol
+    assert _rel(new.alpha_, old.alpha_) < rtol
+    assert new.beta_ == pytest.approx(old.beta_, rel=rtol)
+    assert _rel(new.Sigma_, old.Sigma_) < sigma_rtol
+    assert new.log_marginal_likelihood_ == pytest.approx(old.log_marginal_likelihood_,
+                                                         rel=rtol)
+
+
+@pytest.mark.parametrize('n', [50, 150, 400])
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_fit_equals_the_previous_implementation_on_noisy_sinc(n, seed):
+    _, Phi, t = _sinc(n, seed=seed)
+    new = FastRVM(max_iter=10000).fit(Phi, t)
+    old = reference_rvm.FastRVM(max_iter=10000).fit(Phi, t)
+    _assert_same_fit(new, old, rtol=1e-10, sigma_rtol=1e-10)
+
+
+@pytest.mark.parametrize('noise_var', [None, 0.09])
+def test_fit_gram_equals_the_previous_implementation(noise_var):
+    _, Phi, t = _sinc(200, seed=8, noise=0.3)
+    args = (Phi.T @ Phi, Phi.T @ t, t @ t, t.size, t.sum())
+    new = FastRVM(fit_noise=noise_var is None, noise_var=noise_var).fit_gram(*args)
+    old = reference_rvm.FastRVM(fit_noise=noise_var is None, noise_var=noise_var)
+    _assert_same_fit(new, old.fit_gram(*args), rtol=1e-10, sigma_rtol=1e-10)
+    if noise_var:
+        assert new.beta_ == 1 / noise_var
+
+
+@pytest.mark.parametrize('M, noise_var', [(60, None), (150, None), (150, 0.09)])
+def test_warm_started_chain_equals_the_previous_implementation(M, noise_var):
+    """fit_gram warm-started on growing statistics, 50 iterations at most, as RVMTD refits;
+    many relevance vectors make these fits ill-conditioned, hence the looser tolerances."""
+    opts = dict(max_iter=50, fit_noise=noise_var is None, noise_var=noise_var)
+    new, old = FastRVM(**opts), reference_rvm.FastRVM(**opts)
+    sizes = []
+    for stats in _rvmtd_like_chain(M, seed=M):
+        new.fit_gram(*stats, warm_start=True)
+        old.fit_gram(*stats, warm_start=True)
+        _assert_same_fit(new, old, rtol=1e-7, sigma_rtol=1e-5)
+        sizes.append(new.relevant_.size)
+    assert max(sizes) > M // 5  # the case of interest: many relevance vectors
+
+
+def test_warm_start_after_set_state_equals_the_previous_implementation():
+    stats = list(_rvmtd_like_chain(80, seed=3, batches=3))
+    first = reference_rvm.FastRVM(max_iter=50).fit_gram(*stats[0], warm_start=True)
+    new, old = FastRVM(max_iter=50), reference_rvm.FastRVM(max_iter=50)
+    new.set_state(first.get_state())
+    old.set_state(first.get_state())
+    for stats_i in stats[1:]:
+        _assert_same_fit(new.fit_gram(*stats_i, warm_start=True),
+                         old.fit_gram(*stats_i, warm_start=True), rtol=1e-7, sigma_rtol=1e-5)
+
+
+def test_shortcut_selection_agrees_with_the_direct_formulas(monkeypatch):
+    """Every action picked from R = Q^2 / S is the one SparseBayes' deltaML picks."""
+    from rvmtd_core import sparse_bayes
+
+    seen = []
+    fast = sparse_bayes._Model.select
+
+    def checked(self):
+        got, want = fast(self), self.select_direct()
+        seen.append(got[0] if got else None)
+        assert (got is None) == (want is None)
+        if got is not None:
+            assert got[:2] == want[:2]
+            assert got[2] == pytest.approx(want[2], rel=1e-9)
+        return got
+
+    monkeypatch.setattr(sparse_bayes._Model, 'select', checked)
+    _, Phi, t = _sinc(150, seed=1)
+    FastRVM(max_iter=10000).fit(Phi, t)
+    for stats in _rvmtd_like_chain(100, seed=4, batches=3):
+        FastRVM(max_iter=50).fit_gram(*stats)
+    assert {'add', 'reestimate', 'delete'} <= set(seen)
