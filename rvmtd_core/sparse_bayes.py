@@ -72,14 +72,23 @@ def _spd_inverse(H):
     """Inverse of the symmetric positive definite ``H`` from its Cholesky factor (LAPACK
     potrf + potri: a third of the work of inverting the factor and multiplying it out);
     the pseudo-inverse when ``H`` is not numerically positive definite."""
-    c, info = lapack.dpotrf(H, lower=True, clean=False)
+    c, info = lapack.dpotrf(H, lower=True, clean=True)
     if info == 0:
-        inv, info = lapack.dpotri(c, lower=True)
+        inv, info = lapack.dpotri(c, lower=True)  # the lower triangle; the upper stays zero
     if info != 0:
         inv = np.linalg.pinv(H)
         return 0.5 * (inv + inv.T)
-    low = np.tril(inv)
-    return low + np.tril(low, -1).T
+    inv += inv.T
+    inv.flat[::inv.shape[0] + 1] *= 0.5
+    return inv
+
+
+def _rank_one_update(A, c, x):
+    """``A += c x x^T`` in place (BLAS dger) for a symmetric contiguous ``A``."""
+    view = A if A.flags.f_contiguous else A.T  # dger works in place on Fortran order only
+    out = blas.dger(c, x, x, a=view, overwrite_a=True)
+    if out.base is not view and out is not view and not np.shares_memory(out, A):
+        A += c * np.multiply.outer(x, x)
 
 
 class _Model:
@@ -104,6 +113,8 @@ class _Model:
         self.alpha = np.zeros(cap)
         self.alpha[:k] = alpha
         self.mu = np.zeros(cap)
+        self.bA = np.zeros(cap)  # b of the bases in the model
+        self.bA[:k] = self.b.take(self.act[:k])
         self.GAA = self.GA[:k].take(self.act[:k], axis=1)
         self.S = np.empty(M)
         self.Q = np.empty(M)
@@ -115,7 +126,7 @@ class _Model:
 
     def _grow(self):
         cap = min(self.M, 2 * self.act.size)
-        for name in ('act', 'alpha', 'mu'):
+        for name in ('act', 'alpha', 'mu', 'bA'):
             old = getattr(self, name)
             new = np.zeros(cap, dtype=old.dtype)
             new[:old.size] = old
@@ -132,32 +143,21 @@ class _Model:
         self.addable[:] = excluded
 
     def refactor(self):
-        """Sigma, mu, S, Q from scratch (Eq. 23 and the definitions of S and Q), through the
-        Cholesky factor of ``H = beta G_AA + diag(alpha)``: ``S = beta - beta^2
-        ||L^-1 g_m||^2`` costs half of ``diag(G Sigma G)``."""
+        """Sigma, mu, S, Q from scratch (Eq. 23 and the definitions of S and Q)."""
         k, beta = self.k, self.beta
         GA = self.GA[:k]
         H = beta * self.GAA
         H.flat[::k + 1] += self.alpha[:k]
-        c, info = lapack.dpotrf(H, lower=True, clean=True)
-        if info == 0:
-            X, info = lapack.dtrtrs(c, GA, lower=True)
-        if info == 0:
-            inv, info = lapack.dpotri(c, lower=True)  # lower triangle; the upper stays zero
-        if info == 0:
-            Sigma = inv + inv.T
-            Sigma.flat[::k + 1] *= 0.5
-            np.einsum('im,im->m', X, X, out=self.S)
-            self.S *= -beta * beta
-            self.S += beta
-        else:  # not numerically positive definite: the pseudo-inverse
-            Sigma = _spd_inverse(beta * self.GAA + np.diag(self.alpha[:k]))
-            BPhi = beta * GA
-            np.subtract(beta, np.einsum('im,im->m', BPhi, Sigma @ BPhi), out=self.S)
-        self.Sigma = Sigma
-        self.mu[:k] = beta * (Sigma @ self.b.take(self.act[:k]))
-        np.multiply(self.b, beta, out=self.Q)
-        self.Q -= beta * (self.mu[:k] @ GA)
+        self.Sigma = Sigma = _spd_inverse(H)
+        np.einsum('im,im->m', Sigma @ GA, GA, out=self.S)
+        self.S *= -beta * beta
+        self.S += beta
+        mu = self.mu[:k]
+        np.dot(Sigma, self.bA[:k], out=mu)
+        mu *= beta
+        np.dot(mu, GA, out=self.Q)
+        self.Q -= self.b
+        self.Q *= -beta
 
     # -------------------------------------------------------------- action selection
     def select(self):
@@ -167,7 +167,8 @@ class _Model:
         are both ``(R - 1 - log R) / 2`` with ``R = Q^2 / S`` (S and Q as the model stands),
         so one vector of ``R`` ranks them all; a basis in the model needs ``theta = q^2 - s
         > 0``, that is ``R > 1 - S / alpha``; one out of it ``R > 1`` with ``S > 0``. Any
-        deletion, or a value these shortcuts cannot rank, goes through :meth:`select_direct`.
+        value these shortcuts cannot rank goes through :meth:`select_direct`. Deletions (a
+        basis in the model with ``theta <= 0``) take priority, as in SparseBayes.
 
         :return: ``(kind, index, new_alpha)`` with ``index`` a position in the model for
             'reestimate' and 'delete', a basis for 'add'; ``None`` when nothing improves.
@@ -181,8 +182,11 @@ class _Model:
         SA = S.take(act)
         RA = R.take(act)
         v = SA / a
-        v += RA
-        if not (v.min() > 1.0 and SA.min() > 0.0):
+        v += RA  # > 1 where theta > 0; S <= 0 (no meaningful R) makes it < 1 or nan
+        v_min = v.min()
+        if not v_min > 1.0:
+            if k > 1 and v_min <= 1.0:
+                return self._select_deletion(v <= 1.0)
             return self.select_direct()
         g = np.log(RA)
         np.subtract(RA, g, out=g)
@@ -212,6 +216,18 @@ class _Model:
                 Qj = float(Q[j])
                 choice = ('add', j, Sj * Sj / (Qj * Qj - Sj))
         return choice
+
+    def _select_deletion(self, de):
+        """The deletion (of those at positions ``de``) that most increases the likelihood."""
+        de = np.flatnonzero(de)
+        a = self.alpha.take(de)
+        SA = self.S.take(self.act.take(de))
+        QA = self.Q.take(self.act.take(de))
+        denom = a - SA
+        sA = a * SA / denom
+        qA = a * QA / denom
+        dL = -0.5 * (qA * qA / (sA + a) - np.log1p(sA / a))
+        return 'delete', int(de[np.argmax(dL)]), np.inf
 
     def select_direct(self):
         """:meth:`select` by the direct formulas (SparseBayes' deltaML), deletions first."""
@@ -260,7 +276,7 @@ class _Model:
         Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
         kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / (new_alpha - float(self.alpha[pos])))
         mu_j = float(self.mu[pos])
-        blas.dger(-kappa, Sigma_j, Sigma_j, a=Sigma.T, overwrite_a=True)
+        _rank_one_update(Sigma, -kappa, Sigma_j)
         blas.daxpy(Sigma_j, self.mu[:k], a=-kappa * mu_j)
         tmp = Sigma_j @ self.GA[:k]  # (Sigma_j^T Phi_A^T phi_m) / beta, all m
         blas.daxpy(tmp, self.Q, a=kappa * mu_j * beta)
@@ -299,6 +315,7 @@ class _Model:
         self.Sigma, self.GAA = Sigma, GAA
         self.act[k] = j
         self.alpha[k] = new_alpha
+        self.bA[k] = self.b[j]
         self.k = k + 1
         self.addable[np.abs(col) > 1.0 - _ALIGN_TOL] = 0.0
         self.addable[j] = 0.0
@@ -315,11 +332,10 @@ class _Model:
         blas.daxpy(jPm, self.S, a=1.0 / Sigma_jj)
         Sigma = self.Sigma - np.multiply.outer(Sigma_j, Sigma_j / Sigma_jj)
         mu = self.mu[:k] - mu_j / Sigma_jj * Sigma_j
-        keep = np.arange(k) != pos
-        self.Sigma = Sigma[np.ix_(keep, keep)]
-        self.GAA = self.GAA[np.ix_(keep, keep)]
-        self.mu[:k - 1] = mu[keep]
-        for arr in (self.act, self.alpha):
+        self.Sigma = np.delete(np.delete(Sigma, pos, 0), pos, 1)
+        self.GAA = np.delete(np.delete(self.GAA, pos, 0), pos, 1)
+        self.mu[:k - 1] = np.delete(mu, pos)
+        for arr in (self.act, self.alpha, self.bA):
             arr[pos:k - 1] = arr[pos + 1:k].copy()
         self.GA[pos:k - 1] = self.GA[pos + 1:k].copy()
         self.k = k - 1
@@ -330,7 +346,7 @@ class _Model:
         k = self.k
         mu = self.mu[:k]
         gamma_sum = k - float(self.alpha[:k] @ self.Sigma.diagonal())
-        err = tt - 2.0 * float(mu @ self.b.take(self.act[:k])) + float(mu @ self.GAA @ mu)
+        err = tt - 2.0 * float(mu @ self.bA[:k]) + float(mu @ self.GAA @ mu)
         err = max(err, 1e-300)
         return min(max((n - gamma_sum) / err, 1e-300), beta_max)
 
