@@ -120,7 +120,8 @@ class _Model:
         self.Q = np.empty(M)
         self.addable = np.empty(M)  # 1.0 where a basis may be added, else 0.0
         self._R = np.empty(M)
-        self._tmp = np.empty(M)
+        self._t1 = np.empty(M)
+        self._t2 = np.empty(M)
         self.refresh_excluded()
         self.refactor()
 
@@ -149,7 +150,7 @@ class _Model:
         H = beta * self.GAA
         H.flat[::k + 1] += self.alpha[:k]
         self.Sigma = Sigma = _spd_inverse(H)
-        np.einsum('im,im->m', Sigma @ GA, GA, out=self.S)
+        np.einsum('im,im->m', np.dot(Sigma, GA), GA, out=self.S)
         self.S *= -beta * beta
         self.S += beta
         mu = self.mu[:k]
@@ -278,7 +279,7 @@ class _Model:
         mu_j = float(self.mu[pos])
         _rank_one_update(Sigma, -kappa, Sigma_j)
         blas.daxpy(Sigma_j, self.mu[:k], a=-kappa * mu_j)
-        tmp = Sigma_j @ self.GA[:k]  # (Sigma_j^T Phi_A^T phi_m) / beta, all m
+        tmp = np.dot(Sigma_j, self.GA[:k], out=self._t1)  # Sigma_j^T Phi_A^T Phi / beta
         blas.daxpy(tmp, self.Q, a=kappa * mu_j * beta)
         np.multiply(tmp, tmp, out=tmp)
         blas.daxpy(tmp, self.S, a=kappa * beta * beta)
@@ -293,17 +294,18 @@ class _Model:
         self.cols.column_into(j, col)
         act = self.act[:k]
         colA = col.take(act)
-        tmp = beta * (self.Sigma @ colA)
+        tmp = np.dot(self.Sigma, colA)
+        tmp *= beta
         s_ii = 1.0 / (new_alpha + float(self.S[j]))
+        _rank_one_update(self.Sigma, s_ii, tmp)
         Sigma = np.empty((k + 1, k + 1))
         Sigma[:k, :k] = self.Sigma
-        Sigma[:k, :k] += s_ii * np.multiply.outer(tmp, tmp)
         Sigma[:k, k] = Sigma[k, :k] = -s_ii * tmp
         Sigma[k, k] = s_ii
         mu_i = s_ii * float(self.Q[j])
-        mCi = np.multiply(col, beta, out=self._tmp)
-        mCi -= beta * (tmp @ self.GA[:k])
-        self.mu[:k] -= mu_i * tmp
+        mCi = np.multiply(col, beta, out=self._t1)
+        blas.daxpy(np.dot(tmp, self.GA[:k], out=self._t2), mCi, a=-beta)
+        blas.daxpy(tmp, self.mu[:k], a=-mu_i)
         self.mu[k] = mu_i
         blas.daxpy(mCi, self.Q, a=-mu_i)
         np.multiply(mCi, mCi, out=mCi)
@@ -326,16 +328,20 @@ class _Model:
         Sigma_jj = float(self.Sigma[pos, pos])
         Sigma_j = self.Sigma[pos].copy()
         mu_j = float(self.mu[pos])
-        jPm = beta * (Sigma_j @ self.GA[:k])
+        jPm = np.dot(Sigma_j, self.GA[:k], out=self._t1)
+        jPm *= beta
         blas.daxpy(jPm, self.Q, a=mu_j / Sigma_jj)
         np.multiply(jPm, jPm, out=jPm)
         blas.daxpy(jPm, self.S, a=1.0 / Sigma_jj)
-        Sigma = self.Sigma - np.multiply.outer(Sigma_j, Sigma_j / Sigma_jj)
-        mu = self.mu[:k] - mu_j / Sigma_jj * Sigma_j
-        self.Sigma = np.delete(np.delete(Sigma, pos, 0), pos, 1)
-        self.GAA = np.delete(np.delete(self.GAA, pos, 0), pos, 1)
-        self.mu[:k - 1] = np.delete(mu, pos)
-        for arr in (self.act, self.alpha, self.bA):
+        Sigma = self.Sigma
+        _rank_one_update(Sigma, -1.0 / Sigma_jj, Sigma_j)
+        mu = self.mu[:k]
+        blas.daxpy(Sigma_j, mu, a=-mu_j / Sigma_jj)
+        keep = np.arange(k - 1)
+        keep[pos:] += 1
+        self.Sigma = Sigma.take(keep, 0).take(keep, 1)
+        self.GAA = self.GAA.take(keep, 0).take(keep, 1)
+        for arr in (self.act, self.alpha, self.bA, self.mu):
             arr[pos:k - 1] = arr[pos + 1:k].copy()
         self.GA[pos:k - 1] = self.GA[pos + 1:k].copy()
         self.k = k - 1
@@ -345,8 +351,8 @@ class _Model:
         """Eq. 25: ``(N - sum gamma) / ||t - Phi mu||^2``, capped to ``[1e-300, beta_max]``."""
         k = self.k
         mu = self.mu[:k]
-        gamma_sum = k - float(self.alpha[:k] @ self.Sigma.diagonal())
-        err = tt - 2.0 * float(mu @ self.bA[:k]) + float(mu @ self.GAA @ mu)
+        gamma_sum = k - float(np.dot(self.alpha[:k], self.Sigma.diagonal()))
+        err = tt - 2.0 * float(np.dot(mu, self.bA[:k])) + float(np.dot(np.dot(mu, self.GAA), mu))
         err = max(err, 1e-300)
         return min(max((n - gamma_sum) / err, 1e-300), beta_max)
 
@@ -526,23 +532,25 @@ class FastRVM:
 
     def _finish(self, m, cols, tt, n):
         k = m.k
-        A = m.act[:k].copy()
-        order = np.argsort(A)
-        A = A[order]
-        scale = cols.scale[A]
-        Sigma = m.Sigma[np.ix_(order, order)]
-        mu = m.mu[:k][order]
-        alpha = m.alpha[:k][order]
+        order = np.argsort(m.act[:k])
+        A = m.act.take(order)
+        scale = cols.scale.take(A)
+        mu = m.mu.take(order)
+        alpha = m.alpha.take(order)
         self.relevant_ = A
         self.weights_ = mu / scale
         self.alpha_ = alpha * scale**2
-        self.Sigma_ = Sigma / np.outer(scale, scale)
-        self.beta_ = float(m.beta)
-        H = m.beta * m.GAA[np.ix_(order, order)] + np.diag(alpha)
-        _, logdet = np.linalg.slogdet(H)
-        fit = m.beta * tt - m.beta * mu @ cols.b[A]
+        self.Sigma_ = m.Sigma.take(order, 0).take(order, 1)
+        self.Sigma_ /= scale
+        self.Sigma_ /= scale[:, None]
+        self.beta_ = beta = float(m.beta)
+        H = beta * m.GAA.take(order, 0).take(order, 1)
+        H.flat[::k + 1] += alpha
+        c, info = lapack.dpotrf(H, lower=True)
+        logdet = 2.0 * np.log(c.diagonal()).sum() if info == 0 else np.linalg.slogdet(H)[1]
+        fit = beta * tt - beta * float(mu @ m.bA.take(order))
         self.log_marginal_likelihood_ = float(
-            -0.5 * (n * np.log(2 * np.pi) - n * np.log(m.beta) - np.log(alpha).sum()
+            -0.5 * (n * math.log(2 * math.pi) - n * math.log(beta) - np.log(alpha).sum()
                     + logdet + fit)
         )
 
