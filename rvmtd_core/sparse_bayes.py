@@ -11,8 +11,13 @@ so it runs either on a design matrix (:meth:`FastRVM.fit`) or on sufficient stat
 ``Phi^T Phi, Phi^T t`` accumulated elsewhere (:meth:`FastRVM.fit_gram`), which is how RVMTD
 uses one observation per visited pair without storing them.
 
-The original RVM fixed point (Eq. 23-25) is kept with the tests
-(``test/unit/reference_rvm.py``), as a reference.
+RVMTD refits often on small models, so the cost per iteration is mostly Python and numpy
+call overhead: one vector ``R = Q^2 / S`` ranks every re-estimate and addition (both gain
+``(R - 1 - log R) / 2``), the model's arrays live in preallocated buffers, and the rank-one
+updates go through BLAS in place. The straightforward implementation of the same
+algorithm, and the original RVM fixed point (Eq. 23-25), are kept with the tests
+(``test/unit/reference_rvm.py``) as oracles: fits equal the former's within floating-point
+tolerance.
 """
 
 from __future__ import annotations
@@ -86,8 +91,7 @@ def _spd_inverse(H):
 def _rank_one_update(A, c, x):
     """``A += c x x^T`` in place (BLAS dger) for a symmetric contiguous ``A``."""
     view = A if A.flags.f_contiguous else A.T  # dger works in place on Fortran order only
-    out = blas.dger(c, x, x, a=view, overwrite_a=True)
-    if out.base is not view and out is not view and not np.shares_memory(out, A):
+    if blas.dger(c, x, x, a=view, overwrite_a=True) is not view:  # it worked on a copy
         A += c * np.multiply.outer(x, x)
 
 

@@ -205,3 +205,14 @@ def test_shortcut_selection_agrees_with_the_direct_formulas(monkeypatch):
     for stats in _rvmtd_like_chain(100, seed=4, batches=3):
         FastRVM(max_iter=50).fit_gram(*stats)
     assert {'add', 'reestimate', 'delete'} <= set(seen)
+
+
+def test_degenerate_columns_give_the_previous_fit():
+    """Null columns (never usable), duplicates (excluded once their twin is in) and more
+    bases than rows, where the model's Gram block is near singular."""
+    x, Phi, t = _sinc(60, seed=9)
+    wide = np.hstack([Phi, np.zeros((60, 3)), Phi[:, ::7], np.exp(-(x[:, None] - x[::3]) ** 2)])
+    new = FastRVM(max_iter=2000).fit(wide, t)
+    old = reference_rvm.FastRVM(max_iter=2000).fit(wide, t)
+    _assert_same_fit(new, old, rtol=1e-9, sigma_rtol=1e-8)
+    assert not set(new.relevant_) & set(range(60, 63))
