@@ -125,7 +125,7 @@ class _Model:
         self.addable = np.empty(M)  # 1.0 where a basis may be added, else 0.0
         self._R = np.empty(M)
         self._t1 = np.empty(M)
-        self._t2 = np.empty(M)
+        self.pending = None  # a deferred update of S and Q, for flush()
         self.refresh_excluded()
         self.refactor()
 
@@ -274,8 +274,27 @@ class _Model:
         return choice
 
     # -------------------------------------------------------------- actions
-    def reestimate(self, pos, new_alpha):
-        """Rank-one update of Sigma, mu, S, Q for a new ``alpha`` of the basis at ``pos``."""
+    def _update_sq(self, x, k, row, cq, cs):
+        """``Q += cq v``, ``S += cs v^2`` for ``v = x^T GA[:k]`` (minus ``GA[row]``)."""
+        v = np.dot(x, self.GA[:k], out=self._t1)
+        if row is not None:
+            v -= self.GA[row]
+        blas.daxpy(v, self.Q, a=cq)
+        np.multiply(v, v, out=v)
+        blas.daxpy(v, self.S, a=cs)
+
+    def flush(self):
+        """Apply the S, Q update an action deferred (see ``defer``)."""
+        if self.pending is not None:
+            self._update_sq(*self.pending)
+            self.pending = None
+
+    def reestimate(self, pos, new_alpha, defer=False):
+        """Rank-one update of Sigma, mu, S, Q for a new ``alpha`` of the basis at ``pos``.
+
+        :param defer: keep the O(M) update of S and Q in ``pending`` (for :meth:`flush`):
+            a change of beta next would recompute them anyway.
+        """
         k, beta = self.k, self.beta
         Sigma = self.Sigma
         Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
@@ -283,14 +302,17 @@ class _Model:
         mu_j = float(self.mu[pos])
         _rank_one_update(Sigma, -kappa, Sigma_j)
         blas.daxpy(Sigma_j, self.mu[:k], a=-kappa * mu_j)
-        tmp = np.dot(Sigma_j, self.GA[:k], out=self._t1)  # Sigma_j^T Phi_A^T Phi / beta
-        blas.daxpy(tmp, self.Q, a=kappa * mu_j * beta)
-        np.multiply(tmp, tmp, out=tmp)
-        blas.daxpy(tmp, self.S, a=kappa * beta * beta)
         self.alpha[pos] = new_alpha
+        # v = Sigma_j^T Phi_A^T Phi / beta, for every basis
+        self.pending = (Sigma_j, k, None, kappa * mu_j * beta, kappa * beta * beta)
+        if not defer:
+            self.flush()
 
-    def add(self, j, new_alpha):
-        """Block growth of Sigma and mu, rank-one update of S and Q, for basis ``j``."""
+    def add(self, j, new_alpha, defer=False):
+        """Block growth of Sigma and mu, rank-one update of S and Q, for basis ``j``.
+
+        :param defer: as for :meth:`reestimate`.
+        """
         if self.k == self.act.size:
             self._grow()
         k, beta = self.k, self.beta
@@ -307,13 +329,12 @@ class _Model:
         Sigma[:k, k] = Sigma[k, :k] = -s_ii * tmp
         Sigma[k, k] = s_ii
         mu_i = s_ii * float(self.Q[j])
-        mCi = np.multiply(col, beta, out=self._t1)
-        blas.daxpy(np.dot(tmp, self.GA[:k], out=self._t2), mCi, a=-beta)
         blas.daxpy(tmp, self.mu[:k], a=-mu_i)
         self.mu[k] = mu_i
-        blas.daxpy(mCi, self.Q, a=-mu_i)
-        np.multiply(mCi, mCi, out=mCi)
-        blas.daxpy(mCi, self.S, a=-s_ii)
+        # v = tmp^T Phi_A^T Phi - phi_j^T Phi, that is -mCi / beta in SparseBayes' terms
+        self.pending = (tmp, k, k, mu_i * beta, -s_ii * beta * beta)
+        if not defer:
+            self.flush()
         GAA = np.empty((k + 1, k + 1))
         GAA[:k, :k] = self.GAA
         GAA[:k, k] = GAA[k, :k] = colA
@@ -458,6 +479,7 @@ class FastRVM:
         with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
             m = _Model(cols, *self._initial_state(cols, var_t, warm_start, usable), usable)
             it = self._iterate(m, tt, n, beta_max)
+        m.flush()
         self.n_iter_ = it
         self._finish(m, cols, tt, n)
         return self
@@ -473,16 +495,18 @@ class FastRVM:
                     continue
                 break
             kind, j, new_alpha = action
+            # beta is re-estimated after this action: S and Q may wait to see if it moves
+            defer = self.fit_noise and (it <= 10 or it % self.beta_every == 0)
             if kind == 'reestimate':
                 converged = abs(math.log(new_alpha) - math.log(float(m.alpha[j]))) \
                     < _MIN_DELTA_LOG_ALPHA
-                m.reestimate(j, new_alpha)
+                m.reestimate(j, new_alpha, defer=defer or self.fit_noise and converged)
                 if converged:
                     if update_beta(m, tt, n, beta_max, it, force=True):
                         continue
                     break
             elif kind == 'add':
-                m.add(j, new_alpha)
+                m.add(j, new_alpha, defer=defer)
             else:
                 m.delete(j)
             update_beta(m, tt, n, beta_max, it)
@@ -523,15 +547,18 @@ class FastRVM:
     def _update_beta(self, m, tt, n, beta_max, it, force=False):
         """Eq. 25 on its schedule (or when ``force``); refactorise and return True if beta
         moved."""
-        if not self.fit_noise:
-            return False
-        if not force and not (it <= 10 or it % self.beta_every == 0):
+        if not self.fit_noise or not force and not (it <= 10 or it % self.beta_every == 0):
+            m.flush()
             return False
         new_beta = m.noise_estimate(tt, n, beta_max)
         changed = abs(math.log(new_beta) - math.log(m.beta)) > _MIN_DELTA_LOG_BETA
-        m.beta = new_beta
         if changed:
+            m.beta = new_beta
+            m.pending = None
             m.refactor()
+        else:
+            m.flush()  # with the beta the deferred update was computed for
+            m.beta = new_beta
         return changed
 
     def _finish(self, m, cols, tt, n):
