@@ -126,8 +126,15 @@ class _Model:
         self._R = np.empty(M)
         self._t1 = np.empty(M)
         self.pending = None  # a deferred update of S and Q, for flush()
+        self._set_k(k)
         self.refresh_excluded()
         self.refactor()
+
+    def _set_k(self, k):
+        """Set the model's size and the views of its first ``k`` entries."""
+        self.k = k
+        self.act_k, self.alpha_k, self.mu_k = self.act[:k], self.alpha[:k], self.mu[:k]
+        self.bA_k, self.GA_k = self.bA[:k], self.GA[:k]
 
     def _grow(self):
         cap = min(self.M, 2 * self.act.size)
@@ -139,26 +146,27 @@ class _Model:
         GA = np.empty((cap, self.M))
         GA[:self.k] = self.GA[:self.k]
         self.GA = GA
+        self._set_k(self.k)
 
     def refresh_excluded(self):
         """Bases that may not be added: in the model, nearly parallel to one in it, or null."""
-        excluded = (np.abs(self.GA[:self.k]) > 1.0 - _ALIGN_TOL).any(0)
-        excluded[self.act[:self.k]] = True
+        excluded = (np.abs(self.GA_k) > 1.0 - _ALIGN_TOL).any(0)
+        excluded[self.act_k] = True
         np.logical_and(self.usable, ~excluded, out=excluded)
         self.addable[:] = excluded
 
     def refactor(self):
         """Sigma, mu, S, Q from scratch (Eq. 23 and the definitions of S and Q)."""
         k, beta = self.k, self.beta
-        GA = self.GA[:k]
+        GA = self.GA_k
         H = beta * self.GAA
-        H.flat[::k + 1] += self.alpha[:k]
+        H.flat[::k + 1] += self.alpha_k
         self.Sigma = Sigma = _spd_inverse(H)
         np.einsum('im,im->m', np.dot(Sigma, GA), GA, out=self.S)
         self.S *= -beta * beta
         self.S += beta
-        mu = self.mu[:k]
-        np.dot(Sigma, self.bA[:k], out=mu)
+        mu = self.mu_k
+        np.dot(Sigma, self.bA_k, out=mu)
         mu *= beta
         np.dot(mu, GA, out=self.Q)
         self.Q -= self.b
@@ -182,8 +190,8 @@ class _Model:
         S, Q, R = self.S, self.Q, self._R
         np.multiply(Q, Q, out=R)
         np.divide(R, S, out=R)
-        act = self.act[:k]
-        a = self.alpha[:k]
+        act = self.act_k
+        a = self.alpha_k
         SA = S.take(act)
         RA = R.take(act)
         v = SA / a
@@ -237,8 +245,8 @@ class _Model:
     def select_direct(self):
         """:meth:`select` by the direct formulas (SparseBayes' deltaML), deletions first."""
         k = self.k
-        act = self.act[:k]
-        a = self.alpha[:k]
+        act = self.act_k
+        a = self.alpha_k
         SA, QA = self.S[act], self.Q[act]
         denom = a - SA
         sA = a * SA / denom  # Eq. 27 for the bases in the model
@@ -301,7 +309,7 @@ class _Model:
         kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / (new_alpha - float(self.alpha[pos])))
         mu_j = float(self.mu[pos])
         _rank_one_update(Sigma, -kappa, Sigma_j)
-        blas.daxpy(Sigma_j, self.mu[:k], a=-kappa * mu_j)
+        blas.daxpy(Sigma_j, self.mu_k, a=-kappa * mu_j)
         self.alpha[pos] = new_alpha
         # v = Sigma_j^T Phi_A^T Phi / beta, for every basis
         self.pending = (Sigma_j, k, None, kappa * mu_j * beta, kappa * beta * beta)
@@ -318,8 +326,7 @@ class _Model:
         k, beta = self.k, self.beta
         col = self.GA[k]
         self.cols.column_into(j, col)
-        act = self.act[:k]
-        colA = col.take(act)
+        colA = col.take(self.act_k)
         tmp = np.dot(self.Sigma, colA)
         tmp *= beta
         s_ii = 1.0 / (new_alpha + float(self.S[j]))
@@ -329,7 +336,7 @@ class _Model:
         Sigma[:k, k] = Sigma[k, :k] = -s_ii * tmp
         Sigma[k, k] = s_ii
         mu_i = s_ii * float(self.Q[j])
-        blas.daxpy(tmp, self.mu[:k], a=-mu_i)
+        blas.daxpy(tmp, self.mu_k, a=-mu_i)
         self.mu[k] = mu_i
         # v = tmp^T Phi_A^T Phi - phi_j^T Phi, that is -mCi / beta in SparseBayes' terms
         self.pending = (tmp, k, k, mu_i * beta, -s_ii * beta * beta)
@@ -343,7 +350,7 @@ class _Model:
         self.act[k] = j
         self.alpha[k] = new_alpha
         self.bA[k] = self.b[j]
-        self.k = k + 1
+        self._set_k(k + 1)
         self.addable[np.abs(col) > 1.0 - _ALIGN_TOL] = 0.0
         self.addable[j] = 0.0
 
@@ -353,7 +360,7 @@ class _Model:
         Sigma_jj = float(self.Sigma[pos, pos])
         Sigma_j = self.Sigma[pos].copy()
         mu_j = float(self.mu[pos])
-        jPm = np.dot(Sigma_j, self.GA[:k], out=self._t1)
+        jPm = np.dot(Sigma_j, self.GA_k, out=self._t1)
         jPm *= beta
         blas.daxpy(jPm, self.Q, a=mu_j / Sigma_jj)
         np.multiply(jPm, jPm, out=jPm)
@@ -369,15 +376,15 @@ class _Model:
         for arr in (self.act, self.alpha, self.bA, self.mu):
             arr[pos:k - 1] = arr[pos + 1:k].copy()
         self.GA[pos:k - 1] = self.GA[pos + 1:k].copy()
-        self.k = k - 1
+        self._set_k(k - 1)
         self.refresh_excluded()
 
     def noise_estimate(self, tt, n, beta_max):
         """Eq. 25: ``(N - sum gamma) / ||t - Phi mu||^2``, capped to ``[1e-300, beta_max]``."""
         k = self.k
-        mu = self.mu[:k]
-        gamma_sum = k - float(np.dot(self.alpha[:k], self.Sigma.diagonal()))
-        err = tt - 2.0 * float(np.dot(mu, self.bA[:k])) + float(np.dot(np.dot(mu, self.GAA), mu))
+        mu = self.mu_k
+        gamma_sum = k - float(np.dot(self.alpha_k, self.Sigma.diagonal()))
+        err = tt - 2.0 * float(np.dot(mu, self.bA_k)) + float(np.dot(np.dot(mu, self.GAA), mu))
         err = max(err, 1e-300)
         return min(max((n - gamma_sum) / err, 1e-300), beta_max)
 
