@@ -196,7 +196,7 @@ class _Model:
         RA = R.take(act)
         v = SA / a
         v += RA  # > 1 where theta > 0; S <= 0 (no meaningful R) makes it < 1 or nan
-        v_min = v.min()
+        v_min = v[v.argmin()]  # nan if any is (argmin is cheaper than min)
         if not v_min > 1.0:
             if k > 1 and v_min <= 1.0:
                 return self._select_deletion(v <= 1.0)
