@@ -13,7 +13,7 @@ would count the waits for a core; ratios are what count):
 
 Every case also reports whether the relevance vectors agree. Run from the repo root:
 
-    .venv/bin/python bench/bench_rvm.py [--repeats-150 30] [--repeats-1000 7]
+    .venv/bin/python bench/bench_rvm.py [--repeats-150 60] [--repeats-1000 11]
 """
 
 from __future__ import annotations
@@ -97,8 +97,8 @@ def _chain_fit(cls, stats):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--repeats-150', type=int, default=30)
-    ap.add_argument('--repeats-1000', type=int, default=7)
+    ap.add_argument('--repeats-150', type=int, default=60)
+    ap.add_argument('--repeats-1000', type=int, default=11)
     ap.add_argument('--repeats-chain', type=int, default=5)
     a = ap.parse_args()
 
