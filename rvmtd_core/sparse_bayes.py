@@ -98,10 +98,11 @@ def _rank_one_update(A, c, x):
 class _Model:
     """One fit's working state: the bases in the model and buffers reused every iteration.
 
-    The first ``k`` entries of ``act``, ``alpha`` and ``mu`` (and rows of ``GA``, the
-    normalised Gram rows) belong to the bases in the model, in the order they entered;
-    capacity grows by doubling. ``Sigma`` and ``GAA`` (the model's Gram block) are
-    contiguous ``(k, k)`` arrays; ``S`` and ``Q`` hold every basis' sparsity and quality.
+    The first ``k`` entries of ``act`` (basis indices), ``alpha``, ``mu`` and ``bA`` (the
+    bases' ``Phi^T t``), and the first ``k`` rows of ``GA`` (their normalised Gram rows),
+    belong to the bases in the model, in the order they entered; ``*_k`` are views of those
+    entries, and capacity grows by doubling. ``Sigma`` and ``GAA`` (the model's Gram block)
+    are contiguous ``(k, k)`` arrays; ``S`` and ``Q`` hold every basis' sparsity and quality.
     """
 
     def __init__(self, cols, active, alpha, beta, usable):
