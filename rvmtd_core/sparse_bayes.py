@@ -234,6 +234,8 @@ class _Model:
     def _select_deletion(self, de):
         """The deletion (of those at positions ``de``) that most increases the likelihood."""
         de = np.flatnonzero(de)
+        if de.size == 1:
+            return 'delete', int(de[0]), np.inf
         a = self.alpha.take(de)
         SA = self.S.take(self.act.take(de))
         QA = self.Q.take(self.act.take(de))
