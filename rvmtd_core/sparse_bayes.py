@@ -495,31 +495,36 @@ class FastRVM:
         return self
 
     def _iterate(self, m, tt, n, beta_max):
-        """Add / delete / re-estimate until converged or ``max_iter``; return the count."""
-        update_beta = self._update_beta
+        """Add / delete / re-estimate until converged or ``max_iter``; return the count.
+
+        The noise precision is re-estimated (Eq. 25) after each of the first 10 actions and
+        every ``beta_every``-th, and before stopping; the search goes on if it moved.
+        """
+        fit_noise, every = self.fit_noise, self.beta_every
         it = 0
         for it in range(1, self.max_iter + 1):
             action = m.select()
             if action is None:
-                if update_beta(m, tt, n, beta_max, it, force=True):
+                if fit_noise and self._update_beta(m, tt, n, beta_max):
                     continue
                 break
             kind, j, new_alpha = action
             # beta is re-estimated after this action: S and Q may wait to see if it moves
-            defer = self.fit_noise and (it <= 10 or it % self.beta_every == 0)
+            scheduled = fit_noise and (it <= 10 or it % every == 0)
             if kind == 'reestimate':
                 converged = abs(math.log(new_alpha) - math.log(float(m.alpha[j]))) \
                     < _MIN_DELTA_LOG_ALPHA
-                m.reestimate(j, new_alpha, defer=defer or self.fit_noise and converged)
+                m.reestimate(j, new_alpha, defer=fit_noise and (scheduled or converged))
                 if converged:
-                    if update_beta(m, tt, n, beta_max, it, force=True):
+                    if fit_noise and self._update_beta(m, tt, n, beta_max):
                         continue
                     break
             elif kind == 'add':
-                m.add(j, new_alpha, defer=defer)
+                m.add(j, new_alpha, defer=scheduled)
             else:
                 m.delete(j)
-            update_beta(m, tt, n, beta_max, it)
+            if scheduled:
+                self._update_beta(m, tt, n, beta_max)
         return it
 
     def _clear(self):
@@ -554,12 +559,9 @@ class FastRVM:
         alpha = p * p / (q * q - p) if q * q > p else 1e3
         return [j], np.array([alpha]), beta
 
-    def _update_beta(self, m, tt, n, beta_max, it, force=False):
-        """Eq. 25 on its schedule (or when ``force``); refactorise and return True if beta
-        moved."""
-        if not self.fit_noise or not force and not (it <= 10 or it % self.beta_every == 0):
-            m.flush()
-            return False
+    @staticmethod
+    def _update_beta(m, tt, n, beta_max):
+        """Eq. 25; refactorise and return True if beta moved."""
         new_beta = m.noise_estimate(tt, n, beta_max)
         changed = abs(math.log(new_beta) - math.log(m.beta)) > _MIN_DELTA_LOG_BETA
         if changed:
