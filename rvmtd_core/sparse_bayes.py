@@ -11,17 +11,22 @@ so it runs either on a design matrix (:meth:`FastRVM.fit`) or on sufficient stat
 ``Phi^T Phi, Phi^T t`` accumulated elsewhere (:meth:`FastRVM.fit_gram`), which is how RVMTD
 uses one observation per visited pair without storing them.
 
-:func:`fit_batch_rvm` is the original fixed point (Eq. 23-25), slow but simple, kept as a
-reference for tests.
+RVMTD refits often on small models, so the cost per iteration is mostly Python and numpy
+call overhead: one vector ``R = Q^2 / S`` ranks every re-estimate and addition (both gain
+``(R - 1 - log R) / 2``), the model's arrays live in preallocated buffers, and the rank-one
+updates go through BLAS in place. The straightforward implementation of the same
+algorithm, and the original RVM fixed point (Eq. 23-25), are kept with the tests
+(``test/unit/reference_rvm.py``) as oracles: fits equal the former's within floating-point
+tolerance.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 from rvmtd_core._validation import check_finite
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 _ALIGN_TOL = 1e-3  # skip adding a basis with |cos| > 1 - tol to one in the model
 _MIN_DELTA_LOG_ALPHA = 1e-3
@@ -34,14 +39,19 @@ class _DesignColumns:
 
     def __init__(self, Phi, t):
         self.Phi = Phi
-        self.scale = np.sqrt((Phi * Phi).sum(0))
-        self.b = (Phi.T @ t) / np.where(self.scale > 0, self.scale, 1.0)
+        self.scale = np.sqrt(np.einsum('ij,ij->j', Phi, Phi))
+        self._safe = np.where(self.scale > 0, self.scale, 1.0)
+        self.b = (Phi.T @ t) / self._safe
 
-    def column(self, j):
-        return (self.Phi.T @ self.Phi[:, j]) / (self._safe_scale() * self.scale[j])
+    def column_into(self, j, out):
+        np.dot(self.Phi[:, j], self.Phi, out=out)
+        out /= self._safe
+        out /= self.scale[j]
 
-    def _safe_scale(self):
-        return np.where(self.scale > 0, self.scale, 1.0)
+    def rows(self, idx):
+        """Columns ``idx`` as rows, ``(len(idx), M)``."""
+        idx = np.asarray(idx, dtype=np.intp)
+        return (self.Phi[:, idx].T @ self.Phi) / (self.scale[idx, None] * self._safe)
 
 
 class _GramColumns:
@@ -54,35 +64,332 @@ class _GramColumns:
         self._safe = safe
         self.b = b / safe
 
-    def column(self, j):
-        return self.G[:, j] / (self._safe * self._safe[j])
+    def column_into(self, j, out):
+        np.divide(self.G[:, j], self._safe * self._safe[j], out=out)
+
+    def rows(self, idx):
+        """Columns ``idx`` as rows, ``(len(idx), M)``."""
+        idx = np.asarray(idx, dtype=np.intp)
+        return self.G[:, idx].T / (self._safe[idx, None] * self._safe)
 
 
 def _spd_inverse(H):
     """Inverse of the symmetric positive definite ``H`` from its Cholesky factor (LAPACK
     potrf + potri: a third of the work of inverting the factor and multiplying it out);
     the pseudo-inverse when ``H`` is not numerically positive definite."""
-    c, info = lapack.dpotrf(H, lower=True, clean=False)
+    c, info = lapack.dpotrf(H, lower=True, clean=True)
     if info == 0:
-        inv, info = lapack.dpotri(c, lower=True)
+        inv, info = lapack.dpotri(c, lower=True)  # the lower triangle; the upper stays zero
     if info != 0:
         inv = np.linalg.pinv(H)
         return 0.5 * (inv + inv.T)
-    low = np.tril(inv)
-    return low + np.tril(low, -1).T
+    inv += inv.T
+    inv.flat[::inv.shape[0] + 1] *= 0.5
+    return inv
 
 
-@dataclass
-class _State:
-    active: list  # indices of bases in the model
-    alpha: np.ndarray  # their precisions (normalised scale)
-    GA: np.ndarray  # (|A|, M) normalised Gram rows of the model's bases
-    beta: float
-    excluded: np.ndarray = None  # in the model, or nearly parallel to a basis in it
-    Sigma: np.ndarray = None
-    mu: np.ndarray = None
-    S: np.ndarray = None
-    Q: np.ndarray = None
+def _rank_one_update(A, c, x):
+    """``A += c x x^T`` in place (BLAS dger) for a symmetric contiguous ``A``."""
+    view = A if A.flags.f_contiguous else A.T  # dger works in place on Fortran order only
+    if blas.dger(c, x, x, a=view, overwrite_a=True) is not view:  # it worked on a copy
+        A += c * np.multiply.outer(x, x)
+
+
+class _Model:
+    """One fit's working state: the bases in the model and buffers reused every iteration.
+
+    The first ``k`` entries of ``act`` (basis indices), ``alpha``, ``mu`` and ``bA`` (the
+    bases' ``Phi^T t``), and the first ``k`` rows of ``GA`` (their normalised Gram rows),
+    belong to the bases in the model, in the order they entered; ``*_k`` are views of those
+    entries, and capacity grows by doubling. ``Sigma`` and ``GAA`` (the model's Gram block)
+    are contiguous ``(k, k)`` arrays; ``S`` and ``Q`` hold every basis' sparsity and quality.
+    """
+
+    def __init__(self, cols, active, alpha, beta, usable):
+        M = cols.b.size
+        k = len(active)
+        cap = min(M, max(2 * k, 16))
+        self.cols, self.b, self.M, self.k, self.beta = cols, cols.b, M, k, float(beta)
+        self.usable = usable
+        self.GA = np.empty((cap, M))
+        self.GA[:k] = cols.rows(active)
+        self.act = np.zeros(cap, dtype=np.intp)
+        self.act[:k] = active
+        self.alpha = np.zeros(cap)
+        self.alpha[:k] = alpha
+        self.mu = np.zeros(cap)
+        self.bA = np.zeros(cap)  # b of the bases in the model
+        self.bA[:k] = self.b.take(self.act[:k])
+        self.GAA = self.GA[:k].take(self.act[:k], axis=1)
+        self.S = np.empty(M)
+        self.Q = np.empty(M)
+        self.addable = np.empty(M)  # 1.0 where a basis may be added, else 0.0
+        self._R = np.empty(M)
+        self._t1 = np.empty(M)
+        self.pending = None  # a deferred update of S and Q, for flush()
+        self._set_k(k)
+        self.refresh_excluded()
+        self.refactor()
+
+    def _set_k(self, k):
+        """Set the model's size and the views of its first ``k`` entries."""
+        self.k = k
+        self.act_k, self.alpha_k, self.mu_k = self.act[:k], self.alpha[:k], self.mu[:k]
+        self.bA_k, self.GA_k = self.bA[:k], self.GA[:k]
+
+    def _grow(self):
+        cap = min(self.M, 2 * self.act.size)
+        for name in ('act', 'alpha', 'mu', 'bA'):
+            old = getattr(self, name)
+            new = np.zeros(cap, dtype=old.dtype)
+            new[:old.size] = old
+            setattr(self, name, new)
+        GA = np.empty((cap, self.M))
+        GA[:self.k] = self.GA[:self.k]
+        self.GA = GA
+        self._set_k(self.k)
+
+    def refresh_excluded(self):
+        """Bases that may not be added: in the model, nearly parallel to one in it, or null."""
+        excluded = (np.abs(self.GA_k) > 1.0 - _ALIGN_TOL).any(0)
+        excluded[self.act_k] = True
+        np.logical_and(self.usable, ~excluded, out=excluded)
+        self.addable[:] = excluded
+
+    def refactor(self):
+        """Sigma, mu, S, Q from scratch (Eq. 23 and the definitions of S and Q)."""
+        k, beta = self.k, self.beta
+        GA = self.GA_k
+        H = beta * self.GAA
+        H.flat[::k + 1] += self.alpha_k
+        self.Sigma = Sigma = _spd_inverse(H)
+        np.einsum('im,im->m', np.dot(Sigma, GA), GA, out=self.S)
+        self.S *= -beta * beta
+        self.S += beta
+        mu = self.mu_k
+        np.dot(Sigma, self.bA_k, out=mu)
+        mu *= beta
+        np.dot(mu, GA, out=self.Q)
+        self.Q -= self.b
+        self.Q *= -beta
+
+    # -------------------------------------------------------------- action selection
+    def select(self):
+        """The action with the largest increase of the log marginal likelihood.
+
+        The increase of re-estimating a basis in the model, and of adding one out of it,
+        are both ``(R - 1 - log R) / 2`` with ``R = Q^2 / S`` (S and Q as the model stands),
+        so one vector of ``R`` ranks them all; a basis in the model needs ``theta = q^2 - s
+        > 0``, that is ``R > 1 - S / alpha``; one out of it ``R > 1`` with ``S > 0``. Any
+        value these shortcuts cannot rank goes through :meth:`select_direct`. Deletions (a
+        basis in the model with ``theta <= 0``) take priority, as in SparseBayes.
+
+        :return: ``(kind, index, new_alpha)`` with ``index`` a position in the model for
+            'reestimate' and 'delete', a basis for 'add'; ``None`` when nothing improves.
+        """
+        k = self.k
+        S, Q, R = self.S, self.Q, self._R
+        np.multiply(Q, Q, out=R)
+        np.divide(R, S, out=R)
+        act = self.act_k
+        a = self.alpha_k
+        SA = S.take(act)
+        RA = R.take(act)
+        v = SA / a
+        v += RA  # > 1 where theta > 0; S <= 0 (no meaningful R) makes it < 1 or nan
+        v_min = v[v.argmin()]  # nan if any is (argmin is cheaper than min)
+        if not v_min > 1.0:
+            if k > 1 and v_min <= 1.0:
+                return self._select_deletion(v <= 1.0)
+            return self.select_direct()
+        g = np.log(RA)
+        np.subtract(RA, g, out=g)
+        i = int(g.argmax())
+        best = 0.5 * (float(g[i]) - 1.0)
+        if not math.isfinite(best):
+            return self.select_direct()
+        choice = None
+        if best > 0.0:
+            Si, Qi, ai = float(SA[i]), float(Q[act[i]]), float(a[i])
+            denom = ai - Si
+            s, q = ai * Si / denom, ai * Qi / denom
+            choice = ('reestimate', i, s * s / (q * q - s))
+        else:
+            best = 0.0
+        R *= self.addable
+        j = int(R.argmax())
+        r = float(R[j])
+        if not math.isfinite(r):
+            return self.select_direct()
+        if r > 1.0:
+            Sj = float(S[j])
+            if not Sj > 0.0:
+                return self.select_direct()
+            dL = 0.5 * (r - 1.0 - math.log(r))
+            if dL > best:
+                Qj = float(Q[j])
+                choice = ('add', j, Sj * Sj / (Qj * Qj - Sj))
+        return choice
+
+    def _select_deletion(self, de):
+        """The deletion (of those at positions ``de``) that most increases the likelihood."""
+        de = np.flatnonzero(de)
+        if de.size == 1:
+            return 'delete', int(de[0]), np.inf
+        a = self.alpha.take(de)
+        SA = self.S.take(self.act.take(de))
+        QA = self.Q.take(self.act.take(de))
+        denom = a - SA
+        sA = a * SA / denom
+        qA = a * QA / denom
+        dL = -0.5 * (qA * qA / (sA + a) - np.log1p(sA / a))
+        return 'delete', int(de[np.argmax(dL)]), np.inf
+
+    def select_direct(self):
+        """:meth:`select` by the direct formulas (SparseBayes' deltaML), deletions first."""
+        k = self.k
+        act = self.act_k
+        a = self.alpha_k
+        SA, QA = self.S[act], self.Q[act]
+        denom = a - SA
+        sA = a * SA / denom  # Eq. 27 for the bases in the model
+        qA = a * QA / denom
+        thetaA = qA * qA - sA
+        if k > 1 and (thetaA <= 0).any():
+            # Deletions take priority (SparseBayes' PriorityDeletion).
+            de = np.flatnonzero(thetaA <= 0)
+            dL = -0.5 * (qA[de] ** 2 / (sA[de] + a[de]) - np.log1p(sA[de] / a[de]))
+            return 'delete', int(de[np.argmax(dL)]), np.inf
+        best, choice = 0.0, None
+        re = np.flatnonzero(thetaA > 0)
+        if re.size:
+            na = sA[re] ** 2 / thetaA[re]
+            d = 1.0 / na - 1.0 / a[re]
+            dL = 0.5 * (QA[re] ** 2 * d / (SA[re] * d + 1.0) - np.log1p(SA[re] * d))
+            dL[~np.isfinite(dL)] = -np.inf
+            i = int(np.argmax(dL))
+            if dL[i] > best:
+                best, choice = dL[i], ('reestimate', int(re[i]), float(na[i]))
+        # Add: out of the model (s = S, q = Q there), theta > 0, not nearly parallel to
+        # a basis in the model, with S > 0 (numerically meaningful).
+        S, Q = self.S, self.Q
+        Q2 = Q * Q
+        cand = np.flatnonzero((self.addable > 0) & (S > 0) & (Q2 > S))
+        if cand.size:
+            ratio = Q2[cand] / S[cand]
+            dL = 0.5 * (ratio - 1.0 - np.log(ratio))
+            i = int(np.argmax(dL))
+            if dL[i] > best:
+                j = int(cand[i])
+                choice = ('add', j, float(S[j] ** 2 / (Q2[j] - S[j])))
+        return choice
+
+    # -------------------------------------------------------------- actions
+    def _update_sq(self, x, k, row, cq, cs):
+        """``Q += cq v``, ``S += cs v^2`` for ``v = x^T GA[:k]`` (minus ``GA[row]``)."""
+        v = np.dot(x, self.GA[:k], out=self._t1)
+        if row is not None:
+            v -= self.GA[row]
+        blas.daxpy(v, self.Q, a=cq)
+        np.multiply(v, v, out=v)
+        blas.daxpy(v, self.S, a=cs)
+
+    def flush(self):
+        """Apply the S, Q update an action deferred (see ``defer``)."""
+        if self.pending is not None:
+            self._update_sq(*self.pending)
+            self.pending = None
+
+    def reestimate(self, pos, new_alpha, defer=False):
+        """Rank-one update of Sigma, mu, S, Q for a new ``alpha`` of the basis at ``pos``.
+
+        :param defer: keep the O(M) update of S and Q in ``pending`` (for :meth:`flush`):
+            a change of beta next would recompute them anyway.
+        """
+        k, beta = self.k, self.beta
+        Sigma = self.Sigma
+        Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
+        kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / (new_alpha - float(self.alpha[pos])))
+        mu_j = float(self.mu[pos])
+        _rank_one_update(Sigma, -kappa, Sigma_j)
+        blas.daxpy(Sigma_j, self.mu_k, a=-kappa * mu_j)
+        self.alpha[pos] = new_alpha
+        # v = Sigma_j^T Phi_A^T Phi / beta, for every basis
+        self.pending = (Sigma_j, k, None, kappa * mu_j * beta, kappa * beta * beta)
+        if not defer:
+            self.flush()
+
+    def add(self, j, new_alpha, defer=False):
+        """Block growth of Sigma and mu, rank-one update of S and Q, for basis ``j``.
+
+        :param defer: as for :meth:`reestimate`.
+        """
+        if self.k == self.act.size:
+            self._grow()
+        k, beta = self.k, self.beta
+        col = self.GA[k]
+        self.cols.column_into(j, col)
+        colA = col.take(self.act_k)
+        tmp = np.dot(self.Sigma, colA)
+        tmp *= beta
+        s_ii = 1.0 / (new_alpha + float(self.S[j]))
+        _rank_one_update(self.Sigma, s_ii, tmp)
+        Sigma = np.empty((k + 1, k + 1))
+        Sigma[:k, :k] = self.Sigma
+        Sigma[:k, k] = Sigma[k, :k] = -s_ii * tmp
+        Sigma[k, k] = s_ii
+        mu_i = s_ii * float(self.Q[j])
+        blas.daxpy(tmp, self.mu_k, a=-mu_i)
+        self.mu[k] = mu_i
+        # v = tmp^T Phi_A^T Phi - phi_j^T Phi, that is -mCi / beta in SparseBayes' terms
+        self.pending = (tmp, k, k, mu_i * beta, -s_ii * beta * beta)
+        if not defer:
+            self.flush()
+        GAA = np.empty((k + 1, k + 1))
+        GAA[:k, :k] = self.GAA
+        GAA[:k, k] = GAA[k, :k] = colA
+        GAA[k, k] = col[j]
+        self.Sigma, self.GAA = Sigma, GAA
+        self.act[k] = j
+        self.alpha[k] = new_alpha
+        self.bA[k] = self.b[j]
+        self._set_k(k + 1)
+        self.addable[np.abs(col) > 1.0 - _ALIGN_TOL] = 0.0
+        self.addable[j] = 0.0
+
+    def delete(self, pos):
+        """Rank-one downdate of Sigma, mu, S, Q removing the basis at ``pos``."""
+        k, beta = self.k, self.beta
+        Sigma_jj = float(self.Sigma[pos, pos])
+        Sigma_j = self.Sigma[pos].copy()
+        mu_j = float(self.mu[pos])
+        jPm = np.dot(Sigma_j, self.GA_k, out=self._t1)
+        jPm *= beta
+        blas.daxpy(jPm, self.Q, a=mu_j / Sigma_jj)
+        np.multiply(jPm, jPm, out=jPm)
+        blas.daxpy(jPm, self.S, a=1.0 / Sigma_jj)
+        Sigma = self.Sigma
+        _rank_one_update(Sigma, -1.0 / Sigma_jj, Sigma_j)
+        mu = self.mu[:k]
+        blas.daxpy(Sigma_j, mu, a=-mu_j / Sigma_jj)
+        keep = np.arange(k - 1)
+        keep[pos:] += 1
+        self.Sigma = Sigma.take(keep, 0).take(keep, 1)
+        self.GAA = self.GAA.take(keep, 0).take(keep, 1)
+        for arr in (self.act, self.alpha, self.bA, self.mu):
+            arr[pos:k - 1] = arr[pos + 1:k].copy()
+        self.GA[pos:k - 1] = self.GA[pos + 1:k].copy()
+        self._set_k(k - 1)
+        self.refresh_excluded()
+
+    def noise_estimate(self, tt, n, beta_max):
+        """Eq. 25: ``(N - sum gamma) / ||t - Phi mu||^2``, capped to ``[1e-300, beta_max]``."""
+        k = self.k
+        mu = self.mu_k
+        gamma_sum = k - float(np.dot(self.alpha_k, self.Sigma.diagonal()))
+        err = tt - 2.0 * float(np.dot(mu, self.bA_k)) + float(np.dot(np.dot(mu, self.GAA), mu))
+        err = max(err, 1e-300)
+        return min(max((n - gamma_sum) / err, 1e-300), beta_max)
 
 
 class FastRVM:
@@ -179,33 +486,46 @@ class FastRVM:
         var_t = max(var_t, 1e-12 * max(tt / n, 1e-300))
         beta_max = _BETA_MAX_FACTOR / var_t
         usable = cols.scale > 0
-        st = self._initial_state(cols, var_t, warm_start, usable)
-        self._refresh_excluded(st)
-        self._full_stats(st, cols)
+        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+            m = _Model(cols, *self._initial_state(cols, var_t, warm_start, usable), usable)
+            it = self._iterate(m, tt, n, beta_max)
+        m.flush()
+        self.n_iter_ = it
+        self._finish(m, cols, tt, n)
+        return self
+
+    def _iterate(self, m, tt, n, beta_max):
+        """Add / delete / re-estimate until converged or ``max_iter``; return the count.
+
+        The noise precision is re-estimated (Eq. 25) after each of the first 10 actions and
+        every ``beta_every``-th, and before stopping; the search goes on if it moved.
+        """
+        fit_noise, every = self.fit_noise, self.beta_every
         it = 0
         for it in range(1, self.max_iter + 1):
-            action = self._select(st, cols, usable)
+            action = m.select()
             if action is None:
-                if self._update_beta(st, cols, tt, n, beta_max, it, force=True):
+                if fit_noise and self._update_beta(m, tt, n, beta_max):
                     continue
                 break
             kind, j, new_alpha = action
+            # beta is re-estimated after this action: S and Q may wait to see if it moves
+            scheduled = fit_noise and (it <= 10 or it % every == 0)
             if kind == 'reestimate':
-                pos = st.active.index(j)
-                converged = abs(np.log(new_alpha) - np.log(st.alpha[pos])) < _MIN_DELTA_LOG_ALPHA
-                self._reestimate(st, pos, new_alpha)
+                converged = abs(math.log(new_alpha) - math.log(float(m.alpha[j]))) \
+                    < _MIN_DELTA_LOG_ALPHA
+                m.reestimate(j, new_alpha, defer=fit_noise and (scheduled or converged))
                 if converged:
-                    if self._update_beta(st, cols, tt, n, beta_max, it, force=True):
+                    if fit_noise and self._update_beta(m, tt, n, beta_max):
                         continue
                     break
             elif kind == 'add':
-                self._add(st, cols, j, new_alpha)
+                m.add(j, new_alpha, defer=scheduled)
             else:
-                self._delete(st, st.active.index(j))
-            self._update_beta(st, cols, tt, n, beta_max, it)
-        self.n_iter_ = it
-        self._finish(st, cols, tt, n)
-        return self
+                m.delete(j)
+            if scheduled:
+                self._update_beta(m, tt, n, beta_max)
+        return it
 
     def _clear(self):
         self.relevant_ = np.zeros(0, dtype=int)
@@ -216,6 +536,8 @@ class FastRVM:
         self.n_iter_ = 0
 
     def _initial_state(self, cols, var_t, warm_start, usable):
+        """``(active, alpha, beta)`` to start from: the previous fit's relevance vectors, or
+        the single basis best aligned with the targets."""
         beta = 1.0 / self.noise_var if self.noise_var else 1.0 / (0.01 * var_t)
         if warm_start and self.relevant_.size and self.beta_:
             keep = [
@@ -227,163 +549,51 @@ class FastRVM:
                 active = [j for j, _ in keep]
                 # alpha_ holds weight precisions; the normalised basis has alpha / scale^2.
                 alpha = np.array([a / cols.scale[j] ** 2 for j, a in keep])
-                GA = np.vstack([cols.column(j) for j in active])
                 beta = self.beta_ if self.fit_noise else beta
-                return _State(active, alpha, GA, beta)
+                return active, alpha, beta
         # Eq. 28 for the single basis best aligned with the targets.
         bj = np.where(usable, np.abs(cols.b), -np.inf)
         j = int(np.argmax(bj))
         p = beta  # normalised column: beta ||phi||^2 = beta
         q = beta * cols.b[j]
         alpha = p * p / (q * q - p) if q * q > p else 1e3
-        return _State([j], np.array([alpha]), cols.column(j)[None, :], beta)
+        return [j], np.array([alpha]), beta
 
     @staticmethod
-    def _refresh_excluded(st):
-        st.excluded = (np.abs(st.GA) > 1.0 - _ALIGN_TOL).any(0)
-        st.excluded[st.active] = True
-
-    def _full_stats(self, st, cols):
-        """Recompute Sigma, mu, S, Q from scratch (Eq. 23 and the S, Q definitions)."""
-        A = st.active
-        G_AA = st.GA[:, A]
-        H = st.beta * G_AA + np.diag(st.alpha)
-        st.Sigma = _spd_inverse(H)
-        st.mu = st.beta * st.Sigma @ cols.b[A]
-        BPhi = st.beta * st.GA
-        st.S = st.beta - np.einsum('im,im->m', BPhi, st.Sigma @ BPhi)
-        st.Q = st.beta * cols.b - BPhi.T @ st.mu
-
-    def _select(self, st, cols, usable):
-        """Pick the action with the largest increase of the log marginal likelihood.
-
-        :return: ``(kind, index, new_alpha)`` or ``None`` when nothing improves it.
-        """
-        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
-            A = st.active
-            a = st.alpha
-            SA, QA = st.S[A], st.Q[A]
-            denom = a - SA
-            sA = a * SA / denom  # Eq. 27 for the bases in the model
-            qA = a * QA / denom
-            thetaA = qA * qA - sA
-            if len(A) > 1 and (thetaA <= 0).any():
-                # Deletions take priority (SparseBayes' PriorityDeletion).
-                de = np.flatnonzero(thetaA <= 0)
-                dL = -0.5 * (qA[de] ** 2 / (sA[de] + a[de]) - np.log1p(sA[de] / a[de]))
-                return 'delete', A[int(de[np.argmax(dL)])], np.inf
-            best, choice = 0.0, None
-            re = np.flatnonzero(thetaA > 0)
-            if re.size:
-                na = sA[re] ** 2 / thetaA[re]
-                d = 1.0 / na - 1.0 / a[re]
-                dL = 0.5 * (QA[re] ** 2 * d / (SA[re] * d + 1.0) - np.log1p(SA[re] * d))
-                dL[~np.isfinite(dL)] = -np.inf
-                k = int(np.argmax(dL))
-                if dL[k] > best:
-                    best, choice = dL[k], ('reestimate', A[int(re[k])], float(na[k]))
-            # Add: out of the model (s = S, q = Q there), theta > 0, not nearly parallel to
-            # a basis in the model, with S > 0 (numerically meaningful).
-            S, Q = st.S, st.Q
-            Q2 = Q * Q
-            cand = np.flatnonzero(usable & ~st.excluded & (S > 0) & (Q2 > S))
-            if cand.size:
-                ratio = Q2[cand] / S[cand]
-                dL = 0.5 * (ratio - 1.0 - np.log(ratio))
-                k = int(np.argmax(dL))
-                if dL[k] > best:
-                    j = int(cand[k])
-                    best, choice = dL[k], ('add', j, float(S[j] ** 2 / (Q2[j] - S[j])))
-            return choice
-
-    def _reestimate(self, st, pos, new_alpha):
-        Sigma_j = st.Sigma[:, pos].copy()
-        kappa = 1.0 / (Sigma_j[pos] + 1.0 / (new_alpha - st.alpha[pos]))
-        mu_j = st.mu[pos]
-        st.Sigma -= kappa * np.outer(Sigma_j, Sigma_j)
-        st.mu -= kappa * mu_j * Sigma_j
-        tmp = st.beta * (Sigma_j @ st.GA)
-        st.S += kappa * tmp * tmp
-        st.Q += kappa * mu_j * tmp
-        st.alpha[pos] = new_alpha
-
-    def _add(self, st, cols, j, new_alpha):
-        col = cols.column(j)
-        A = st.active
-        BPhi_j = st.beta * col
-        tmp = st.Sigma @ BPhi_j[A]
-        s_ii = 1.0 / (new_alpha + st.S[j])
-        s_i = -s_ii * tmp
-        n = len(A)
-        Sigma = np.empty((n + 1, n + 1))
-        Sigma[:n, :n] = st.Sigma + s_ii * np.outer(tmp, tmp)
-        Sigma[:n, n] = Sigma[n, :n] = s_i
-        Sigma[n, n] = s_ii
-        mu_i = s_ii * st.Q[j]
-        mCi = BPhi_j - st.beta * (tmp @ st.GA)
-        st.mu = np.append(st.mu - mu_i * tmp, mu_i)
-        st.S -= s_ii * mCi * mCi
-        st.Q -= mu_i * mCi
-        st.Sigma = Sigma
-        st.GA = np.vstack([st.GA, col[None, :]])
-        st.alpha = np.append(st.alpha, new_alpha)
-        st.active = A + [j]
-        st.excluded |= np.abs(col) > 1.0 - _ALIGN_TOL
-        st.excluded[j] = True
-
-    def _delete(self, st, pos):
-        Sigma_jj = st.Sigma[pos, pos]
-        Sigma_j = st.Sigma[:, pos].copy()
-        mu_j = st.mu[pos]
-        jPm = st.beta * (Sigma_j @ st.GA)
-        st.S += jPm * jPm / Sigma_jj
-        st.Q += jPm * mu_j / Sigma_jj
-        Sigma = st.Sigma - np.outer(Sigma_j, Sigma_j) / Sigma_jj
-        mu = st.mu - mu_j / Sigma_jj * Sigma_j
-        keep = np.arange(len(st.active)) != pos
-        st.Sigma = Sigma[np.ix_(keep, keep)]
-        st.mu = mu[keep]
-        st.GA = st.GA[keep]
-        st.alpha = st.alpha[keep]
-        st.active = [a for i, a in enumerate(st.active) if i != pos]
-        self._refresh_excluded(st)
-
-    def _update_beta(self, st, cols, tt, n, beta_max, it, force=False):
-        """Eq. 25: beta = (N - sum gamma) / ||t - Phi mu||^2; return True if it moved."""
-        if not self.fit_noise:
-            return False
-        if not force and not (it <= 10 or it % self.beta_every == 0):
-            return False
-        A = st.active
-        gamma = 1.0 - st.alpha * np.diag(st.Sigma)
-        err = tt - 2.0 * st.mu @ cols.b[A] + st.mu @ st.GA[:, A] @ st.mu
-        err = max(err, 1e-300)
-        new_beta = min(max((n - gamma.sum()) / err, 1e-300), beta_max)
-        changed = abs(np.log(new_beta) - np.log(st.beta)) > _MIN_DELTA_LOG_BETA
-        st.beta = new_beta
+    def _update_beta(m, tt, n, beta_max):
+        """Eq. 25; refactorise and return True if beta moved."""
+        new_beta = m.noise_estimate(tt, n, beta_max)
+        changed = abs(math.log(new_beta) - math.log(m.beta)) > _MIN_DELTA_LOG_BETA
         if changed:
-            self._full_stats(st, cols)
+            m.beta = new_beta
+            m.pending = None
+            m.refactor()
+        else:
+            m.flush()  # with the beta the deferred update was computed for
+            m.beta = new_beta
         return changed
 
-    def _finish(self, st, cols, tt, n):
-        A = np.asarray(st.active)
-        order = np.argsort(A)
-        A = A[order]
-        scale = cols.scale[A]
-        Sigma = st.Sigma[np.ix_(order, order)]
-        mu = st.mu[order]
-        alpha = st.alpha[order]
+    def _finish(self, m, cols, tt, n):
+        k = m.k
+        order = np.argsort(m.act[:k])
+        A = m.act.take(order)
+        scale = cols.scale.take(A)
+        mu = m.mu.take(order)
+        alpha = m.alpha.take(order)
         self.relevant_ = A
         self.weights_ = mu / scale
         self.alpha_ = alpha * scale**2
-        self.Sigma_ = Sigma / np.outer(scale, scale)
-        self.beta_ = float(st.beta)
-        G_AA = st.GA[order][:, A]
-        H = st.beta * G_AA + np.diag(alpha)
-        _, logdet = np.linalg.slogdet(H)
-        fit = st.beta * tt - st.beta * mu @ cols.b[A]
+        self.Sigma_ = m.Sigma.take(order, 0).take(order, 1)
+        self.Sigma_ /= scale
+        self.Sigma_ /= scale[:, None]
+        self.beta_ = beta = float(m.beta)
+        H = beta * m.GAA.take(order, 0).take(order, 1)
+        H.flat[::k + 1] += alpha
+        c, info = lapack.dpotrf(H, lower=True)
+        logdet = 2.0 * np.log(c.diagonal()).sum() if info == 0 else np.linalg.slogdet(H)[1]
+        fit = beta * tt - beta * float(mu @ m.bA.take(order))
         self.log_marginal_likelihood_ = float(
-            -0.5 * (n * np.log(2 * np.pi) - n * np.log(st.beta) - np.log(alpha).sum()
+            -0.5 * (n * math.log(2 * math.pi) - n * math.log(beta) - np.log(alpha).sum()
                     + logdet + fit)
         )
 
@@ -409,57 +619,9 @@ class FastRVM:
             raise ValueError('RVM arrays in the model file have inconsistent shapes')
 
 
-@dataclass
-class BatchRVMResult:
-    """Outcome of :func:`fit_batch_rvm`."""
-
-    relevant: np.ndarray
-    weights: np.ndarray
-    alpha: np.ndarray
-    beta: float
-    log_marginal_likelihood: float
-    n_iter: int
-
-
 def log_marginal_likelihood(Phi, t, alpha, beta):
     """Eq. 21 directly: ``log N(t | 0, Phi A^-1 Phi^T + beta^-1 I)`` over the given bases."""
     Phi = np.atleast_2d(Phi)
     C = Phi @ np.diag(1.0 / np.asarray(alpha)) @ Phi.T + np.eye(t.size) / beta
     _, logdet = np.linalg.slogdet(C)
     return float(-0.5 * (t.size * np.log(2 * np.pi) + logdet + t @ np.linalg.solve(C, t)))
-
-
-def fit_batch_rvm(Phi, t, max_iter=5000, tol=1e-6, alpha_max=1e12, fit_noise=True):
-    """The original RVM fixed point (Tipping 2001; paper Eq. 23-25), as a reference.
-
-    ``alpha_i = gamma_i / mu_i^2``, ``beta^-1 = ||t - Phi mu||^2 / (N - sum gamma)`` with
-    ``gamma_i = 1 - alpha_i Sigma_ii``; bases whose ``alpha`` passes ``alpha_max`` are pruned.
-    """
-    Phi = check_finite('Phi', Phi)
-    t = check_finite('targets', t).reshape(-1)
-    N, M = Phi.shape
-    beta = 1.0 / (0.01 * max(np.var(t), 1e-12))
-    alpha = np.full(M, 1.0 / M)
-    keep = np.arange(M)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007 (it is the reported iteration count)
-        P = Phi[:, keep]
-        Sigma = np.linalg.inv(beta * P.T @ P + np.diag(alpha))  # Eq. 23
-        mu = beta * Sigma @ P.T @ t
-        gamma = 1.0 - alpha * np.diag(Sigma)
-        new_alpha = gamma / np.maximum(mu * mu, 1e-300)  # Eq. 24
-        if fit_noise:
-            resid = t - P @ mu
-            beta = (N - gamma.sum()) / max(resid @ resid, 1e-300)  # Eq. 25
-        delta = np.max(np.abs(np.log(new_alpha) - np.log(alpha)))
-        alive = new_alpha < alpha_max
-        alpha = new_alpha[alive]
-        keep = keep[alive]
-        if delta < tol and alive.all():
-            break
-    P = Phi[:, keep]
-    Sigma = np.linalg.inv(beta * P.T @ P + np.diag(alpha))
-    mu = beta * Sigma @ P.T @ t
-    return BatchRVMResult(
-        keep, mu, alpha, float(beta), log_marginal_likelihood(P, t, alpha, beta), it
-    )
