@@ -306,10 +306,13 @@ class _Model:
         :param defer: keep the O(M) update of S and Q in ``pending`` (for :meth:`flush`):
             a change of beta next would recompute them anyway.
         """
+        change = new_alpha - float(self.alpha[pos])
+        if change == 0.0:
+            return  # nothing moves (a tiny alpha's re-estimate can round to itself)
         k, beta = self.k, self.beta
         Sigma = self.Sigma
         Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
-        kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / (new_alpha - float(self.alpha[pos])))
+        kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / change)
         mu_j = float(self.mu[pos])
         _rank_one_update(Sigma, -kappa, Sigma_j)
         blas.daxpy(Sigma_j, self.mu_k, a=-kappa * mu_j)

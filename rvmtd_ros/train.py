@@ -46,6 +46,7 @@ from rvmtd_core.persistence import atomic_write_bytes, load_model
 from rvmtd_core.presets import METHODS
 from rvmtd_core.results import read_results, summarise
 from rvmtd_core.threads import limit_blas_threads
+from rvmtd_ros.task import NavigationConfig
 from sim_bridge.maps import MapError
 from sim_bridge.worlds import load_world
 
@@ -337,7 +338,7 @@ def build_parser():
     p.add_argument('--method', default='rvmtd', choices=METHODS)
     p.add_argument('--episodes', type=int, default=100)
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--max-steps', type=int, default=100)
+    p.add_argument('--max-steps', type=int, default=NavigationConfig.max_steps)
     p.add_argument('--out', default='runs/train')
     p.add_argument('--domain-id', type=domain_id_arg, default=None,
                    help=f'ROS_DOMAIN_ID for the run, 0..{DOMAIN_MAX} (default: a random one '

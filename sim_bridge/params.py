@@ -36,6 +36,33 @@ def config_params(cls, defaults=None, only=None):
                  if only is None or name in only)
 
 
+def markdown_table(params):
+    """The parameters as a Markdown table (name, default, meaning), as the README shows
+    them: ``python -m sim_bridge.params`` prints every node's."""
+    def show(v):
+        if isinstance(v, bool):
+            return str(v).lower()
+        if isinstance(v, str):
+            return f'`{v}`' if v else 'empty'
+        if isinstance(v, float) and v != v:
+            return 'NaN'
+        return str(v)
+    lines = ['| parameter | default | meaning |', '| --- | --- | --- |']
+    for p in params:
+        lines.append(f'| `{p.name}` | {show(p.default)} | {p.description.replace("|", "/")} |')
+    return '\n'.join(lines)
+
+
+def node_tables():
+    """``{node: Markdown table}`` of the package's three nodes."""
+    from rvmtd_ros import learner_node, recorder_node
+    from sim_bridge import simulator_node
+
+    return {'simulator': markdown_table(simulator_node.PARAMS),
+            'learner': markdown_table(learner_node.PARAMS),
+            'recorder': markdown_table(recorder_node.PARAMS)}
+
+
 def declare(node, params, descriptor_type):
     """Declare every parameter on ``node``; return ``{name: value}``.
 
@@ -49,3 +76,8 @@ def declare(node, params, descriptor_type):
     if problems:
         raise ValueError('invalid parameters: ' + '; '.join(problems))
     return cfg
+
+
+if __name__ == '__main__':
+    for name, table in node_tables().items():
+        print(f'{name}:\n\n{table}\n')

@@ -216,3 +216,28 @@ def test_degenerate_columns_give_the_previous_fit():
     old = reference_rvm.FastRVM(max_iter=2000).fit(wide, t)
     _assert_same_fit(new, old, rtol=1e-9, sigma_rtol=1e-8)
     assert not set(new.relevant_) & set(range(60, 63))
+
+
+def test_a_reestimate_that_leaves_alpha_unchanged_changes_nothing(monkeypatch):
+    """An alpha of 7e-30 re-estimated to itself (the difference rounds to 0) once raised
+    ZeroDivisionError mid-training; the previous implementation's numpy division gave a
+    no-op."""
+    rng = np.random.default_rng(0)
+    x = np.linspace(-10, 10, 60)
+    Phi = np.exp(-(x[:, None] - x[None, :]) ** 2 / 8.0)
+    t = np.sinc(x / np.pi) + 0.05 * rng.standard_normal(x.size)
+    captured = {}
+    iterate = FastRVM._iterate
+
+    def spy(self, m, *args):
+        captured['m'] = m
+        return iterate(self, m, *args)
+
+    monkeypatch.setattr(FastRVM, '_iterate', spy)
+    FastRVM().fit(Phi, t)
+    m = captured['m']
+    Sigma, mu, S = m.Sigma.copy(), m.mu.copy(), m.S.copy()
+    m.reestimate(0, float(m.alpha[0]))
+    m.flush()
+    assert np.array_equal(m.Sigma, Sigma) and np.array_equal(m.mu, mu)
+    assert np.array_equal(m.S, S)
