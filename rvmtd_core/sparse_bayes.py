@@ -212,8 +212,13 @@ class _Model:
         if best > 0.0:
             Si, Qi, ai = float(SA[i]), float(Q[act[i]]), float(a[i])
             denom = ai - Si
+            if denom == 0.0:
+                return self.select_direct()  # numpy's inf and nan handle what floats cannot
             s, q = ai * Si / denom, ai * Qi / denom
-            choice = ('reestimate', i, s * s / (q * q - s))
+            theta = q * q - s
+            if not theta > 0.0:
+                return self.select_direct()
+            choice = ('reestimate', i, s * s / theta)
         else:
             best = 0.0
         R *= self.addable
@@ -515,7 +520,7 @@ class FastRVM:
             # beta is re-estimated after this action: S and Q may wait to see if it moves
             scheduled = fit_noise and (it <= 10 or it % every == 0)
             if kind == 'reestimate':
-                converged = abs(math.log(new_alpha) - math.log(float(m.alpha[j]))) \
+                converged = abs(np.log(new_alpha) - np.log(m.alpha[j])) \
                     < _MIN_DELTA_LOG_ALPHA
                 m.reestimate(j, new_alpha, defer=fit_noise and (scheduled or converged))
                 if converged:
@@ -566,7 +571,7 @@ class FastRVM:
     def _update_beta(m, tt, n, beta_max):
         """Eq. 25; refactorise and return True if beta moved."""
         new_beta = m.noise_estimate(tt, n, beta_max)
-        changed = abs(math.log(new_beta) - math.log(m.beta)) > _MIN_DELTA_LOG_BETA
+        changed = abs(np.log(new_beta) - np.log(m.beta)) > _MIN_DELTA_LOG_BETA
         if changed:
             m.beta = new_beta
             m.pending = None

@@ -241,3 +241,29 @@ def test_a_reestimate_that_leaves_alpha_unchanged_changes_nothing(monkeypatch):
     m.flush()
     assert np.array_equal(m.Sigma, Sigma) and np.array_equal(m.mu, mu)
     assert np.array_equal(m.S, S)
+
+
+def test_degenerate_refits_of_a_random_walk_do_not_raise():
+    """RVMTD's joint refits of compass random walks (every reward -1) drove an alpha to 0,
+    whose log the convergence test took: a math domain error in the middle of training.
+    The previous implementation's numpy logs gave -inf, and the fit went on."""
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+    from rvmtd_core.presets import make_learner
+
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel())
+    learner = make_learner('rvmtd', kernel, 0.1, optimistic_value=0.0, refit_every=1,
+                           targets='joint')
+    rng = np.random.default_rng(0)
+    side = 2.2 * np.sqrt(300)
+    for _ in range(3):
+        s = rng.uniform(0, side, 2)
+        learner.begin_episode()
+        for t in range(100):
+            a = int(rng.integers(8))
+            th = a * np.pi / 4
+            s_next = np.clip(s + 0.5 * np.array([np.cos(th), np.sin(th)]), 0, side)
+            learner.update(s, a, -1.0, s_next, None if t == 99 else int(rng.integers(8)),
+                           False)
+            s = s_next
+        learner.end_episode()
+    assert np.isfinite(learner.q_values_batch(rng.uniform(0, side, (5, 2)))).all()
