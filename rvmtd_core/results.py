@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 
 import numpy as np
@@ -28,6 +29,51 @@ def read_results(path):
         if missing:
             raise ValueError(f'{path}: not a results file, missing columns {sorted(missing)}')
         return list(reader)
+
+
+def read_results_strict(path):
+    """Read a one-run ``results.csv`` (one seed, episodes 1, 2, 3, ...) strictly.
+
+    :return: its rows (empty if there is no file).
+    :raises ValueError: naming the file and line of the first one that is not a result row,
+        or whose episode number does not follow the one before.
+    """
+    if not os.path.exists(path):
+        return []
+    try:
+        with open(path, 'rb') as f:
+            raw = f.read()
+    except OSError as exc:
+        raise ValueError(f'{path}: cannot read: {exc.strerror}') from exc
+    lines = raw.splitlines()
+    for i, line in enumerate(lines, 1):
+        try:
+            line.decode('utf-8')
+        except UnicodeDecodeError:
+            raise ValueError(f'{path}, line {i}: not text (a corrupt results file?)') from None
+    try:
+        rows = read_results(path)
+    except (ValueError, csv.Error) as exc:
+        raise ValueError(str(exc) if str(exc).startswith(path) else f'{path}: {exc}') from exc
+    prev = 0
+    for i, row in enumerate(rows, 2):
+        if None in row or any(v is None for v in row.values()):
+            raise ValueError(f'{path}, line {i}: wrong number of fields')
+        try:
+            episode = int(row['episode'])
+            int(row['steps'])
+            ret = float(row['return'])
+        except (TypeError, ValueError):
+            raise ValueError(f'{path}, line {i}: episode, steps or return is not a number '
+                             f'({row["episode"]!r}, {row["steps"]!r}, {row["return"]!r})'
+                             ) from None
+        if not math.isfinite(ret):
+            raise ValueError(f'{path}, line {i}: return {row["return"]!r} is not finite')
+        if episode != prev + 1:
+            raise ValueError(f'{path}, line {i}: episode {episode} after episode {prev}; '
+                             f'episodes must be numbered 1, 2, 3, ...')
+        prev = episode
+    return rows
 
 
 def write_results(path, rows):

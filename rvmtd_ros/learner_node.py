@@ -39,7 +39,7 @@ from rvmtd_core.kernels import (
 )
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_core.presets import METHODS, default_epsilon, make_learner
-from rvmtd_core.results import append_result, read_results, write_results
+from rvmtd_core.results import append_result, read_results_strict, write_results
 from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
 from rvmtd_ros.experiment import NAV_OPTIMISTIC_VALUE, NAV_STATE_VARIANCE, nav_learner_configs
@@ -126,6 +126,7 @@ class LearnerNode(Node):
         self.learner = None
         self._snapshot = None
         self._snapshot_saved = True
+        self._unwritten_rows = []
         episode = 0
         if cfg['model_path'] and os.path.exists(cfg['model_path']):
             episode = self._resume(cfg['model_path'])
@@ -208,7 +209,10 @@ class LearnerNode(Node):
         path = self.cfg['results_path']
         if not path or not os.path.exists(path):
             return
-        rows = read_results(path)
+        try:
+            rows = read_results_strict(path)
+        except ValueError as exc:
+            raise ValueError(f'parameter results_path: {exc}') from exc
         keep = [r for r in rows if int(r['episode']) <= episode]
         if len(keep) != len(rows):
             write_results(path, keep)
@@ -228,7 +232,20 @@ class LearnerNode(Node):
         if not path or self.cfg['mode'] == 'evaluate' or self._snapshot is None:
             return
         if not self._snapshot_saved:
-            save_snapshot(path, self._snapshot)
+            if self._unwritten_rows:
+                # the model may not run ahead of the results: a resume drops the rows past
+                # the model's episode count, so the two always agree
+                self.get_logger().warning(f'model not saved to {path} while results rows '
+                                          f'are waiting to be written',
+                                          throttle_duration_sec=30.0)
+                return
+            try:
+                save_snapshot(path, self._snapshot)
+            except OSError as exc:  # a full disk, a folder gone: keep learning, try again
+                self.get_logger().error(
+                    f'could not save the model to {path} ({exc.strerror or exc}); the file '
+                    f'keeps the last model saved, and the next episode end tries again')
+                return
             self._snapshot_saved = True
 
     # ------------------------------------------------------------------ inputs
@@ -348,8 +365,18 @@ class LearnerNode(Node):
         return MarkerArray(markers=[dic, pol])
 
     def _append_result(self, stats):
-        if self.cfg['results_path']:
-            append_result(self.cfg['results_path'], stats)
+        path = self.cfg['results_path']
+        if not path:
+            return
+        self._unwritten_rows.append(stats)
+        try:
+            while self._unwritten_rows:
+                append_result(path, self._unwritten_rows[0])
+                self._unwritten_rows.pop(0)
+        except OSError as exc:
+            self.get_logger().error(
+                f'could not write to {path} ({exc.strerror or exc}); {len(self._unwritten_rows)} '
+                f'row(s) kept to write at the next episode end')
 
     def _request_reset(self):
         if self.reset_client is None:

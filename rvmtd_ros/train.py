@@ -33,7 +33,6 @@ import csv
 import ctypes
 import fcntl
 import json
-import math
 import os
 import random
 import signal
@@ -44,7 +43,7 @@ import time
 
 from rvmtd_core.persistence import atomic_write_bytes, load_model
 from rvmtd_core.presets import METHODS
-from rvmtd_core.results import read_results, summarise
+from rvmtd_core.results import read_results, read_results_strict, summarise
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.task import NavigationConfig
 from sim_bridge.maps import MapError
@@ -224,48 +223,11 @@ def pick_domain(requested=None, lock_dir=None, rng=None):
 
 # ---------------------------------------------------------------------- the folder
 def check_results(path):
-    """Read ``results.csv`` strictly.
-
-    :return: its rows (empty if there is no file).
-    :raises TrainError: naming the file and line of the first one that is not a result row,
-        or whose episode number does not follow the one before.
-    """
-    if not os.path.exists(path):
-        return []
+    """:func:`rvmtd_core.results.read_results_strict`, its errors as :class:`TrainError`."""
     try:
-        with open(path, 'rb') as f:
-            raw = f.read()
-    except OSError as exc:
-        raise TrainError(f'{path}: cannot read: {exc.strerror}') from exc
-    lines = raw.splitlines()
-    for i, line in enumerate(lines, 1):
-        try:
-            line.decode('utf-8')
-        except UnicodeDecodeError:
-            raise TrainError(f'{path}, line {i}: not text (a corrupt results file?)') from None
-    try:
-        rows = read_results(path)
-    except (ValueError, csv.Error) as exc:
-        raise TrainError(str(exc) if str(exc).startswith(path) else f'{path}: {exc}') from exc
-    prev = 0
-    for i, row in enumerate(rows, 2):
-        if None in row or any(v is None for v in row.values()):
-            raise TrainError(f'{path}, line {i}: wrong number of fields')
-        try:
-            episode = int(row['episode'])
-            int(row['steps'])
-            ret = float(row['return'])
-        except (TypeError, ValueError):
-            raise TrainError(f'{path}, line {i}: episode, steps or return is not a number '
-                             f'({row["episode"]!r}, {row["steps"]!r}, {row["return"]!r})'
-                             ) from None
-        if not math.isfinite(ret):
-            raise TrainError(f'{path}, line {i}: return {row["return"]!r} is not finite')
-        if episode != prev + 1:
-            raise TrainError(f'{path}, line {i}: episode {episode} after episode {prev}; '
-                             f'episodes must be numbered 1, 2, 3, ...')
-        prev = episode
-    return rows
+        return read_results_strict(path)
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
 
 
 def run_settings(args):

@@ -184,3 +184,22 @@ def test_scans_from_another_clock_are_dropped_and_a_second_publisher_is_reported
     assert ros.spin_until(lambda: learner.scan_check.dropped >= 5)
     assert learner.agent.in_episode  # the scans of the pose's clock are acted on
     assert ros.spin_until(lambda: learner.scan_publishers == 2, 5)
+
+
+def test_results_that_cannot_be_written_are_kept_and_written_later(ros, tmp_path):
+    """A results folder that is not there (a full disk behaves alike) costs no episode: the
+    rows wait, the model is not saved ahead of them, and both catch up once writing works."""
+    blocker = tmp_path / 'out'
+    blocker.write_text('a file where the folder should be')
+    results, model = blocker / 'results.csv', tmp_path / 'model.npz'
+    _node(SimulatorNode, ros, lockstep=True, seed=1)
+    learner = _node(LearnerNode, ros, episodes=3, max_steps=3, seed=2,
+                    results_path=str(results), model_path=str(model))
+    assert ros.spin_until(lambda: learner.episode >= 1, 60)
+    assert learner._unwritten_rows and not model.exists()
+    blocker.unlink()
+    blocker.mkdir()
+    assert ros.spin_until(lambda: learner.finished, 60)
+    with open(results) as f:
+        assert [int(r['episode']) for r in csv.DictReader(f)] == [1, 2, 3]
+    assert load_model(str(model))[1]['episode'] == 3
