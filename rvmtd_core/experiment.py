@@ -94,6 +94,17 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
     return rows, learner
 
 
+def add_figures(entry, figures):
+    """Put the per-seed ``figures`` (``{seed: {name: value}}``) into a summary ``entry``:
+    under each seed of ``per_seed`` and, as the mean over seeds, at the top."""
+    for p in entry.get('per_seed', []):
+        p.update(figures.get(p['seed'], {}))
+    names = sorted({k for f in figures.values() for k in f})
+    for name in names:
+        vals = [f[name] for f in figures.values() if f.get(name) is not None]
+        entry[name] = float(np.mean(vals)) if vals else None
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog='rvmtd-experiment',
@@ -176,14 +187,17 @@ def run_experiment(args, presets=PRESETS):
         progress = tqdm(total=args.episodes * args.seeds, desc=f'{args.method} {args.env}',
                         unit='ep', file=sys.stderr)
     new = []
+    figures = {}
     t0 = time.perf_counter()
     try:
         for seed in range(args.seed_offset, args.seed_offset + args.seeds):
-            rows, _ = run_seed(preset, args.env, args.method, seed, args.episodes,
-                               gamma=args.gamma, nu=nu, state_variances=state_var,
-                               schedule=schedule, eval_every=args.eval_every,
-                               learner_opts=opts, progress=progress)
+            rows, learner = run_seed(preset, args.env, args.method, seed, args.episodes,
+                                     gamma=args.gamma, nu=nu, state_variances=state_var,
+                                     schedule=schedule, eval_every=args.eval_every,
+                                     learner_opts=opts, progress=progress)
             new.extend(rows)
+            if preset.evaluate is not None:
+                figures[seed] = preset.evaluate(learner)
             # Keep what is done: a crash or Ctrl-C later loses at most the seed in progress.
             write_results(results_path, merge_rows(old, new))
     finally:
@@ -191,6 +205,8 @@ def run_experiment(args, presets=PRESETS):
             progress.close()
     rows = merge_rows(old, new)
     summary = summarise(rows, lambda env: get_preset(env, presets))
+    if figures:
+        add_figures(summary[f'{args.env}/{args.method}'], figures)
     summary['_last_run'] = {'env': args.env, 'method': args.method, 'seeds': args.seeds,
                             'episodes': args.episodes, 'wall_s': time.perf_counter() - t0,
                             'nu': nu, 'state_variances': list(state_var), 'epsilon': eps0}

@@ -33,6 +33,9 @@ class TaskPreset:
     :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
         within the benchmark's reach of the optimum.
     :param learner_opts: learner options this task needs other than the defaults.
+    :param evaluate: optional ``evaluate(learner)`` giving a dict of figures of the trained
+        learner (the robot tasks: its greedy policy against the optimum), which
+        ``rvmtd-experiment`` writes into ``summary.json`` per seed and as means per method.
     """
 
     make_env: object
@@ -43,6 +46,7 @@ class TaskPreset:
     solved: object = field(default=None)
     note: str = ''
     learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
+    evaluate: object = field(default=None)
 
 
 def _mountain_car_solved(steps, ret):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Mapping
 
+import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core.gptd import GPTDConfig
 from rvmtd_core.kernels import compass_action_kernel
@@ -19,6 +20,7 @@ from rvmtd_core.presets import PRESETS as CORE_PRESETS
 from rvmtd_core.presets import TaskPreset
 from rvmtd_core.presets import get_preset as _get_preset
 from rvmtd_core.rvmtd import RVMTDConfig
+from rvmtd_ros.evaluate import evaluate_greedy
 from rvmtd_ros.nav_env import NavigationEnv
 
 #: The navigation learner's settings, headless and in the learner node: the paper's
@@ -51,7 +53,20 @@ def nav_preset(world):
         optimistic_value=NAV_OPTIMISTIC_VALUE,
         note=f'robot navigation in world {world}',
         learner_opts=dict(NAV_LEARNER_OPTS),
+        evaluate=lambda learner: greedy_figures(evaluate_greedy(learner, world)),
     )
+
+
+def greedy_figures(ev):
+    """The summary figures of a greedy evaluation, as fractions: ``greedy_reach`` (the
+    share of starts from which the goal is reached), ``greedy_steps_over_optimal`` (the
+    mean of steps / optimal over the starts reached; ``None`` if none is) and
+    ``greedy_within_10pct`` (the share of starts reached within 1.1 x the optimum)."""
+    reached = np.asarray(ev.reached, dtype=bool)
+    ratio = (float(np.mean(ev.steps[reached] / ev.optimal[reached])) if reached.any()
+             else None)
+    return {'greedy_reach': float(reached.mean()), 'greedy_steps_over_optimal': ratio,
+            'greedy_within_10pct': float(ev.within_10pct), 'greedy_starts': int(reached.size)}
 
 
 class _Presets(Mapping):

@@ -41,6 +41,7 @@ import sys
 import tempfile
 import time
 
+from rvmtd_core.experiment import add_figures
 from rvmtd_core.persistence import atomic_write_bytes, load_model
 from rvmtd_core.presets import METHODS
 from rvmtd_core.results import read_results, read_results_strict, summarise
@@ -506,6 +507,26 @@ def _set_handlers(handler):
         signal.signal(s, handler)
 
 
+def _evaluate(world, model):
+    """The greedy policy's figures (:func:`rvmtd_ros.experiment.greedy_figures`) from the
+    evaluation starts, printed; ``None`` if the model cannot be evaluated."""
+    from rvmtd_ros.evaluate import evaluate_greedy
+    from rvmtd_ros.experiment import greedy_figures
+
+    try:
+        learner, _ = load_model(model)
+        f = greedy_figures(evaluate_greedy(learner, world))
+    except (ValueError, OSError) as exc:
+        _say(f'rvmtd-train: no greedy evaluation: {exc}', err=True)
+        return None
+    ratio = f['greedy_steps_over_optimal']
+    _say(f'greedy policy from {f["greedy_starts"]} evaluation starts: reaches the goal from '
+         f'{f["greedy_reach"]:.0%}, in {"-" if ratio is None else f"{ratio:.2f}"} x the '
+         f'fewest compass steps on average where it does, within 10% of them from '
+         f'{f["greedy_within_10pct"]:.0%}')
+    return f
+
+
 def _finish(out, results, model, bag, args, signum):
     from rvmtd_ros.plot import fig4, fig5
 
@@ -519,6 +540,12 @@ def _finish(out, results, model, bag, args, signum):
         _say(f'rvmtd-train: no summary: {exc}', err=True)
         return code or 1
     summary = summarise(rows)
+    evaluation = None
+    if signum is None and os.path.exists(model):
+        evaluation = _evaluate(args.world, model)
+        if evaluation is not None:
+            for entry in summary.values():
+                add_figures(entry, {int(args.seed): evaluation})
     atomic_write_bytes(os.path.join(out, 'summary.json'),
                        lambda f: f.write(json.dumps(summary, indent=2).encode()))
     paths = [fig4([results], os.path.join(out, 'fig4.png'))]

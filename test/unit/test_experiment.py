@@ -87,3 +87,36 @@ def test_results_rows_appended_one_at_a_time_read_back_whole(tmp_path):
     rows = read_results(path)
     assert [r['episode'] for r in rows] == ['1', '2'] and rows[1]['steps'] == '7'
     assert rows[0]['relevance_vectors'] == '' and list(rows[0]) == list(RESULT_COLUMNS)
+
+
+def test_navigation_summaries_carry_the_greedy_policy_against_the_optimum(tmp_path):
+    import json
+
+    from rvmtd_ros.experiment import main as nav_main
+
+    out = tmp_path / 'nav'
+    assert nav_main(['--env', 'nav-s1', '--method', 'gptd', '--episodes', '1', '--seeds', '2',
+                     '--out', str(out), '--eval-every', '0', '--no-plots',
+                     '--no-progress']) == 0
+    entry = json.loads((out / 'summary.json').read_text())['nav-s1/gptd']
+    for key in ('greedy_reach', 'greedy_within_10pct'):
+        assert 0.0 <= entry[key] <= 1.0
+        assert entry[key] == sum(p[key] for p in entry['per_seed']) / 2
+    ratio = entry['greedy_steps_over_optimal']
+    assert ratio is None or ratio >= 1.0  # never fewer steps than the fewest possible
+    assert all(p['greedy_starts'] == 30 for p in entry['per_seed'])
+
+
+def test_rvmtd_train_evaluates_the_saved_model(tmp_path, capsys):
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+    from rvmtd_core.persistence import save_model
+    from rvmtd_core.presets import make_learner
+    from rvmtd_ros import train
+
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel())
+    save_model(str(tmp_path / 'model.npz'), make_learner('gptd', kernel, 0.1))
+    f = train._evaluate('s1', str(tmp_path / 'model.npz'))
+    assert 0.0 <= f['greedy_reach'] <= 1.0 and f['greedy_starts'] == 30
+    assert 'evaluation starts: reaches the goal from' in capsys.readouterr().out
+    (tmp_path / 'bad.npz').write_bytes(b'not a model')
+    assert train._evaluate('s1', str(tmp_path / 'bad.npz')) is None
