@@ -2,10 +2,12 @@
 
 For every (world, method, seed) it trains for ``--episodes`` episodes with the task's preset
 (``rvmtd-experiment --env nav-<world>``'s settings), then rolls the greedy policy out from
-``--starts`` fixed starts and compares its steps with the fewest possible compass steps
-(``sim_bridge.planning``). It prints, per world and method: the mean return of the last 100
-episodes (the paper's Fig. 4 figure), goals reached in training, the share of starts the
-greedy policy reaches within 10% of the optimal steps, and episodes per second. With
+``--starts`` fixed starts and compares its steps with the fewest compass steps of the task's
+own step model (:mod:`rvmtd_ros.optimum`), the disc-lattice count of ``sim_bridge.planning``
+beside it as a lower bound. It prints, per world and method: the mean return of the last
+100 episodes (the paper's Fig. 4 figure), goals reached in training, the greedy policy's
+reach, its mean steps / optimal over the starts reached (and / the lattice count), the
+share of starts reached within 10% of the optimal steps, and episodes per second. With
 ``--ros`` each seed also trains over ROS in lockstep (``rvmtd-train``: simulator, learner
 and recorder processes) and its saved model is evaluated the same way. Every row goes to
 ``DIR/<world>_<method>_<mode>/results.csv`` so that ``rvmtd-plot fig4`` can draw the curves.
@@ -76,19 +78,28 @@ def _report(label, runs):
         by_seed.setdefault(str(r['seed']), []).append(r)
     last = [np.mean([float(r['return']) for r in v[-100:]]) for v in by_seed.values()]
     goals = np.mean([np.mean([r['outcome'] == 'goal' for r in v]) for v in by_seed.values()])
-    within = [ev.within_10pct for _, _, ev in runs]
-    reached = [ev.reached_fraction for _, _, ev in runs]
+    figs = [ev.figures() for _, _, ev in runs]
+
+    def mean(key):
+        v = [f[key] for f in figs if not np.isnan(f[key])]
+        return float(np.mean(v)) if v else float('nan')
+
+    within = [f['greedy_within_10pct'] for f in figs]
     eps_per_s = sum(len(rs) for rs, _, _ in runs) / sum(w for _, w, _ in runs)
     steps_per_s = sum(int(r['steps']) for r in rows) / sum(w for _, w, _ in runs)
     print(f'{label:22s} last-100 mean return {np.mean(last):8.1f} (seeds {min(last):.0f} .. '
           f'{max(last):.0f}); goals in training {goals:4.0%}; greedy: reaches the goal from '
-          f'{np.mean(reached):4.0%} of starts, within 10% of optimal from {np.mean(within):4.0%}'
-          f' (best seed {max(within):.0%}); {eps_per_s:.2f} episodes/s, {steps_per_s:.1f} '
-          f'compass steps/s', flush=True)
+          f'{mean("greedy_reach"):4.0%} of starts, mean steps/optimal '
+          f'{mean("greedy_steps_over_optimal"):.2f} (/lattice count '
+          f'{mean("greedy_steps_over_lattice"):.2f}), within 10% of optimal from '
+          f'{np.mean(within):4.0%} (best seed {max(within):.0%}); {eps_per_s:.2f} episodes/s, '
+          f'{steps_per_s:.1f} compass steps/s', flush=True)
     return {'last100_return': float(np.mean(last)), 'goal_rate': float(goals),
-            'greedy_within_10pct': float(np.mean(within)),
-            'greedy_reached': float(np.mean(reached)), 'episodes_per_s': eps_per_s,
-            'steps_per_s': steps_per_s}
+            'greedy_reach': mean('greedy_reach'),
+            'greedy_steps_over_optimal': mean('greedy_steps_over_optimal'),
+            'greedy_within_10pct': mean('greedy_within_10pct'),
+            'greedy_steps_over_lattice': mean('greedy_steps_over_lattice'),
+            'episodes_per_s': eps_per_s, 'steps_per_s': steps_per_s}
 
 
 def main():

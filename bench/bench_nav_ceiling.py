@@ -14,7 +14,10 @@ against the optimal steps of ``sim_bridge.planning``. Two cases:
 If the fitted ``Q*`` itself cannot reach the goal, no amount of learning with that
 kernel will. A third line rolls out the step field itself (the heading whose 0.5 m lands
 on the fewest remaining steps, no fit), with and without the mask: what a policy that
-knows the map gets in this simulator against ``sim_bridge.planning``'s optima.
+knows the map gets in this simulator. A last line rolls out the optimum of the task's own
+step model (:mod:`rvmtd_ros.optimum`), the reference every figure here is measured against
+(steps / optimum, with steps / the disc-lattice count of ``sim_bridge.planning`` beside it),
+and says what building it cost.
 
     .venv/bin/python bench/bench_nav_ceiling.py --world s1
     .venv/bin/python bench/bench_nav_ceiling.py --world s2 --variance 0.5
@@ -32,6 +35,7 @@ from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.optimum import OptimumPolicy, optimum_for
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from sim_bridge.planning import COMPASS, clearance, segment_clear
@@ -129,7 +133,12 @@ def main(argv=None):
     field, free = step_field(env)
     P = sample_states(env, field, free, args.points, np.random.default_rng(0))
     S, A, q, clear = optimal_q(env, field, P, gamma)
-    starts = evaluation_starts(env, args.starts)
+    t0 = time.perf_counter()
+    opt = optimum_for(env)
+    print(f'optimum of the step model: {opt.model.n_states} lattice states, built in '
+          f'{opt.build_s:.1f} s ({opt.sweeps} sweeps), loaded in '
+          f'{time.perf_counter() - t0:.1f} s', flush=True)
+    starts = evaluation_starts(env, args.starts, optimum=opt)
     kernel = StateActionKernel(GaussianKernel((args.variance, args.variance)),
                                compass_action_kernel())
     print(f'world {args.world}, state variance {args.variance}, nu {args.nu}: '
@@ -162,6 +171,9 @@ def main(argv=None):
                              env=NavigationEnv(args.world, action_mask=mask))
         print(f'  step field ({"masked" if mask else "no mask"}), no fit: {ev.summary()}',
               flush=True)
+    menv = NavigationEnv(args.world)
+    ev = evaluate_greedy(OptimumPolicy(opt, menv), starts=starts, env=menv)
+    print(f'  optimum of the step model (masked): {ev.summary()}', flush=True)
     return 0
 
 

@@ -1,5 +1,7 @@
 """Greedy navigation against the optimum: how many compass steps a learned policy takes from
-a set of starts, next to the fewest possible (``sim_bridge.planning``).
+a set of starts, next to the fewest the task's own step model allows
+(:mod:`rvmtd_ros.optimum`), with the disc-lattice count of :mod:`sim_bridge.planning`
+beside it (a lower bound the real step cannot reach near walls and doorways).
 
 Used by ``bench/bench_nav.py`` and usable on any saved model::
 
@@ -17,44 +19,80 @@ from dataclasses import dataclass, field
 import numpy as np
 from rvmtd_core.control import select_action
 from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.optimum import optimum_for
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
 
 
-def evaluation_starts(env, n=30, seed=123):
+class EvaluationStarts:
+    """Starts with their optimum: iterable as ``(points, optimal)``.
+
+    :param points: ``(n, 2)`` start positions (the robot faces east, yaw 0).
+    :param optimal: ``(n,)`` fewest compass steps to the goal in the task's step model
+        (:class:`rvmtd_ros.optimum.Optimum`, the best over the sonar ring's phases).
+    :param lattice: ``(n,)`` the disc-lattice count of
+        :func:`sim_bridge.planning.compass_steps_to_goal` (``-1`` where it finds none).
+    """
+
+    def __init__(self, points, optimal, lattice=None):
+        self.points = np.asarray(points, dtype=float).reshape(-1, 2)
+        self.optimal = np.asarray(optimal, dtype=int)
+        self.lattice = (np.full(len(self.optimal), -1) if lattice is None
+                        else np.asarray(lattice, dtype=int))
+
+    def __iter__(self):
+        return iter((self.points, self.optimal))
+
+    def __len__(self):
+        return len(self.optimal)
+
+
+def evaluation_starts(env, n=30, seed=123, optimum=None):
     """``n`` starts drawn from a 0.5 m grid over the start region, each one as clear of
     obstacles as a training start (``env.start_clearance``) and the goal reachable from it
-    within the step limit, with its optimal number of compass steps.
+    within the step limit in the task's step model, with its optimal number of compass
+    steps.
 
-    :return: ``(starts (n, 2), optimal steps (n,))``.
+    :param optimum: the world's :class:`~rvmtd_ros.optimum.Optimum` (default
+        :func:`~rvmtd_ros.optimum.optimum_for` ``env``, cached).
+    :return: :class:`EvaluationStarts`.
     """
     occ, task = env.occ_map, env.task_spec
+    optimum = optimum or optimum_for(env)
     clear = clearance(occ)
     cells = start_cells(occ, task, radius=env.world.robot.radius, clear=clear,
                         clearance=env.start_clearance)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(cells))
-    starts, optimal = [], []
+    starts, optimal, lattice = [], [], []
     for i in order:
         if len(starts) == n:
             break
-        opt = compass_steps_to_goal(occ, cells[i], env.task.goal, env.task.goal_radius,
-                                    radius=env.world.robot.radius, max_steps=env.task.max_steps,
-                                    clear=clear)
+        p = cells[i]
+        opt = optimum.steps((p[0], p[1], 0.0))
         if opt is not None and opt > 0:
-            starts.append(cells[i])
+            lat = compass_steps_to_goal(occ, p, env.task.goal, env.task.goal_radius,
+                                        radius=env.world.robot.radius,
+                                        max_steps=env.task.max_steps, clear=clear)
+            starts.append(p)
             optimal.append(opt)
-    return np.array(starts), np.array(optimal, dtype=int)
+            lattice.append(-1 if lat is None else lat)
+    return EvaluationStarts(np.array(starts).reshape(-1, 2), optimal, lattice)
 
 
 @dataclass
 class GreedyEvaluation:
     """Per start: the optimal steps, the greedy policy's steps and whether it reached the
-    goal."""
+    goal; ``lattice`` the disc-lattice count beside the optimum (``-1``: none)."""
 
     optimal: np.ndarray
     steps: np.ndarray
     reached: np.ndarray
     paths: list = field(default_factory=list, repr=False)
+    lattice: np.ndarray = None
+
+    def __post_init__(self):
+        if self.lattice is None:
+            self.lattice = np.full(len(self.optimal), -1)
 
     @property
     def within_10pct(self):
@@ -67,15 +105,37 @@ class GreedyEvaluation:
         return float(self.reached.mean()) if self.reached.size else math.nan
 
     @property
+    def steps_over_optimal(self):
+        """Mean of steps / optimal over the starts from which the goal was reached (NaN if
+        none was)."""
+        r = self.steps[self.reached] / np.maximum(self.optimal[self.reached], 1)
+        return float(r.mean()) if r.size else math.nan
+
+    @property
+    def steps_over_lattice(self):
+        """Mean of steps / the disc-lattice count over the starts reached that have one."""
+        ok = self.reached & (self.lattice > 0)
+        r = self.steps[ok] / self.lattice[ok]
+        return float(r.mean()) if r.size else math.nan
+
+    @property
     def median_ratio(self):
         """Median of steps / optimal over all starts (infinite where the goal was missed)."""
         r = np.where(self.reached, self.steps / np.maximum(self.optimal, 1), np.inf)
         return float(np.median(r)) if r.size else math.nan
 
+    def figures(self):
+        """The figures as fractions, under the names the experiment summaries use."""
+        return {'greedy_reach': self.reached_fraction,
+                'greedy_steps_over_optimal': self.steps_over_optimal,
+                'greedy_within_10pct': self.within_10pct,
+                'greedy_steps_over_lattice': self.steps_over_lattice}
+
     def summary(self):
         return (f'{self.reached.size} starts: goal reached from {self.reached_fraction:.0%}, '
-                f'within 10% of the optimal steps from {self.within_10pct:.0%}, median '
-                f'steps/optimal {self.median_ratio:.2f}')
+                f'mean steps/optimal {self.steps_over_optimal:.2f} over those (steps/lattice '
+                f'count {self.steps_over_lattice:.2f}), within 10% of the optimal steps from '
+                f'{self.within_10pct:.0%}')
 
 
 def greedy_rollout(learner, env, rng, pose=None, seed=None):
@@ -96,15 +156,18 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None):
     return np.array(path), info.get('outcome', 'timeout')
 
 
-def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_paths=False):
+def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_paths=False,
+                    optimum=None):
     """Roll out ``learner``'s greedy policy (posterior mean, no exploration) headless.
 
-    :param starts: a number of starts (see :func:`evaluation_starts`) or ``(starts,
-        optimal)`` arrays from it.
+    :param starts: a number of starts (see :func:`evaluation_starts`), an
+        :class:`EvaluationStarts`, or ``(starts, optimal)`` arrays.
+    :param optimum: passed to :func:`evaluation_starts` when ``starts`` is a number.
     """
     env = env or NavigationEnv(world)
     if isinstance(starts, int):
-        starts = evaluation_starts(env, starts, seed)
+        starts = evaluation_starts(env, starts, seed, optimum)
+    lattice = starts.lattice if isinstance(starts, EvaluationStarts) else None
     pts, optimal = starts
     rng = np.random.default_rng(seed)
     steps = np.zeros(len(pts), dtype=int)
@@ -115,4 +178,4 @@ def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_pat
         steps[k], reached[k] = len(path) - 1, outcome == 'goal'
         if keep_paths:
             paths.append(path)
-    return GreedyEvaluation(np.asarray(optimal), steps, reached, paths)
+    return GreedyEvaluation(np.asarray(optimal), steps, reached, paths, lattice)

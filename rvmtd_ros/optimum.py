@@ -7,8 +7,9 @@ show blocked are left out by the action mask. So near walls and doorways a step 
 of where a disc planner (:mod:`sim_bridge.planning`) puts it, and some steps are not
 allowed at all. This module computes the optimum of that step model.
 
-The state is a pose lattice: the map's cells, the robot's heading (one of the 8 compass
-headings: a step ends facing the heading it drove along) and the phase of the sonar ring
+The state is a pose lattice: points a tenth of a straight step apart (4.92 cm), the
+robot's heading (one of the 8 compass headings: a step ends facing the heading it drove
+along) and the phase of the sonar ring
 (which transducers fire next; the ring fires in sequence across steps). Each (state,
 action) has one outcome, found by replaying the controller's control periods:
 
@@ -31,9 +32,14 @@ action) has one outcome, found by replaying the controller's control periods:
   in 7% of the states (0.8% of the headings allowed on the lattice are masked by the
   environment, 0.3% the other way).
 
-Positions are snapped to the nearest cell centre after each step (half a cell, 2.5 cm on
-the built-in maps), so the optimum predicts a rollout to within a step or two: a goal
-radius or a doorway's mask boundary a few centimetres away can cost one more step.
+Sensor and contact grids are computed on the map's cells (exact from a cell centre); a
+lattice point reads the cell that holds it, and a step's end is snapped to the nearest
+lattice point (a straight step moves exactly ten points; a cell-sized lattice would drift
+8 mm a step). :meth:`Optimum.move` replays a step from any continuous pose on the same
+grids, and :meth:`Optimum.rollout` follows the optimal policy without snapping: what it
+predicts for a rollout in the environment. Along S1's evaluation starts that prediction
+is within a step of the environment's rollout from every start; a goal radius or a
+doorway's mask boundary a few centimetres away can cost a step or two elsewhere.
 Value iteration over the lattice (:func:`value_iteration`) gives ``V*`` with the task's
 rewards and discount, and the number of steps the optimal policy takes.
 Results are cached per map, task and controller settings (:func:`optimum_for`).
@@ -63,7 +69,9 @@ from sim_bridge.sensors import LaserSpec, SonarSpec
 from sim_bridge.world import RobotSpec, World
 
 #: Version of the step model and of the cache layout; bump it when either changes.
-MODEL_VERSION = 1
+MODEL_VERSION = 2
+#: Value-lattice points per (straight) step length.
+LATTICE_DIVISIONS = 10
 #: Degrees between the footprint's angles checked during a turn.
 TURN_ANGLE_STEP = 5.0
 #: Steps value larger than any episode: no path to the goal within the step limit.
@@ -326,6 +334,18 @@ class StepModel:
         self.motions = [[simulate_step(j, k, cfg, settings.control_period,
                                        settings.physics_dt, self.robot)
                          for k in range(N_HEADINGS)] for j in range(N_HEADINGS)]
+        # the value lattice: a tenth of a step apart, so that a straight step moves it by
+        # a whole number of points (snapping to map cells would drift 8 mm a step)
+        self.spacing = sp = float(np.hypot(*self.motions[0][0].checks[-1])) / LATTICE_DIVISIONS
+        x0, y0, x1, y1 = occ_map.extent
+        self.NX = int(math.ceil((x1 - x0) / sp))
+        self.NY = int(math.ceil((y1 - y0) / sp))
+        self.lx = x0 + (np.arange(self.NX) + 0.5) * sp
+        self.ly = y0 + (np.arange(self.NY) + 0.5) * sp
+        # the map cell holding each lattice point
+        self.lat_col = np.clip(np.floor((self.lx - x0) / res).astype(int), 0, self.W - 1)
+        self.lat_row = np.clip(np.floor((self.ly - y0) / res).astype(int), 0, self.H - 1)
+        self.lat_allowed = self.allowed[:, :, self.lat_row[:, None], self.lat_col[None, :]]
 
     def _first_hit(self, origin, angle, imax):
         """Sample index ``(H, W)`` uint8 at which a ray from ``origin`` (metres from each cell
@@ -459,36 +479,42 @@ class StepModel:
 
     @property
     def n_states(self):
-        return self.n_phase * N_HEADINGS * self.H * self.W
+        return self.n_phase * N_HEADINGS * self.NY * self.NX
 
-    def state_index(self, phase, heading, row, col):
-        return ((np.asarray(phase) * N_HEADINGS + np.asarray(heading)) * self.H
-                + np.asarray(row)) * self.W + np.asarray(col)
+    def state_index(self, phase, heading, iy, ix):
+        """Index of lattice state ``(phase, heading, iy, ix)`` in the value arrays."""
+        return ((np.asarray(phase) * N_HEADINGS + np.asarray(heading)) * self.NY
+                + np.asarray(iy)) * self.NX + np.asarray(ix)
 
     def transitions(self):
-        """Every state's outcome of every action.
+        """Every lattice state's outcome of every action: the stop and the contact of the
+        map cell holding the lattice point (:meth:`outcomes`), the end the lattice point
+        plus the motion's offset, snapped to the lattice.
 
         :return: ``(next state (8, n) int32, kind (8, n) int8)``, kind 0 a step, 1 a
             collision, 2 the goal (terminal).
         """
-        H, W, P = self.H, self.W, self.n_phase
-        HW = H * W
+        NY, NX, P, sp = self.NY, self.NX, self.n_phase, self.spacing
+        HW = NY * NX
         nxt = np.empty((N_HEADINGS, self.n_states), dtype=np.int32)
         kind = np.empty((N_HEADINGS, self.n_states), dtype=np.int8)
-        rows, cols = np.mgrid[0:H, 0:W]
+        iy, ix = np.mgrid[0:NY, 0:NX]
+        px, py = self.lx[None, :], self.ly[:, None]
+        sel = np.ix_(self.lat_row, self.lat_col)
         gx, gy = self.s.goal
         for j in range(N_HEADINGS):
             for k in range(N_HEADINGS):
                 for ph in range(P):
-                    e, collided, checks, cells, periods = self.outcomes(j, k, ph)
-                    e = e.astype(int)
-                    r2 = np.clip(rows + cells[e, 1], 0, H - 1)
-                    c2 = np.clip(cols + cells[e, 0], 0, W - 1)
+                    e, collided, checks, _, periods = self.outcomes(j, k, ph)
+                    e, collided = e[sel].astype(int), collided[sel]
+                    steps = np.rint(checks / sp).astype(int)
+                    iy2 = np.clip(iy + steps[e, 1], 0, NY - 1)
+                    ix2 = np.clip(ix + steps[e, 0], 0, NX - 1)
                     ph2 = ((ph * self.g + self.per_period * periods[e]) % self.ring) // self.g
-                    goal = np.hypot(self.cx + checks[e, 0] - gx,
-                                    self.cy + checks[e, 1] - gy) <= self.s.goal_radius
+                    goal = np.hypot(px + checks[e, 0] - gx,
+                                    py + checks[e, 1] - gy) <= self.s.goal_radius
                     sl = slice((ph * N_HEADINGS + j) * HW, (ph * N_HEADINGS + j + 1) * HW)
-                    nxt[k, sl] = self.state_index(ph2, k, r2, c2).ravel()
+                    nxt[k, sl] = self.state_index(ph2, k, iy2, ix2).ravel()
                     kind[k, sl] = np.where(goal, 2, np.where(collided, 1, 0)).ravel()
         return nxt, kind
 
@@ -513,8 +539,8 @@ def value_iteration(nxt, kind, allowed, settings, log=None):
     The collision-free shortest paths (:func:`fewest_clean_steps`) give a policy whose
     value ``-(1 - gamma^n) / (1 - gamma)`` starts the iteration (``-max|r| / (1 - gamma)``
     where there is none); from such a start the Bellman sweeps only raise values, and
-    they stop when the greedy policy no longer changes and neither do the values of the
-    states whose policy path is no longer than the sweeps so far (a path through a
+    they stop when the states worth more than ``max_steps`` plain steps stay the same, as
+    do their greedy actions and values (a path through a
     collision rarely beats a collision-free one, so a few sweeps), at most ``max_steps``
     sweeps. A state whose best course needs a collision may find wandering forever
     (``-1 / (1 - gamma)``) better than the goal: it does not reach it.
@@ -544,7 +570,8 @@ def value_iteration(nxt, kind, allowed, settings, log=None):
     # the goal ends the episode: its transitions lead to an extra state of value 0
     target = np.where(kind == 2, np.int32(n), nxt)
     cols = np.arange(n)
-    policy, sweeps = None, 0
+    policy, sweeps, live_before = None, 0, -1
+    floor = np.float32(-(1 - g ** settings.max_steps) / (1 - g) * abs(settings.step_reward))
     for sweeps in range(1, settings.max_steps + 1):
         Q = table[code]
         Q += gamma * V[target]
@@ -552,14 +579,18 @@ def value_iteration(nxt, kind, allowed, settings, log=None):
         best = Q[a, cols]
         nk = N[target[a, cols]].astype(np.int32) + 1
         bestN = np.minimum(nk, UNREACHABLE).astype(np.int16)
-        # a state whose policy path is at most `sweeps` long has its value by now
-        settled = bestN <= sweeps
-        change = float(np.max(np.abs(best - V[:n])[settled], initial=0.0))
-        stable = policy is not None and np.array_equal(a, policy)
-        V[:n], N[:n], policy = np.maximum(best, V[:n]), bestN, a
+        # states worth more than max_steps plain steps (those that reach the goal soon
+        # enough; wandering ones tend to -1 / (1 - gamma), below)
+        live = best > floor
+        change = float(np.max(np.abs(best - V[:n])[live], initial=0.0))
+        count = int(live.sum())
+        stable = (policy is not None and count == live_before
+                  and np.array_equal(a[live], policy[live]))
+        V[:n], N[:n], policy, live_before = np.maximum(best, V[:n]), bestN, a, count
         if log:
-            log(f'sweep {sweeps}: {int(settled.sum())} states settled, largest change '
-                f'{change:.3g}, policy {"unchanged" if stable else "changed"}')
+            log(f'sweep {sweeps}: {count} states worth more than {settings.max_steps} steps, '
+                f'largest change {change:.3g}, their policy '
+                f'{"unchanged" if stable else "changed"}')
         if stable and change < 1e-4:
             break
     return V[:n], policy_steps(target[policy, cols], n), policy, sweeps
@@ -603,20 +634,22 @@ class Optimum:
         t0 = time.perf_counter()
         model = StepModel(occ_map, settings)
         nxt, kind = model.transitions()
-        allowed = model.allowed.transpose(1, 0, 2, 3).reshape(N_HEADINGS, -1)
+        allowed = model.lat_allowed.transpose(1, 0, 2, 3).reshape(N_HEADINGS, -1)
         V, steps, _, sweeps = value_iteration(nxt, kind, allowed, settings, log)
         return cls(model, V, steps, time.perf_counter() - t0, sweeps)
 
     # -- lattice lookups
     def lattice(self, pose, phase=0):
-        """``(phase, heading, row, col)`` of a pose ``(x, y[, yaw])`` (yaw 0 if absent)."""
+        """``(phase, heading, iy, ix)`` of a pose ``(x, y[, yaw])`` (yaw 0 if absent): the
+        nearest lattice point and compass heading."""
         m = self.model
         x, y = float(pose[0]), float(pose[1])
         yaw = float(pose[2]) if len(pose) > 2 else 0.0
-        r, c = m.map.world_to_cell(x, y)
-        r, c = int(np.clip(r, 0, m.H - 1)), int(np.clip(c, 0, m.W - 1))
+        x0, y0 = m.map.origin[0], m.map.origin[1]
+        ix = int(np.clip(math.floor((x - x0) / m.spacing), 0, m.NX - 1))
+        iy = int(np.clip(math.floor((y - y0) / m.spacing), 0, m.NY - 1))
         j = int(round(yaw / (math.pi / 4))) % N_HEADINGS
-        return int(phase) % m.n_phase, j, r, c
+        return int(phase) % m.n_phase, j, iy, ix
 
     def phase_of(self, ring_next):
         """The lattice phase of a sonar ring whose next transducer is ``ring_next``."""
@@ -675,11 +708,11 @@ class Optimum:
         return (x, y, heading_angle(k)), ph2, kind
 
     def step(self, state, action):
-        """The outcome of ``action`` from lattice ``state`` ``(phase, heading, row, col)``
-        (from the cell's centre): ``(next lattice state, kind)``."""
-        ph, j, r, c = state
+        """The outcome of ``action`` from lattice ``state`` ``(phase, heading, iy, ix)``
+        (:meth:`move` from the lattice point): ``(next lattice state, kind)``."""
+        ph, j, iy, ix = state
         m = self.model
-        pose = (float(m.cx[r, c]), float(m.cy[r, c]), heading_angle(j))
+        pose = (float(m.lx[ix]), float(m.ly[iy]), heading_angle(j))
         end, ph2, kind = self.move(pose, ph, action)
         return self.lattice(end, ph2), kind
 
@@ -688,8 +721,8 @@ class Optimum:
 
     def allowed(self, state):
         """The lattice's action mask at ``state`` (bool ``(8,)``)."""
-        _, j, r, c = state
-        return self.model.allowed[j, :, r, c].copy()
+        _, j, iy, ix = state
+        return self.model.lat_allowed[j, :, iy, ix].copy()
 
     def value(self, pose, phase=0):
         return float(self.V[self._index(self.lattice(pose, phase))])

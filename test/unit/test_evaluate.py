@@ -1,6 +1,8 @@
 import numpy as np
-from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
+import pytest
+from rvmtd_ros.evaluate import GreedyEvaluation, evaluate_greedy, evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.optimum import optimum_for
 from sim_bridge.planning import compass_steps_to_goal
 
 
@@ -20,12 +22,27 @@ class Heading:
 
 def test_starts_are_reachable_and_carry_their_optimum():
     env = NavigationEnv('s1')
-    starts, optimal = evaluation_starts(env, 5, seed=1)
+    opt = optimum_for(env)
+    ev = evaluation_starts(env, 5, seed=1, optimum=opt)
+    starts, optimal = ev
     assert starts.shape == (5, 2) and optimal.shape == (5,)
-    for p, o in zip(starts, optimal):
-        assert o == compass_steps_to_goal(env.occ_map, p, env.task.goal, env.task.goal_radius,
-                                          radius=env.world.robot.radius)
-        assert o >= 1
+    for p, o, lat in zip(starts, optimal, ev.lattice):
+        assert o == opt.steps((p[0], p[1], 0.0)) and o >= 1
+        assert lat == compass_steps_to_goal(env.occ_map, p, env.task.goal,
+                                            env.task.goal_radius,
+                                            radius=env.world.robot.radius)
+
+
+def test_figures_are_fractions_over_the_starts():
+    ev = GreedyEvaluation(np.array([4, 10, 5]), np.array([4, 12, 100]),
+                          np.array([True, True, False]), lattice=np.array([4, 8, 5]))
+    f = ev.figures()
+    assert f['greedy_reach'] == pytest.approx(2 / 3)
+    assert f['greedy_steps_over_optimal'] == pytest.approx((1.0 + 1.2) / 2)
+    assert f['greedy_within_10pct'] == pytest.approx(1 / 3)
+    assert f['greedy_steps_over_lattice'] == pytest.approx((1.0 + 1.5) / 2)
+    none = GreedyEvaluation(np.array([4]), np.array([100]), np.array([False]))
+    assert np.isnan(none.steps_over_optimal) and none.reached_fraction == 0.0
 
 
 def test_a_policy_straight_at_the_goal_is_optimal_and_a_wrong_one_is_not():
