@@ -1,0 +1,76 @@
+"""Generated worlds: reproducible from a seed, doorways as specified, every start able to
+reach the goal, files in the task-file schema."""
+
+import numpy as np
+import pytest
+from rvmtd_ros.nav_env import NavigationEnv
+from sim_bridge.maps import load_task
+from sim_bridge.worldgen import draw, generate, task_of, unreachable_starts, write
+from sim_bridge.worlds import load_world
+
+
+def test_a_seed_gives_one_world_and_another_seed_another():
+    a, occ_a, _ = generate(5)
+    b, occ_b, _ = generate(5)
+    c, occ_c, _ = generate(6)
+    assert np.array_equal(occ_a.data, occ_b.data) and a.landmark == b.landmark
+    assert not np.array_equal(occ_a.data, occ_c.data)
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3, 11])
+def test_rooms_doorways_and_reachability(seed):
+    spec, occ, task = generate(seed)
+    assert len(spec.rooms) >= 2 and len(spec.doors) == len(spec.rooms) - 1
+    for x0, y0, x1, y1 in spec.doors:
+        width = max(x1 - x0, y1 - y0)
+        assert 1.0 - 1e-9 <= width <= 1.6 + 1e-9
+        # the gap is free on the map
+        assert occ.is_free(np.array([(x0 + x1) / 2]), np.array([(y0 + y1) / 2])).all()
+    bad, n = unreachable_starts(occ, task)
+    assert n > 0 and len(bad) == 0
+    # the landmark lies in one of the rooms, the start region is one of the rooms
+    assert any(r[0] < spec.landmark[0] < r[2] and r[1] < spec.landmark[1] < r[3]
+               for r in spec.rooms)
+    assert tuple(spec.start_region) in {tuple(round(v, 2) for v in r) for r in spec.rooms}
+
+
+def test_the_reachability_check_finds_a_sealed_room():
+    spec, _, _ = generate(2)
+    # close every doorway: the starts of another room can no longer reach the goal
+    sealed = type(spec)(**{**spec.__dict__, 'rects': spec.rects + list(spec.doors)})
+    occ, task = draw(sealed), task_of(sealed)
+    goal_room = next(r for r in spec.rooms if r[0] < spec.landmark[0] < r[2]
+                     and r[1] < spec.landmark[1] < r[3])
+    bad, n = unreachable_starts(occ, task)
+    if tuple(spec.start_region) == tuple(round(v, 2) for v in goal_room):
+        assert len(bad) == 0
+    else:
+        assert n > 0 and len(bad) == n
+
+
+def test_files_load_as_a_task_and_an_environment(tmp_path):
+    spec, occ, _ = generate(3, name='w3')
+    path = write(spec, str(tmp_path))
+    task = load_task(path)
+    assert task.landmark == spec.landmark and task.start_region == spec.start_region
+    loaded, t2 = load_world(path)
+    assert np.array_equal(loaded.occupied, occ.occupied) and t2.goal_radius == 1.0
+    env = NavigationEnv(path)
+    s, info = env.reset(seed=0)
+    x0, y0, x1, y1 = spec.start_region
+    assert x0 <= s[0] <= x1 and y0 <= s[1] <= y1 and info['action_mask'].shape == (8,)
+    assert (tmp_path / 'w3.pgm').stat().st_size < 100_000
+
+
+def test_a_world_four_times_s1s_area():
+    spec, occ, task = generate(4, size=(30.0, 20.0))
+    assert occ.width * occ.height * occ.resolution ** 2 == pytest.approx(4 * 15 * 10)
+    bad, n = unreachable_starts(occ, task)
+    assert n > 0 and len(bad) == 0
+
+
+def test_bad_sizes_and_doorways_are_refused():
+    with pytest.raises(ValueError, match='size'):
+        generate(1, size=(2.0, 10.0))
+    with pytest.raises(ValueError, match='door_width'):
+        generate(1, door_width=(0.8, 1.2))
