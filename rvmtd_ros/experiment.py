@@ -58,15 +58,14 @@ def nav_preset(world):
 
 
 def greedy_figures(ev):
-    """The summary figures of a greedy evaluation, as fractions: ``greedy_reach`` (the
-    share of starts from which the goal is reached), ``greedy_steps_over_optimal`` (the
-    mean of steps / optimal over the starts reached; ``None`` if none is) and
-    ``greedy_within_10pct`` (the share of starts reached within 1.1 x the optimum)."""
-    reached = np.asarray(ev.reached, dtype=bool)
-    ratio = (float(np.mean(ev.steps[reached] / ev.optimal[reached])) if reached.any()
-             else None)
-    return {'greedy_reach': float(reached.mean()), 'greedy_steps_over_optimal': ratio,
-            'greedy_within_10pct': float(ev.within_10pct), 'greedy_starts': int(reached.size)}
+    """The summary figures of a :class:`~rvmtd_ros.evaluate.GreedyEvaluation` as JSON
+    values: its :meth:`~rvmtd_ros.evaluate.GreedyEvaluation.figures` (``greedy_reach``,
+    ``greedy_steps_over_optimal`` over the starts reached, ``greedy_within_10pct``, as
+    fractions; ``None`` for a figure without starts to average) and ``greedy_starts``."""
+    out = {k: (None if v is None or not np.isfinite(v) else float(v))
+           for k, v in ev.figures().items()}
+    out['greedy_starts'] = int(np.asarray(ev.reached).size)
+    return out
 
 
 class _Presets(Mapping):

@@ -282,6 +282,11 @@ class World:
         """The 16 sonar ranges, or those of the transducer indices ``only``."""
         return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only)
 
+    @property
+    def sonar_next(self):
+        """The index of the transducer the ring fires next (:meth:`fire_sonar`)."""
+        return self._sonar_next
+
     def fire_sonar(self, k):
         """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in
         sequence; the order runs on across resets.
