@@ -240,6 +240,113 @@ class RowStatistics:
                          self.n + extra.n, self.ysum + extra.ysum, warm_start=True)
 
 
+class EpisodeSums:
+    """Running sums that give an episode's :class:`JointTargets` rows' statistics in
+    ``O(M^2)`` per step instead of rebuilding ``T`` rows of ``M`` entries.
+
+    Steps ``t = 0 .. L`` have ALD coefficients ``c_t``, features ``phi_t = K c_t`` and
+    rewards ``r_t``; with ``g_t = gamma^{L-t}`` and the partial returns
+    ``P_t = sum_{t<=j<L} gamma^{j-t} r_j``, sums over the steps before the latest, ``t < L``:
+    ``S0 = sum c_t c_t^T``, ``F0 = sum phi_t phi_t^T``, ``s1 = sum g_t c_t``,
+    ``f1 = sum g_t phi_t``, ``h = sum c_t``, ``u = sum P_t c_t``, ``v = sum P_t phi_t``,
+    ``s2 = sum g_t^2``, ``q = sum g_t``, ``w = sum g_t P_t``, ``yy = sum P_t^2``,
+    ``ysum = sum P_t``. The anchored rows ``c_t - g_t c_L`` with targets ``P_t`` then have
+    ``C = S0 - s1 c_L^T - c_L s1^T + s2 c_L c_L^T`` (and ``G`` alike in ``phi``),
+    ``d = u - w c_L``, ``e = h - q c_L``; a terminal episode's rows ``c_t`` with targets
+    ``P_t + g_t r_L`` (its discounted returns ``G_t``) are the sums with the latest step
+    folded in. Folding step ``L`` in when ``L + 1`` arrives: every ``g_t`` gains a factor
+    ``gamma`` and every ``P_t`` the term ``g_t r_L``.
+
+    When the dictionary grows, the old steps have no component along a new entry in ALD
+    coordinates (the ``c``-sums are zero-padded) and features ``K[new, :m] c_t`` along it,
+    so the new rows of the ``phi``-sums follow from the ``c``-sums, as in
+    :meth:`RowStatistics.grow`.
+
+    :param gamma: discount factor.
+    """
+
+    def __init__(self, gamma):
+        self.gamma = gamma
+        self.S0 = self.F0 = np.zeros((0, 0))
+        self.s1 = self.f1 = self.h = self.fh = self.u = self.v = np.zeros(0)
+        self.s2 = self.q = self.w = self.yy = self.ysum = self.n = 0.0
+        self.c = self.phi = None  # the latest step's c_L and phi_L
+        self.r = 0.0  # its reward
+
+    @property
+    def size(self):
+        """The number of dictionary entries the sums cover."""
+        return self.s1.size
+
+    def push(self, c, r, K):
+        """Take the next step: ALD coefficients ``c`` over the dictionary of Gram matrix
+        ``K`` (``c.size`` entries, at least :attr:`size`), reward ``r``."""
+        if self.c is not None:
+            self._fold()
+        self._grow(K)
+        self.c = np.asarray(c, dtype=float)
+        self.phi = K @ self.c
+        self.r = float(r)
+
+    def _fold(self):
+        """Fold the latest step into the sums over the steps before it."""
+        g, c, phi, r = self.gamma, self.c, self.phi, self.r
+        self.yy += r * (2.0 * self.w + r * (self.s2 + 1.0))
+        self.ysum += r * (self.q + 1.0)
+        self.u = self.u + r * (self.s1 + c)
+        self.v = self.v + r * (self.f1 + phi)
+        self.w = g * (self.w + r * (self.s2 + 1.0))
+        self.S0 = self.S0 + np.outer(c, c)
+        self.F0 = self.F0 + np.outer(phi, phi)
+        self.h = self.h + c
+        self.fh = self.fh + phi
+        self.s1 = g * (self.s1 + c)
+        self.f1 = g * (self.f1 + phi)
+        self.s2 = g * g * (self.s2 + 1.0)
+        self.q = g * (self.q + 1.0)
+        self.n += 1.0
+
+    def _grow(self, K):
+        M, m = K.shape[0], self.size
+        if M <= m:
+            return
+        Kn = K[m:, :m]  # (M - m, m): the new entries against the old
+        S0 = np.zeros((M, M))
+        S0[:m, :m] = self.S0
+        F0 = np.zeros((M, M))
+        F0[:m, :m] = self.F0
+        F0[:, m:] = K[:, :m] @ (self.S0 @ K[:m, m:])
+        F0[m:, :m] = F0[:m, m:].T
+        self.S0, self.F0 = S0, F0
+        for c_name, f_name in (('s1', 'f1'), ('h', 'fh'), ('u', 'v')):
+            cs = getattr(self, c_name)
+            setattr(self, f_name, np.concatenate([getattr(self, f_name), Kn @ cs]))
+            setattr(self, c_name, np.concatenate([cs, np.zeros(M - m)]))
+
+    def statistics(self, terminal):
+        """The :class:`RowStatistics` of the episode's rows: ``c_t`` with the discounted
+        returns when ``terminal``, else anchored at the latest step."""
+        c, phi, r = self.c, self.phi, self.r
+        if c is None:
+            return RowStatistics.empty()
+        if terminal:
+            return RowStatistics(
+                self.S0 + np.outer(c, c), self.u + r * (self.s1 + c),
+                self.F0 + np.outer(phi, phi), self.v + r * (self.f1 + phi),
+                self.yy + r * (2.0 * self.w + r * (self.s2 + 1.0)), self.n + 1.0,
+                self.ysum + r * (self.q + 1.0), self.h + c)
+        return RowStatistics(
+            self._anchored(self.S0, self.s1, c), self.u - self.w * c,
+            self._anchored(self.F0, self.f1, phi), self.v - self.w * phi, self.yy, self.n,
+            self.ysum, self.h - self.q * c)
+
+    def _anchored(self, S, s, x):
+        """``sum (x_t - g_t x)(x_t - g_t x)^T`` from ``S = sum x_t x_t^T``,
+        ``s = sum g_t x_t``."""
+        cross = np.outer(s, x)
+        return S - cross - cross.T + self.s2 * np.outer(x, x)
+
+
 @dataclass
 class Segment:
     """One dictionary entry's equation (Eq. 12): the partial discounted return from it to
@@ -294,6 +401,16 @@ class RowEpisode(Episode):
     def clear_rows(self):
         """Forget the rows held (committed elsewhere); the latest state stays."""
         self.states, self.rewards, self.coefs, self.allowed = [], [], [], []
+
+
+@dataclass
+class JointEpisode(RowEpisode):
+    """:class:`RowEpisode` with the running sums of its rows (``joint``).
+
+    :ivar sums: the :class:`EpisodeSums` of the steps so far (``None``: rows rebuilt).
+    """
+
+    sums: EpisodeSums | None = None
 
 
 @dataclass
@@ -381,8 +498,12 @@ class RowTargets(Targets):
         ep.rewards.append(r)
         ep.coefs.append(coef)
         ep.allowed.append(ep.last_allowed)
+        self._observe(model, ep, coef, r)
         if self.refit_every and not ep.terminal and self._refit_due(ep.steps):
             self._refit_within(model, ep)
+
+    def _observe(self, model, ep, coef, r):
+        """Take the step just recorded into whatever the target kind keeps incrementally."""
 
     def end(self, model, ep):
         if ep.rewards:
@@ -478,6 +599,16 @@ class JointTargets(RowTargets):
     """
 
     name = 'joint'
+    #: keep the episode's rows as :class:`EpisodeSums` (``O(M^2)`` a step); ``False``
+    #: rebuilds them at every refit (``O(T M^2)``), the reference the sums are tested against
+    incremental = True
+
+    def begin(self):
+        return JointEpisode(sums=EpisodeSums(self.gamma) if self.incremental else None)
+
+    def _observe(self, model, ep, coef, r):
+        if ep.sums is not None:
+            ep.sums.push(coef, r, model.dictionary.K_)
 
     def _refit_due(self, steps):
         return steps % self.refit_every == 0
@@ -499,12 +630,19 @@ class JointTargets(RowTargets):
         disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
         return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
 
+    def episode_statistics(self, model, ep):
+        """The statistics of the episode's rows over the model's dictionary: from the
+        episode's running sums, or rebuilt from its rows when it has none that fit the
+        dictionary (a model loaded mid-episode, or :attr:`incremental` off)."""
+        K = model.dictionary.K_
+        if ep.sums is not None and ep.sums.size == K.shape[0]:
+            return ep.sums.statistics(ep.terminal)
+        return RowStatistics.from_rows(*self.rows(ep, K.shape[0]), K)
+
     def _fit(self, model, ep, commit):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
-        A, y = self.rows(ep, len(model.dictionary))
-        K = model.dictionary.K_
-        stats = self.statistics(K)
-        rows = RowStatistics.from_rows(A, y, K)
+        stats = self.statistics(model.dictionary.K_)
+        rows = self.episode_statistics(model, ep)
         if commit:
             stats.commit(rows, ep.steps, self.forget)
             stats.fit(model.rvm)

@@ -1,0 +1,134 @@
+"""The joint targets' running sums against the rows rebuilt from the episode's steps."""
+
+import numpy as np
+import pytest
+from rvmtd_core.control import run_episode
+from rvmtd_core.kernels import (
+    GaussianKernel,
+    StateActionKernel,
+    TableActionKernel,
+    discrete_action_kernel,
+)
+from rvmtd_core.rvmtd import RVMTD, RowStatistics
+
+FIELDS = ('C', 'd', 'G', 'b', 'e', 'yy', 'n', 'ysum')
+
+
+def _assert_same(got, want, rtol=1e-9):
+    for name in FIELDS:
+        g, w = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        assert g.shape == w.shape, name
+        scale = max(1.0, float(np.abs(w).max(initial=0.0)))
+        assert np.abs(g - w).max(initial=0.0) <= rtol * scale, name
+
+
+def _rebuilt(model, ep, terminal):
+    """The rows by their definition and ``RowStatistics.from_rows`` on them: ``c_t`` with
+    the discounted return ``G_t`` (terminal), else ``c_t - gamma^{L-t} c_L`` with the
+    partial return from ``t`` to ``L`` for ``t < L``."""
+    K = model.dictionary.K_
+    g = model.config.gamma
+    coef = ep.coef_matrix(K.shape[0])
+    R = np.asarray(ep.rewards, dtype=float)
+    T = R.size
+    if terminal:
+        y = [sum(g ** (j - t) * R[j] for j in range(t, T)) for t in range(T)]
+        return RowStatistics.from_rows(coef, np.array(y), K)
+    L = T - 1
+    A = np.array([coef[t] - g ** (L - t) * coef[L] for t in range(L)]).reshape(L, coef.shape[1])
+    y = np.array([sum(g ** (j - t) * R[j] for j in range(t, L)) for t in range(L)])
+    return RowStatistics.from_rows(A, y, K)
+
+
+def _kernel():
+    return StateActionKernel(GaussianKernel([0.5, 0.5]), discrete_action_kernel(3))
+
+
+@pytest.mark.parametrize('gamma', [0.99, 0.9, 1.0])
+def test_running_sums_equal_the_rebuilt_statistics_at_every_step(gamma):
+    """Random walks whose pairs enter the dictionary mid-episode; after each step the sums
+    give the statistics of the anchored rows and, as if the episode ended there in a
+    terminal state, of its discounted returns."""
+    rng = np.random.default_rng(7)
+    L = RVMTD(_kernel(), nu=0.05, gamma=gamma, targets='joint', refit_every=0, forget=0.99)
+    strategy = L.strategy
+    grew_mid_episode = 0
+    for episode in range(6):
+        terminal_end = episode % 2 == 0
+        T = int(rng.integers(1, 40))
+        s = rng.normal(size=2)
+        L.begin_episode()
+        for t in range(T):
+            size = len(L.dictionary)
+            terminal = terminal_end and t == T - 1
+            s_next = s + 0.4 * rng.normal(size=2)
+            L.update(s, int(rng.integers(3)), float(rng.normal()), s_next, None, terminal)
+            grew_mid_episode += t > 0 and len(L.dictionary) > size
+            ep = L._episode
+            assert ep.sums.size == len(L.dictionary)
+            for as_terminal in (False, True):
+                _assert_same(ep.sums.statistics(as_terminal),
+                             _rebuilt(L, ep, as_terminal))
+            _assert_same(strategy.episode_statistics(L, ep), _rebuilt(L, ep, terminal))
+            s = s_next
+        L.end_episode()
+    assert grew_mid_episode > 10
+
+
+def test_without_sums_the_rows_are_rebuilt():
+    """A model loaded mid-episode (the sums over another dictionary) and the reference
+    path (``incremental`` off) rebuild the rows."""
+    rng = np.random.default_rng(1)
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=0)
+    L.strategy.incremental = False
+    L.begin_episode()
+    assert L._episode.sums is None
+    for _ in range(5):
+        L.update(rng.normal(size=2), 0, -1.0, rng.normal(size=2), 0, False)
+    ep = L._episode
+    _assert_same(L.strategy.episode_statistics(L, ep), _rebuilt(L, ep, False))
+
+
+class _CutChain:
+    """States 0..n-1 on a line, the one action moving right, -1 a step: terminal at ``n``,
+    cut off after ``limit`` steps."""
+
+    def __init__(self, n=30, limit=12, seed=2):
+        self.n, self.limit = n, limit
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed=None):
+        self.i, self.t = int(self.rng.integers(0, self.n)), 0
+        return np.array([float(self.i)]), {}
+
+    def step(self, a):
+        self.i += 1
+        self.t += 1
+        done = self.i >= self.n
+        return np.array([float(self.i)]), -1.0, done, not done and self.t >= self.limit, {}
+
+
+def _chain_run(incremental, episodes=20):
+    k = StateActionKernel(GaussianKernel([0.3]), TableActionKernel([[1.0]]))
+    L = RVMTD(k, nu=1e-2, gamma=0.9, targets='joint', refit_every=1, forget=0.99)
+    L.strategy.incremental = incremental
+    env = _CutChain()
+    rng = np.random.default_rng(0)
+    outcomes = [run_episode(env, L, rng, 0.0) for _ in range(episodes)]
+    return L, outcomes, L.q_values_batch(np.linspace(0, 30, 61).reshape(-1, 1), explore=False)
+
+
+def test_learning_with_the_sums_equals_learning_with_rebuilt_rows():
+    """Refitted at every step (the navigation setting), episodes terminal and cut off: the
+    same episodes, committed statistics and values as with the rows rebuilt. (The fast RVM
+    can amplify rounding differences in its input by many orders of magnitude on
+    ill-conditioned dictionaries; this task is one where it does not.)"""
+    new, new_eps, new_q = _chain_run(True)
+    old, old_eps, old_q = _chain_run(False)
+    ends = [(e.steps, e.terminated, e.truncated) for e in old_eps]
+    assert [(e.steps, e.terminated, e.truncated) for e in new_eps] == ends
+    assert {True, False} <= {t for _, t, _ in ends}  # both endings occurred
+    assert len(new.dictionary) == len(old.dictionary) > 20
+    assert new.relevance_vectors == old.relevance_vectors > 0
+    _assert_same(new.strategy.stats_, old.strategy.stats_)
+    assert np.abs(new_q - old_q).max() <= 1e-10 * np.abs(old_q).max()
