@@ -68,6 +68,7 @@ from rvmtd_core.dictionary import ALDDictionary
 from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM
 from scipy.linalg import solve_banded
+from scipy.linalg.blas import dger
 
 TARGETS = ('paper', 'lambda', 'joint')
 
@@ -267,7 +268,7 @@ class EpisodeSums:
 
     def __init__(self, gamma):
         self.gamma = gamma
-        self.S0 = self.F0 = np.zeros((0, 0))
+        self.S0, self.F0 = np.zeros((0, 0)), np.zeros((0, 0))
         self.s1 = self.f1 = self.h = self.fh = self.u = self.v = np.zeros(0)
         self.s2 = self.q = self.w = self.yy = self.ysum = self.n = 0.0
         self.c = self.phi = None  # the latest step's c_L and phi_L
@@ -296,8 +297,8 @@ class EpisodeSums:
         self.u = self.u + r * (self.s1 + c)
         self.v = self.v + r * (self.f1 + phi)
         self.w = g * (self.w + r * (self.s2 + 1.0))
-        self.S0 = self.S0 + np.outer(c, c)
-        self.F0 = self.F0 + np.outer(phi, phi)
+        self.S0 = _add_outer(self.S0, 1.0, c, c)
+        self.F0 = _add_outer(self.F0, 1.0, phi, phi)
         self.h = self.h + c
         self.fh = self.fh + phi
         self.s1 = g * (self.s1 + c)
@@ -323,28 +324,58 @@ class EpisodeSums:
             setattr(self, f_name, np.concatenate([getattr(self, f_name), Kn @ cs]))
             setattr(self, c_name, np.concatenate([cs, np.zeros(M - m)]))
 
+    def _gram(self, S, s, x, terminal):
+        """``sum_rows a a^T`` from ``S = sum x_t x_t^T`` and ``s = sum g_t x_t`` (``x`` the
+        latest step's), added to ``S`` in place (pass a copy): rows ``x_t`` (terminal) or
+        ``x_t - g_t x`` for ``t < L``, i.e. ``S - z x^T - x z^T`` with
+        ``z = s - s2 x / 2``."""
+        if terminal:
+            return _add_outer(S, 1.0, x, x)
+        z = s - (0.5 * self.s2) * x
+        return _add_outer(_add_outer(S, -1.0, z, x), -1.0, x, z)
+
+    def _moments(self, terminal):
+        """``(yy, n, ysum)`` of the rows' targets."""
+        if terminal:
+            r = self.r
+            return (self.yy + r * (2.0 * self.w + r * (self.s2 + 1.0)), self.n + 1.0,
+                    self.ysum + r * (self.q + 1.0))
+        return self.yy, self.n, self.ysum
+
     def statistics(self, terminal):
         """The :class:`RowStatistics` of the episode's rows: ``c_t`` with the discounted
         returns when ``terminal``, else anchored at the latest step."""
         c, phi, r = self.c, self.phi, self.r
         if c is None:
             return RowStatistics.empty()
+        C = self._gram(self.S0.copy(), self.s1, c, terminal)
+        G = self._gram(self.F0.copy(), self.f1, phi, terminal)
         if terminal:
-            return RowStatistics(
-                self.S0 + np.outer(c, c), self.u + r * (self.s1 + c),
-                self.F0 + np.outer(phi, phi), self.v + r * (self.f1 + phi),
-                self.yy + r * (2.0 * self.w + r * (self.s2 + 1.0)), self.n + 1.0,
-                self.ysum + r * (self.q + 1.0), self.h + c)
-        return RowStatistics(
-            self._anchored(self.S0, self.s1, c), self.u - self.w * c,
-            self._anchored(self.F0, self.f1, phi), self.v - self.w * phi, self.yy, self.n,
-            self.ysum, self.h - self.q * c)
+            d, b, e = self.u + r * (self.s1 + c), self.v + r * (self.f1 + phi), self.h + c
+        else:
+            d, b, e = self.u - self.w * c, self.v - self.w * phi, self.h - self.q * c
+        yy, n, ysum = self._moments(terminal)
+        return RowStatistics(C, d, G, b, yy, n, ysum, e)
 
-    def _anchored(self, S, s, x):
-        """``sum (x_t - g_t x)(x_t - g_t x)^T`` from ``S = sum x_t x_t^T``,
-        ``s = sum g_t x_t``."""
-        cross = np.outer(s, x)
-        return S - cross - cross.T + self.s2 * np.outer(x, x)
+    def fit_terms(self, terminal, base):
+        """What :meth:`FastRVM.fit_gram` takes, ``(G, b, yy, n, ysum)``, for the rows of
+        ``base`` (:class:`RowStatistics` over the same entries) plus the episode's rows;
+        ``O(M^2)``, without the ALD-coordinate statistics a commit needs."""
+        c, phi, r = self.c, self.phi, self.r
+        if c is None:
+            return base.G, base.b, base.yy, base.n, base.ysum
+        G = self._gram(base.G + self.F0, self.f1, phi, terminal)
+        if terminal:
+            b = base.b + self.v + r * (self.f1 + phi)
+        else:
+            b = base.b + self.v - self.w * phi
+        yy, n, ysum = self._moments(terminal)
+        return G, b, base.yy + yy, base.n + n, base.ysum + ysum
+
+
+def _add_outer(A, alpha, x, y):
+    """``A + alpha x y^T``, in place when ``A`` is C-contiguous (BLAS ``dger``)."""
+    return dger(alpha, y, x, a=A.T, overwrite_a=True).T
 
 
 @dataclass
@@ -634,20 +665,25 @@ class JointTargets(RowTargets):
         """The statistics of the episode's rows over the model's dictionary: from the
         episode's running sums, or rebuilt from its rows when it has none that fit the
         dictionary (a model loaded mid-episode, or :attr:`incremental` off)."""
-        K = model.dictionary.K_
-        if ep.sums is not None and ep.sums.size == K.shape[0]:
+        if self._has_sums(model, ep):
             return ep.sums.statistics(ep.terminal)
+        K = model.dictionary.K_
         return RowStatistics.from_rows(*self.rows(ep, K.shape[0]), K)
+
+    @staticmethod
+    def _has_sums(model, ep):
+        return ep.sums is not None and ep.sums.size == len(model.dictionary)
 
     def _fit(self, model, ep, commit):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
         stats = self.statistics(model.dictionary.K_)
-        rows = self.episode_statistics(model, ep)
         if commit:
-            stats.commit(rows, ep.steps, self.forget)
+            stats.commit(self.episode_statistics(model, ep), ep.steps, self.forget)
             stats.fit(model.rvm)
+        elif self._has_sums(model, ep):
+            model.rvm.fit_gram(*ep.sums.fit_terms(ep.terminal, stats), warm_start=True)
         else:
-            stats.fit(model.rvm, extra=rows)
+            stats.fit(model.rvm, extra=self.episode_statistics(model, ep))
         model._publish_model()
 
 

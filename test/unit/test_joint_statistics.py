@@ -48,7 +48,7 @@ def _kernel():
 def test_running_sums_equal_the_rebuilt_statistics_at_every_step(gamma):
     """Random walks whose pairs enter the dictionary mid-episode; after each step the sums
     give the statistics of the anchored rows and, as if the episode ended there in a
-    terminal state, of its discounted returns."""
+    terminal state, of its discounted returns, alone and added to the committed rows'."""
     rng = np.random.default_rng(7)
     L = RVMTD(_kernel(), nu=0.05, gamma=gamma, targets='joint', refit_every=0, forget=0.99)
     strategy = L.strategy
@@ -66,9 +66,15 @@ def test_running_sums_equal_the_rebuilt_statistics_at_every_step(gamma):
             grew_mid_episode += t > 0 and len(L.dictionary) > size
             ep = L._episode
             assert ep.sums.size == len(L.dictionary)
+            base = strategy.statistics(L.dictionary.K_)  # the committed rows
             for as_terminal in (False, True):
-                _assert_same(ep.sums.statistics(as_terminal),
-                             _rebuilt(L, ep, as_terminal))
+                want = _rebuilt(L, ep, as_terminal)
+                _assert_same(ep.sums.statistics(as_terminal), want)
+                G, b, yy, n, ysum = ep.sums.fit_terms(as_terminal, base)
+                _assert_same(RowStatistics(want.C, want.d, G, b, yy, n, ysum, want.e),
+                             RowStatistics(want.C, want.d, base.G + want.G, base.b + want.b,
+                                           base.yy + want.yy, base.n + want.n,
+                                           base.ysum + want.ysum, want.e))
             _assert_same(strategy.episode_statistics(L, ep), _rebuilt(L, ep, terminal))
             s = s_next
         L.end_episode()
