@@ -136,13 +136,58 @@ def replay(events, template, incremental, profile=False):
     return cpu, _parts(prof) if prof else None
 
 
+def synthetic(sizes, T=100, gamma=0.99):
+    """Per-step seconds of the statistics alone over a dictionary of ``M`` entries (random
+    ALD coefficients and Gram matrix, no growth): the rows rebuilt at the ``T``-th step of
+    an episode and the fit terms formed (half that on average over the episode), against a
+    push into the running sums and their fit terms (the same at every step; averaged)."""
+    from rvmtd_core.rvmtd import RowEpisode
+
+    rng = np.random.default_rng(0)
+    out = []
+    for M in sizes:
+        X = rng.normal(size=(M, M))
+        K = X @ X.T / M + np.eye(M)
+        base = RowStatistics.from_rows(rng.normal(size=(10, M)), rng.normal(size=10), K)
+        strategy = JointTargets(gamma, 0.999, 1)
+        ep = RowEpisode()
+        sums = EpisodeSums(gamma)
+        t_sums = 0.0
+        for _ in range(T):
+            c = rng.normal(size=M)
+            ep.coefs.append(c)
+            ep.rewards.append(-1.0)
+            t0 = time.process_time()
+            sums.push(c, -1.0, K)
+            sums.fit_terms(False, base)
+            t_sums += (time.process_time() - t0) / T
+        reps = 3
+        t0 = time.process_time()
+        for _ in range(reps):
+            rows = RowStatistics.from_rows(*strategy.rows(ep, M), K)
+            base.G + rows.G, base.b + rows.b
+        t_rows = (time.process_time() - t0) / reps
+        out.append((M, t_rows, t_sums))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--world', default='s1')
-    ap.add_argument('--seeds', type=int, default=2, help='seeds 1..N')
+    ap.add_argument('--seeds', type=int, default=2, help='how many seeds')
+    ap.add_argument('--first-seed', type=int, default=1)
     ap.add_argument('--episodes', type=int, default=10)
-    ap.add_argument('--repeats', type=int, default=2, help='replays per path and seed')
+    ap.add_argument('--repeats', type=int, default=2,
+                    help='replays per path and seed; 0: no replays')
+    ap.add_argument('--synthetic', type=int, nargs='*', default=None, metavar='M',
+                    help='only the statistics alone at step 100 of an episode over M entries '
+                         '(e.g. 250 1000 2000)')
     a = ap.parse_args()
+    if a.synthetic is not None:
+        for M, t_rows, t_sums in synthetic(a.synthetic or (250, 1000, 2000)):
+            print(f'M = {M}, step 100: rebuilt rows {1000 * t_rows:.2f} ms, running sums '
+                  f'{1000 * t_sums:.2f} ms, ratio {t_rows / t_sums:.1f}', flush=True)
+        return
     from rvmtd_ros import experiment as nav
 
     preset_opts = presets.preset_learner_opts(nav.get_preset(f'nav-{a.world}'))
@@ -152,7 +197,7 @@ def main():
     total = {False: [0, 0.0, 0.0], True: [0, 0.0, 0.0]}
     learner_cpu = {False: 0.0, True: 0.0}
     learner_steps = 0
-    for seed in range(1, a.seeds + 1):
+    for seed in range(a.first_seed, a.first_seed + a.seeds):
         res = {}
         recorder = Recorder()
         for incremental in (False, True):
@@ -172,6 +217,8 @@ def main():
         print(f'seed {seed}: the paths agree on {agree} of {len(o_old)} episodes (steps and '
               f'return); over those, max |dQ| / max |Q| = {dq:.2e}', flush=True)
 
+        if not a.repeats:
+            continue
         events = recorder.events
         n = sum(1 for e in events if e[0] == 'update')
         learner_steps += n
@@ -194,6 +241,8 @@ def main():
     print(f'all seeds, training, compass steps per CPU s: rebuilt {s0 / c0:.2f}, running sums '
           f'{s1 / c1:.2f}, ratio {(s1 / c1) / (s0 / c0):.3f}; per wall s: rebuilt '
           f'{s0 / w0:.2f}, running sums {s1 / w1:.2f}, ratio {(s1 / w1) / (s0 / w0):.3f}')
+    if not a.repeats:
+        return
     print(f'all seeds, the learner alone: rebuilt {1000 * learner_cpu[False] / learner_steps:.2f}'
           f' ms/step, running sums {1000 * learner_cpu[True] / learner_steps:.2f} ms/step, '
           f'speed ratio {learner_cpu[False] / learner_cpu[True]:.3f}')

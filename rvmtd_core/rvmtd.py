@@ -44,7 +44,9 @@ episode that reached a terminal state the rows are ``Q(x_t) = G_t``, its observe
 discounted returns: the paper's ``y = H^{-1} R`` for every visited pair rather than for the
 dictionary entries only. The model's own fit errors never come back as targets; within an
 episode the rows so far, anchored at the latest pair, are refitted every ``refit_every``
-steps without being committed, and committed at its end.
+steps without being committed, and committed at its end. The episode's rows are kept as
+running sums (:class:`EpisodeSums`), so that a refit costs ``O(M^2)`` for ``M`` dictionary
+entries besides the RVM's iterations, whatever the episode's length.
 """
 
 from __future__ import annotations
@@ -663,8 +665,8 @@ class JointTargets(RowTargets):
 
     def episode_statistics(self, model, ep):
         """The statistics of the episode's rows over the model's dictionary: from the
-        episode's running sums, or rebuilt from its rows when it has none that fit the
-        dictionary (a model loaded mid-episode, or :attr:`incremental` off)."""
+        episode's running sums, or rebuilt from its rows when it has none over the
+        dictionary (:attr:`incremental` off)."""
         if self._has_sums(model, ep):
             return ep.sums.statistics(ep.terminal)
         K = model.dictionary.K_

@@ -82,8 +82,8 @@ def test_running_sums_equal_the_rebuilt_statistics_at_every_step(gamma):
 
 
 def test_without_sums_the_rows_are_rebuilt():
-    """A model loaded mid-episode (the sums over another dictionary) and the reference
-    path (``incremental`` off) rebuild the rows."""
+    """With ``incremental`` off (the reference path) an episode keeps no sums and its rows
+    are rebuilt."""
     rng = np.random.default_rng(1)
     L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=0)
     L.strategy.incremental = False
