@@ -19,6 +19,8 @@ setup(
         ('lib/' + PACKAGE, sorted(glob.glob('ros2_forwarders/*'))),
         ('share/' + PACKAGE + '/launch', ['launch/train.launch.py']),
         ('share/' + PACKAGE + '/maps', sorted(glob.glob('maps/*.yaml') + glob.glob('maps/*.pgm'))),
+        ('share/' + PACKAGE + '/maps/generated', sorted(glob.glob('maps/generated/*.yaml')
+                                                       + glob.glob('maps/generated/*.pgm'))),
     ],
     # The ROS 2 wheels are deliberately absent: users of an apt-installed Jazzy bring their
     # own rclpy; requirements-ros.txt pins the PyPI wheels for a venv.
