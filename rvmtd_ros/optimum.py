@@ -60,13 +60,12 @@ from rvmtd_ros.task import (
     ControllerConfig,
     HeadingController,
     heading_angle,
-    wrap_array,
 )
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 from sim_bridge.maps import OccupancyMap
 from sim_bridge.sensors import LaserSpec, SonarSpec
-from sim_bridge.world import RobotSpec, World
+from sim_bridge.world import RobotSpec, World, wrap_angle
 
 #: Version of the step model and of the cache layout; bump it when either changes.
 MODEL_VERSION = 2
@@ -218,12 +217,12 @@ def heading_hits(points, yaw, config=None, samples=6):
     P = np.asarray(points, dtype=float).reshape(-1, 2)
     reach = cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
     half = cfg.ahead_half_angle + SonarSpec.cone / 2
-    beta = wrap_array(np.arange(N_HEADINGS) * np.pi / 4 - yaw)
+    beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)
     Q = P[None, None, :, :] - u[None, :, None, None] * d[:, None, None, :]
     dist = np.hypot(Q[..., 0], Q[..., 1])
-    rel = wrap_array(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
+    rel = wrap_angle(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
     hit = (dist < reach) & (np.abs(rel) <= half)
     return hit.any(axis=1).T
 
@@ -304,9 +303,9 @@ class StepModel:
         limit = cfg.robot_front + cfg.safety_distance
         # obstacle check while driving: laser beams and forward transducers, per heading
         la = self.laser.angles
-        la = la[np.abs(wrap_array(la)) <= cfg.ahead_half_angle]
+        la = la[np.abs(wrap_angle(la)) <= cfg.ahead_half_angle]
         bearings = np.radians(np.asarray(self.sonar.bearings_deg, dtype=float))
-        self.forward = np.flatnonzero(np.abs(wrap_array(bearings)) <= cfg.ahead_half_angle)
+        self.forward = np.flatnonzero(np.abs(wrap_angle(bearings)) <= cfg.ahead_half_angle)
         n = self.sonar.rays_per_cone
         spread = (np.linspace(-self.sonar.cone / 2, self.sonar.cone / 2, n) if n > 1
                   else np.zeros(1))

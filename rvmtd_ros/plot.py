@@ -71,19 +71,28 @@ def _draw_map(ax, occ, task):
         ax.plot(*task.landmark, 's', color='tab:red')
 
 
-def greedy_trajectories(model_path, world, starts=6, seed=0):
-    """Roll the saved model's greedy policy out headless from ``starts`` random starts.
+def greedy_evaluation(model_path, world, starts=6):
+    """Roll the saved model's greedy policy out headless from the first ``starts``
+    evaluation starts (:func:`rvmtd_ros.evaluate.evaluation_starts`), keeping the paths.
 
-    :return: list of ``(xy array (n, 2), outcome)``.
+    :return: a :class:`~rvmtd_ros.evaluate.GreedyEvaluation`.
     """
     from rvmtd_core.persistence import load_model
-    from rvmtd_ros.evaluate import greedy_rollout
-    from rvmtd_ros.nav_env import NavigationEnv
+    from rvmtd_ros.evaluate import evaluate_greedy
 
     learner, _ = load_model(model_path)
-    env = NavigationEnv(world)
-    rng = np.random.default_rng(seed)
-    return [greedy_rollout(learner, env, rng, seed=seed + k) for k in range(starts)]
+    return evaluate_greedy(learner, world, starts, keep_paths=True)
+
+
+#: How fig5 draws a greedy path, by how it did against the optimum.
+_CLASSES = (('within 10% of the fewest steps', 'tab:green'),
+            ('reached, more steps', 'tab:orange'), ('goal not reached', 'tab:red'))
+
+
+def _path_class(ev, k):
+    if not ev.reached[k]:
+        return 2
+    return 0 if ev.steps[k] <= 1.1 * ev.optimal[k] else 1
 
 
 def bag_trajectories(bag_path):
@@ -119,8 +128,10 @@ def bag_trajectories(bag_path):
     return paths
 
 
-def fig5(world, out, model=None, bag=None, starts=6, last=6):
-    """Trajectories on the map: greedy rollouts of a model, or the last episodes of a bag."""
+def fig5(world, out, model=None, bag=None, starts=6, last=6, evaluation=None):
+    """Trajectories on the map: a model's greedy rollouts from the evaluation starts,
+    coloured by how they did against the optimum (or those of ``evaluation``, a
+    :class:`~rvmtd_ros.evaluate.GreedyEvaluation` with paths), or a bag's last episodes."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -128,19 +139,31 @@ def fig5(world, out, model=None, bag=None, starts=6, last=6):
     from sim_bridge.worlds import load_world
 
     occ, task = load_world(world)
-    if model:
-        trajs = greedy_trajectories(model, world, starts)
-        title = f'greedy policy of {model}'
-    elif bag:
-        trajs = bag_trajectories(bag)[-last:]
-        title = f'last {len(trajs)} episodes in {bag}'
-    else:
-        raise ValueError('fig5 needs --model or --bag')
     fig, ax = plt.subplots(figsize=(8, 6))
     _draw_map(ax, occ, task)
-    for xy, outcome in trajs:
-        ax.plot(xy[:, 0], xy[:, 1], '-', lw=1.5, label=outcome)
-        ax.plot(xy[0, 0], xy[0, 1], 'o', color='tab:green')
+    if model or evaluation is not None:
+        ev = evaluation if evaluation is not None else greedy_evaluation(model, world, starts)
+        drawn = set()
+        for k, xy in enumerate(ev.paths):
+            c = _path_class(ev, k)
+            label, colour = _CLASSES[c]
+            ax.plot(xy[:, 0], xy[:, 1], '-', lw=1.2, color=colour,
+                    label=None if c in drawn else label)
+            ax.plot(xy[0, 0], xy[0, 1], 'o', ms=3, color=colour)
+            drawn.add(c)
+        f = ev.figures()
+        title = (f'greedy policy{" of " + str(model) if model else ""}: goal from '
+                 f'{f["greedy_reach"]:.0%} of {len(ev.paths)} starts, within 10% of the '
+                 f'fewest steps from {f["greedy_within_10pct"]:.0%}')
+        ax.legend(loc='best', fontsize=8)
+    elif bag:
+        for xy, outcome in bag_trajectories(bag)[-last:]:
+            ax.plot(xy[:, 0], xy[:, 1], '-', lw=1.5, label=outcome)
+            ax.plot(xy[0, 0], xy[0, 1], 'o', color='tab:green')
+        title = f'last episodes in {bag}'
+        ax.legend(loc='best', fontsize=8)
+    else:
+        raise ValueError('fig5 needs --model or --bag')
     ax.set_title(title, fontsize=9)
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')

@@ -508,23 +508,25 @@ def _set_handlers(handler):
 
 
 def _evaluate(world, model):
-    """The greedy policy's figures (:func:`rvmtd_ros.experiment.greedy_figures`) from the
-    evaluation starts, printed; ``None`` if the model cannot be evaluated."""
+    """The greedy policy's rollouts from the evaluation starts (with paths) and their
+    figures (:func:`rvmtd_ros.experiment.greedy_figures`), printed; ``(None, None)`` if the
+    model cannot be evaluated."""
     from rvmtd_ros.evaluate import evaluate_greedy
     from rvmtd_ros.experiment import greedy_figures
 
     try:
         learner, _ = load_model(model)
-        f = greedy_figures(evaluate_greedy(learner, world))
+        ev = evaluate_greedy(learner, world, keep_paths=True)
     except (ValueError, OSError) as exc:
         _say(f'rvmtd-train: no greedy evaluation: {exc}', err=True)
-        return None
+        return None, None
+    f = greedy_figures(ev)
     ratio = f['greedy_steps_over_optimal']
     _say(f'greedy policy from {f["greedy_starts"]} evaluation starts: reaches the goal from '
          f'{f["greedy_reach"]:.0%}, in {"-" if ratio is None else f"{ratio:.2f}"} x the '
          f'fewest compass steps on average where it does, within 10% of them from '
          f'{f["greedy_within_10pct"]:.0%}')
-    return f
+    return ev, f
 
 
 def _finish(out, results, model, bag, args, signum):
@@ -540,12 +542,12 @@ def _finish(out, results, model, bag, args, signum):
         _say(f'rvmtd-train: no summary: {exc}', err=True)
         return code or 1
     summary = summarise(rows)
-    evaluation = None
+    ev = None
     if signum is None and os.path.exists(model):
-        evaluation = _evaluate(args.world, model)
-        if evaluation is not None:
+        ev, figures = _evaluate(args.world, model)
+        if ev is not None:
             for entry in summary.values():
-                add_figures(entry, {int(args.seed): evaluation})
+                add_figures(entry, {int(args.seed): figures})
     atomic_write_bytes(os.path.join(out, 'summary.json'),
                        lambda f: f.write(json.dumps(summary, indent=2).encode()))
     paths = [fig4([results], os.path.join(out, 'fig4.png'))]
@@ -554,9 +556,9 @@ def _finish(out, results, model, bag, args, signum):
         _say(f'rvmtd-train: fig5 skipped on {signal.Signals(signum).name}; make it with: '
              f'rvmtd-plot fig5 --world {args.world} --model {model} '
              f'--out {os.path.join(out, "fig5.png")}', err=True)
-    elif os.path.exists(model):
+    elif ev is not None:
         try:
-            paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), model=model))
+            paths.append(fig5(args.world, os.path.join(out, 'fig5.png'), evaluation=ev))
         except (ValueError, OSError) as exc:
             _say(f'rvmtd-train: no fig5: {exc}', err=True)
     _say(f'results: {results}\nsummary: {os.path.join(out, "summary.json")}')

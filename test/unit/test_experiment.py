@@ -115,8 +115,12 @@ def test_rvmtd_train_evaluates_the_saved_model(tmp_path, capsys):
 
     kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel())
     save_model(str(tmp_path / 'model.npz'), make_learner('gptd', kernel, 0.1))
-    f = train._evaluate('s1', str(tmp_path / 'model.npz'))
-    assert 0.0 <= f['greedy_reach'] <= 1.0 and f['greedy_starts'] == 30
+    ev, f = train._evaluate('s1', str(tmp_path / 'model.npz'))
+    assert 0.0 <= f['greedy_reach'] <= 1.0 and f['greedy_starts'] == 30 == len(ev.paths)
     assert 'evaluation starts: reaches the goal from' in capsys.readouterr().out
+    from rvmtd_ros.plot import fig5
+
+    png = fig5('s1', str(tmp_path / 'fig5.png'), evaluation=ev)
+    assert open(png, 'rb').read(8) == b'\x89PNG\r\n\x1a\n'
     (tmp_path / 'bad.npz').write_bytes(b'not a model')
-    assert train._evaluate('s1', str(tmp_path / 'bad.npz')) is None
+    assert train._evaluate('s1', str(tmp_path / 'bad.npz')) == (None, None)
