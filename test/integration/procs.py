@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 
 def start(module, *ros_args, env=None):
@@ -13,6 +14,16 @@ def start(module, *ros_args, env=None):
         cmd += ['--ros-args', *ros_args]
     return subprocess.Popen(cmd, env=env or os.environ.copy(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+
+
+def wait_for(cond, timeout):
+    """Poll ``cond()`` every 0.2 s until it is true or ``timeout`` seconds pass; return it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.2)
+    return cond()
 
 
 def stop(proc, timeout=10.0):

@@ -11,6 +11,8 @@ import pytest
 from rvmtd_core.persistence import load_model
 from rvmtd_core.results import read_results
 
+from .procs import wait_for
+
 
 def _proc_info(pid):
     with open(f'/proc/{pid}/environ', 'rb') as f:
@@ -37,15 +39,6 @@ def _run_pids(out):
     mine |= {pid for pid, (env, cmd) in info.items()
              if b'sim_bridge.simulator_node' in cmd and env.get(b'ROS_DOMAIN_ID') in domains}
     return sorted(mine)
-
-
-def _wait(cond, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.2)
-    return cond()
 
 
 def _rows(out):
@@ -83,7 +76,7 @@ def _bag_messages(bag):
 
 
 def _assert_stopped_cleanly(out, since):
-    assert _wait(lambda: not _run_pids(out), 10 - (time.monotonic() - since)), \
+    assert wait_for(lambda: not _run_pids(out), 10 - (time.monotonic() - since)), \
         f'processes of the run still alive: {_run_pids(out)}'
     learner, extra = load_model(out / 'model.npz')  # intact
     assert extra['episode'] == learner.episodes_ >= 1
@@ -95,7 +88,7 @@ def test_sigterm_or_sighup_stop_every_node_and_a_second_run_is_refused(tmp_path,
     out = tmp_path / 'run'
     proc = _train(out)
     try:
-        assert _wait(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
+        assert wait_for(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
         assert len(_run_pids(out)) == 3  # simulator, learner, recorder
         second = _train(out)
         code, _, err = _end(second)
@@ -115,7 +108,7 @@ def test_sigint_when_started_with_it_ignored_and_a_second_ctrl_c(tmp_path):
     out = tmp_path / 'run'
     proc = _train(out, ignore_sigint=True)
     try:
-        assert _wait(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
+        assert wait_for(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         time.sleep(0.3)
@@ -133,7 +126,7 @@ def test_kill_9_of_rvmtd_train_ends_its_nodes_and_a_rerun_resumes(tmp_path):
     out = tmp_path / 'run'
     proc = _train(out)
     try:
-        assert _wait(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
+        assert wait_for(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
         t0 = time.monotonic()
         proc.kill()
         proc.wait()
@@ -143,7 +136,7 @@ def test_kill_9_of_rvmtd_train_ends_its_nodes_and_a_rerun_resumes(tmp_path):
     done = load_model(out / 'model.npz')[1]['episode']
     rerun = _train(out)
     try:
-        assert _wait(lambda: len(_rows(out)) >= done + 1, 40), _end(rerun, 1)
+        assert wait_for(lambda: len(_rows(out)) >= done + 1, 40), _end(rerun, 1)
         rerun.send_signal(signal.SIGTERM)  # (a normal end would spend its time on fig5)
         code, stdout, err = _end(rerun)
         assert code == 128 + signal.SIGTERM, err
@@ -160,7 +153,7 @@ def test_a_killed_simulator_is_restarted_and_learning_carries_on(tmp_path):
     out = tmp_path / 'run'
     proc = _train(out)
     try:
-        assert _wait(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
+        assert wait_for(lambda: len(_rows(out)) >= 1, 40), _end(proc, 1)
         node = {p: Path(f'/proc/{p}/cmdline').read_bytes() for p in _run_pids(out)}
         sims = [p for p, cmd in node.items() if b'simulator_node' in cmd]
         recs = [p for p, cmd in node.items() if b'recorder_node' in cmd]
@@ -168,7 +161,7 @@ def test_a_killed_simulator_is_restarted_and_learning_carries_on(tmp_path):
         n = len(_rows(out))
         os.kill(sims[0], signal.SIGKILL)
         os.kill(recs[0], signal.SIGKILL)  # without a recorder the run goes on, too
-        assert _wait(lambda: len(_rows(out)) >= n + 2, 40), _end(proc, 1)
+        assert wait_for(lambda: len(_rows(out)) >= n + 2, 40), _end(proc, 1)
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
         code, _, err = _end(proc)

@@ -7,20 +7,11 @@ import time
 from rvmtd_core.persistence import load_model
 from rvmtd_core.results import read_results
 
-from .procs import start, stop
+from .procs import start, stop, wait_for
 
 
 def _rows(path):
     return read_results(path) if os.path.exists(path) else []
-
-
-def _wait(cond, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.2)
-    return cond()
 
 
 def _saved_episodes(path):
@@ -39,13 +30,13 @@ def test_killed_learner_resumes_and_loses_no_completed_episode(tmp_path):
     learner = _learner(tmp_path, 8)
     try:
         # the row is written just before the checkpoint: wait for the checkpoint itself
-        assert _wait(lambda: _saved_episodes(tmp_path / 'model.npz') >= 2, 90)
+        assert wait_for(lambda: _saved_episodes(tmp_path / 'model.npz') >= 2, 90)
         learner.send_signal(signal.SIGKILL)
         learner.wait()
         done = load_model(tmp_path / 'model.npz')[1]['episode']
         assert done >= 2
         learner = _learner(tmp_path, 8)
-        assert _wait(lambda: learner.poll() is not None, 120)
+        assert wait_for(lambda: learner.poll() is not None, 120)
         code, out = stop(learner)
         assert code == 0, out
         assert f'resumed {tmp_path / "model.npz"}: {done} episodes done' in out
@@ -66,13 +57,13 @@ def test_reverse_start_order_and_a_simulator_outage(tmp_path):
         assert learner.poll() is None
         sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true',
                     '-p', 'idle_republish:=0.3')
-        assert _wait(lambda: len(_rows(results)) >= 1, 90)
+        assert wait_for(lambda: len(_rows(results)) >= 1, 90)
         stop(sim)  # the simulator goes away mid-run ...
         time.sleep(3.0)
         assert learner.poll() is None  # ... the learner waits
         sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true',
                     '-p', 'idle_republish:=0.3')  # ... and carries on when it is back
-        assert _wait(lambda: learner.poll() is not None, 120)
+        assert wait_for(lambda: learner.poll() is not None, 120)
         code, out = stop(learner)
         assert code == 0, out
         assert 'waiting for scan' in out
@@ -89,7 +80,7 @@ def test_ctrl_c_mid_episode_keeps_the_last_finished_episode(tmp_path):
     sim = start('sim_bridge.simulator_node', '-p', 'lockstep:=true', '-p', 'idle_republish:=0.3')
     learner = _learner(tmp_path, 50)
     try:
-        assert _wait(lambda: len(_rows(results)) >= 2, 90)
+        assert wait_for(lambda: len(_rows(results)) >= 2, 90)
         time.sleep(0.7)  # well inside the next episode
         code, out = stop(learner)  # SIGINT
         assert code == 0, out

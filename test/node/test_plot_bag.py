@@ -1,25 +1,11 @@
 import numpy as np
-from rclpy.parameter import Parameter
+from recording import record_episodes
 from rvmtd_ros import plot
-from rvmtd_ros.learner_node import LearnerNode
-from rvmtd_ros.recorder_node import RecorderNode
-from sim_bridge.simulator_node import SimulatorNode
-from std_msgs.msg import String
 
 
 def test_fig5_draws_the_episodes_of_a_recorded_bag(ros, tmp_path, capsys):
     bag = tmp_path / 'bag'
-    rec = ros.add(RecorderNode(context=ros.ctx,
-                               parameter_overrides=[Parameter('bag_path', value=str(bag))]))
-    ros.add(SimulatorNode(context=ros.ctx, parameter_overrides=[
-        Parameter('lockstep', value=True)]))
-    stats = ros.collect(String, 'episode_stats', 100)
-    ros.spin_for(0.5)  # let the recorder's subscriptions match before learning starts
-    learner = ros.add(LearnerNode(context=ros.ctx, parameter_overrides=[
-        Parameter('episodes', value=2), Parameter('max_steps', value=3)]))
-    assert ros.spin_until(lambda: learner.finished and len(stats) >= 2, 60)
-    assert ros.spin_until(lambda: rec.counts['episode_stats'] >= 2, 5)
-    rec.close()
+    record_episodes(ros, bag)
 
     paths = plot.bag_trajectories(str(bag))  # a str, as the command line passes it
     assert len(paths) == 2

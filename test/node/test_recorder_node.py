@@ -1,26 +1,14 @@
 import pytest
 from rclpy.parameter import Parameter
-from rvmtd_ros.learner_node import LearnerNode
+from recording import record_episodes
 from rvmtd_ros.recorder_node import RecorderNode
-from sim_bridge.simulator_node import SimulatorNode
-from std_msgs.msg import String
 
 
 def test_bag_reads_back_with_the_topics_and_episode_boundaries(ros, tmp_path):
     from rosbags.highlevel import AnyReader
 
     bag = tmp_path / 'bag'
-    rec = ros.add(RecorderNode(context=ros.ctx,
-                               parameter_overrides=[Parameter('bag_path', value=str(bag))]))
-    ros.add(SimulatorNode(context=ros.ctx, parameter_overrides=[
-        Parameter('lockstep', value=True)]))
-    stats = ros.collect(String, 'episode_stats', 100)
-    ros.spin_for(0.5)  # let the recorder's subscriptions match before learning starts
-    learner = ros.add(LearnerNode(context=ros.ctx, parameter_overrides=[
-        Parameter('episodes', value=2), Parameter('max_steps', value=3)]))
-    assert ros.spin_until(lambda: learner.finished and len(stats) >= 2, 60)
-    assert ros.spin_until(lambda: rec.counts['episode_stats'] >= 2, 5)
-    rec.close()
+    record_episodes(ros, bag)
     with AnyReader([bag]) as reader:
         topics = {c.topic: c.msgcount for c in reader.connections}
         assert topics['/episode_stats'] == 2
@@ -38,6 +26,17 @@ def test_bag_reads_back_with_the_topics_and_episode_boundaries(ros, tmp_path):
                      [c for c in reader.connections if c.topic == '/scan'])]
         assert len(scans[0].ranges) == 181
     assert (bag / 'metadata.yaml').read_text().count('version: 9') == 1
+    # an independent reader decodes the same compressed bag: the mcap library with its
+    # ROS 2 decoder, as Foxglove and ros2 bag's MCAP plugin read it
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (path,) = bag.glob('*.mcap')
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {'zstd'}
+        decoded = [m.ranges for _, _, _, m in reader.iter_decoded_messages(topics=['/scan'])]
+    assert len(decoded) == len(scans) and len(decoded[0]) == 181
 
 
 def test_recorder_refuses_to_overwrite(ros, tmp_path):
