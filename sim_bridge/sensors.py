@@ -77,10 +77,13 @@ class RayCaster:
         # Blocked cells inside a border of blocked 'outside' cells as wide as the longest
         # ray, so sample indices never need bounds checks.
         self._pad = pad = int(np.ceil(min(max_range, self._diag) / self.res)) + 2
-        grid = np.full((h + 2 * pad, w + 2 * pad), 1, dtype=np.uint8)
-        grid[pad:pad + h, pad:pad + w] = occ_map.occupied.astype(np.uint8)
-        self._grid = grid.ravel()
+        grid = np.ones((h + 2 * pad, w + 2 * pad), dtype=bool)
+        grid[pad:pad + h, pad:pad + w] = occ_map.occupied
+        self._blocked = grid.ravel()
         self._stride = w + 2 * pad
+        self._steps = {}  # reach -> sample offsets, in cells
+        self._sonar_geometry = {}  # SonarSpec -> (bearings, spread)
+        self._laser_angles = {}  # LaserSpec -> its beams' angles
 
     def cast(self, origins, angles, max_range, chunk=64):
         """Distance along each ray to the first blocking cell, ``inf`` if none within range.
@@ -95,24 +98,36 @@ class RayCaster:
         origins = np.asarray(origins, dtype=float)
         res = self.res
         reach = min(float(max_range), self._diag, (self._pad - 2) * res)
-        steps = np.arange(0.0, reach / res + 1.0, dtype=np.float32)  # in cells
+        steps = self._steps.get(reach)
+        if steps is None:
+            steps = self._steps[reach] = np.arange(0.0, reach / res + 1.0, dtype=np.float32)
         inv = 1.0 / res
         ox = ((origins[:, 0] - self.map.origin[0]) * inv + self._pad).astype(np.float32)
         oy = ((origins[:, 1] - self.map.origin[1]) * inv + self._pad).astype(np.float32)
         cos = np.cos(angles).astype(np.float32)
         sin = np.sin(angles).astype(np.float32)
-        dist = np.full(len(ox), np.inf)
-        if len(ox) * steps.size <= 4096:
+        n = len(ox)
+        dist = np.full(n, np.inf)
+        if n * steps.size <= 4096:
             chunk = steps.size  # few rays: one run costs less than the bookkeeping
-        live = np.arange(len(ox))  # rays without a hit so far
-        start = 0
+        blocked, stride = self._blocked, self._stride
+        # the first run: every ray is live
+        run = steps[:chunk]
+        idx = (oy[:, None] + sin[:, None] * run).astype(np.int32)
+        idx *= stride
+        idx += (ox[:, None] + cos[:, None] * run).astype(np.int32)
+        ended = blocked[idx]  # (rays, run): free False, blocked or outside True
+        done = ended.any(axis=1)
+        dist[done] = np.maximum((ended[done].argmax(axis=1) - 0.5) * res, 0.0)
+        live = np.flatnonzero(~done)  # rays without a hit so far
+        start = run.size
+        chunk *= 2
         while live.size and start < steps.size:
             run = steps[start:start + chunk]
-            col = (ox[live, None] + cos[live, None] * run).astype(np.int32)
-            row = (oy[live, None] + sin[live, None] * run).astype(np.int32)
-            row *= self._stride
-            row += col
-            ended = self._grid[row] > 0  # (live, run): free 0, blocked or outside 1
+            idx = (oy[live, None] + sin[live, None] * run).astype(np.int32)
+            idx *= stride
+            idx += (ox[live, None] + cos[live, None] * run).astype(np.int32)
+            ended = blocked[idx]
             done = ended.any(axis=1)
             first = ended[done].argmax(axis=1)
             dist[live[done]] = np.maximum((start + first - 0.5) * res, 0.0)
@@ -122,23 +137,39 @@ class RayCaster:
         dist[dist > max_range] = np.inf
         return dist
 
-    def laser(self, pose, spec, rng=None):
-        """An LMS200-like scan from ``pose = (x, y, theta)``: ``(beams,)`` ranges, REP 117."""
+    def laser(self, pose, spec, rng=None, max_range=None, beams=None):
+        """An LMS200-like scan from ``pose = (x, y, theta)``: ``(beams,)`` ranges, REP 117.
+
+        :param max_range: cast only this far: readings beyond it read ``+inf``, those within
+            it are the full scan's (a ray's result does not depend on how far it is cast).
+        :param beams: indices of the beams to cast (their readings, in that order), or
+            ``None`` for all. With noise, part scans draw other noise than the full one.
+        """
         x, y, th = pose
         origin = np.array([x + spec.offset * np.cos(th), y + spec.offset * np.sin(th)])
-        angles = th + spec.angles
-        r = self.cast(np.repeat(origin[None, :], spec.beams, axis=0), angles, spec.range_max)
+        angles = self._laser_angles.get(spec)
+        if angles is None:
+            angles = self._laser_angles[spec] = spec.angles
+        angles = th + angles
+        if beams is not None:
+            angles = angles[beams]
+        reach = spec.range_max if max_range is None else min(spec.range_max, max_range)
+        r = self.cast(np.repeat(origin[None, :], angles.size, axis=0), angles, reach)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
 
     def sonar(self, pose, spec, rng=None, only=None):
         """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone;
         with ``only`` (transducer indices), those cones' alone, in that order."""
         x, y, th = pose
-        bearings = np.radians(np.asarray(spec.bearings_deg, dtype=float))
+        geometry = self._sonar_geometry.get(spec)
+        if geometry is None:
+            n = spec.rays_per_cone
+            geometry = self._sonar_geometry[spec] = (
+                np.radians(np.asarray(spec.bearings_deg, dtype=float)),
+                np.linspace(-spec.cone / 2, spec.cone / 2, n) if n > 1 else np.zeros(1))
+        bearings, spread = geometry
         if only is not None:
             bearings = bearings[np.asarray(only, dtype=int)]
-        n = spec.rays_per_cone
-        spread = np.linspace(-spec.cone / 2, spec.cone / 2, n) if n > 1 else np.zeros(1)
         mounts = th + bearings
         origins = np.stack([x + spec.ring_radius * np.cos(mounts),
                             y + spec.ring_radius * np.sin(mounts)], axis=1)

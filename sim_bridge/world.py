@@ -14,9 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as _cp  # the C calls Body's properties wrap (pymunk 7)
 from sim_bridge.sensors import LaserSpec, RayCaster, SonarSpec
 
 ROBOT, WALL = 1, 2
+_PI, _TWO_PI = math.pi, 2 * math.pi
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class World:
         self.vel = (0.0, 0.0)
         self.collided = False
         self._build_space()
-        self.odom_pose = np.zeros(3)
+        self._odom = (0.0, 0.0, 0.0)
         self.reset(pose=self._any_free_pose())
 
     # ------------------------------------------------------------------ construction
@@ -146,6 +148,7 @@ class World:
         self.shape.friction = 0.0
         self.body.velocity_func = self._velocity_func
         space.add(self.body, self.shape)
+        self._cpbody = self.body._body
         space.on_collision(ROBOT, WALL, begin=self._touch, pre_solve=self._touch)
         self.space = space
 
@@ -153,17 +156,32 @@ class World:
         self.collided = True
 
     def _velocity_func(self, body, gravity, damping, dt):
+        # called every physics step: the C calls behind body.angle / velocity directly
         v, w = self.vel
-        th = body.angle
-        body.velocity = (v * math.cos(th), v * math.sin(th))
-        body.angular_velocity = w
+        b = self._cpbody
+        th = _cp.cpBodyGetAngle(b)
+        _cp.cpBodySetVelocity(b, (v * math.cos(th), v * math.sin(th)))
+        _cp.cpBodySetAngularVelocity(b, w)
 
     # ------------------------------------------------------------------ state
+    def _pose_tuple(self):
+        p = _cp.cpBodyGetPosition(self._cpbody)
+        return p.x, p.y, (_cp.cpBodyGetAngle(self._cpbody) + _PI) % _TWO_PI - _PI
+
     @property
     def pose(self):
         """Ground-truth ``(x, y, theta)`` with theta in (-pi, pi]."""
-        p = self.body.position
-        return np.array([p.x, p.y, wrap_angle(self.body.angle)])
+        return np.array(self._pose_tuple())
+
+    @property
+    def odom_pose(self):
+        """Dead-reckoned ``(x, y, theta)`` in the odometry frame (see :meth:`step`)."""
+        return np.array(self._odom)
+
+    @odom_pose.setter
+    def odom_pose(self, pose):
+        x, y, th = (float(v) for v in pose)
+        self._odom = (x, y, th)
 
     def pose_is_free(self, x, y, margin=0.0):
         row, col = self.map.world_to_cell(x, y)
@@ -222,7 +240,7 @@ class World:
         self.space.reindex_shapes_for_body(self.body)
         self.cmd = (0.0, 0.0)
         self.vel = (0.0, 0.0)
-        self.odom_pose = np.array([x, y, th])
+        self._odom = (x, y, th)
         self.collided = False
         return self.pose
 
@@ -238,45 +256,54 @@ class World:
     def step(self, duration=None):
         """Advance the physics by ``duration`` seconds (one physics step by default).
 
+        Odometry integrates each physics step's true displacement.
+
         :return: True if the robot touched a wall during it.
         """
         n = 1 if duration is None else max(1, int(round(duration / self.physics_dt)))
         spec = self.robot
         dt = self.physics_dt
+        dv, dw = spec.max_accel * dt, spec.max_turn_accel * dt
+        cv, cw = self.cmd
+        v, w = self.vel
+        space = self.space
+        noise = self.odometry_noise
+        rng = self.rng if (noise.distance_std or noise.angle_std) else None
+        ox, oy, oth = self._odom
+        x0, y0, th0 = self._pose_tuple()
+        cos, sin = math.cos, math.sin
         self.collided = False
         for _ in range(n):
-            v, w = self.vel
-            cv, cw = self.cmd
-            v += min(max(cv - v, -spec.max_accel * dt), spec.max_accel * dt)
-            w += min(max(cw - w, -spec.max_turn_accel * dt), spec.max_turn_accel * dt)
+            v += min(max(cv - v, -dv), dv)
+            w += min(max(cw - w, -dw), dw)
             self.vel = (v, w)
-            before = self.pose
-            self.space.step(dt)
-            self._integrate_odometry(before, self.pose)
+            space.step(dt)
+            x1, y1, th1 = self._pose_tuple()
+            # dead reckoning: the true displacement in the robot frame, with optional
+            # relative errors on distance and angle, accumulated in the odometry frame
+            dx, dy = x1 - x0, y1 - y0
+            c, s = cos(th0), sin(th0)
+            fwd, side = c * dx + s * dy, -s * dx + c * dy
+            dth = (th1 - th0 + _PI) % _TWO_PI - _PI
+            if rng is not None:
+                if noise.distance_std:
+                    k = 1.0 + rng.normal(0.0, noise.distance_std)
+                    fwd, side = fwd * k, side * k
+                if noise.angle_std:
+                    dth *= 1.0 + rng.normal(0.0, noise.angle_std)
+            c, s = cos(oth), sin(oth)
+            ox, oy, oth = (ox + c * fwd - s * side, oy + s * fwd + c * side,
+                           (oth + dth + _PI) % _TWO_PI - _PI)
+            x0, y0, th0 = x1, y1, th1
             self.time += dt
+        self._odom = (ox, oy, oth)
         return self.collided
 
-    def _integrate_odometry(self, before, after):
-        """Dead reckoning: the true displacement in the robot frame, with optional relative
-        errors on distance and angle, accumulated in the odometry frame."""
-        dx, dy = after[0] - before[0], after[1] - before[1]
-        c, s = math.cos(before[2]), math.sin(before[2])
-        fwd, side = c * dx + s * dy, -s * dx + c * dy
-        dth = wrap_angle(after[2] - before[2])
-        noise = self.odometry_noise
-        if noise.distance_std:
-            k = 1.0 + self.rng.normal(0.0, noise.distance_std)
-            fwd, side = fwd * k, side * k
-        if noise.angle_std:
-            dth *= 1.0 + self.rng.normal(0.0, noise.angle_std)
-        c, s = math.cos(self.odom_pose[2]), math.sin(self.odom_pose[2])
-        self.odom_pose = np.array([self.odom_pose[0] + c * fwd - s * side,
-                                   self.odom_pose[1] + s * fwd + c * side,
-                                   wrap_angle(self.odom_pose[2] + dth)])
-
     # ------------------------------------------------------------------ sensors
-    def laser(self):
-        return self.caster.laser(self.pose, self.laser_spec, self.rng)
+    def laser(self, max_range=None, beams=None):
+        """The laser scan; ``max_range`` and ``beams``: a part of it (see
+        :meth:`~sim_bridge.sensors.RayCaster.laser`)."""
+        return self.caster.laser(self.pose, self.laser_spec, self.rng, max_range, beams)
 
     def sonar(self, only=None):
         """The 16 sonar ranges, or those of the transducer indices ``only``."""
