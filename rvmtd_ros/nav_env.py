@@ -7,10 +7,19 @@ import numpy as np
 from gymnasium import spaces
 from rvmtd_core.config import names, replace
 from rvmtd_ros.agent import CompassStepper
-from rvmtd_ros.task import N_HEADINGS, NavigationConfig, NavigationTask
+from rvmtd_ros.task import (
+    N_HEADINGS,
+    NavigationConfig,
+    NavigationTask,
+    mask_range,
+    obstacle_range,
+)
 from sim_bridge.sensors import SONAR_PER_PERIOD
-from sim_bridge.world import START_CLEARANCE, World
+from sim_bridge.world import START_CLEARANCE, World, wrap_angle
 from sim_bridge.worlds import load_world
+
+#: Metres cast beyond the farthest reading that the obstacle check or the action mask reads.
+_LASER_MARGIN = 0.1
 
 
 class NavigationEnv(gym.Env):
@@ -73,6 +82,7 @@ class NavigationEnv(gym.Env):
                                       self.mask_sonar_window,
                                       self.world.sonar_spec.bearings_deg)
         self._laser_now = None
+        self._laser_parts = (None,)
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
                                             dtype=np.float64)
@@ -114,6 +124,40 @@ class NavigationEnv(gym.Env):
             self._laser_now = self.world.laser()
         return self._laser_now
 
+    def _parts(self):
+        """What the obstacle check and the action mask read of the laser, for the
+        controller's configuration: ``(beams ahead, their angles, how far the check reads,
+        how far the mask reads)``, or ``None`` with laser noise (which part scans would
+        draw differently)."""
+        cfg = self.stepper.controller.cfg
+        if self._laser_parts[0] is not cfg:
+            spec = self.world.laser_spec
+            parts = None
+            if not spec.noise_std:
+                angles = spec.angles
+                ahead = np.flatnonzero(np.abs(wrap_angle(angles)) <= cfg.ahead_half_angle)
+                parts = (ahead, angles[ahead], obstacle_range(cfg) + _LASER_MARGIN,
+                         mask_range(cfg) + spec.offset + _LASER_MARGIN)
+            self._laser_parts = (cfg, parts)
+        return self._laser_parts[1]
+
+    def _laser_ahead(self):
+        """The laser as the obstacle check reads it: without noise, only the beams ahead
+        and only as far as the check looks (a ray's reading does not depend on the others
+        or on how far it is cast), so the check decides as on the full scan."""
+        parts = self._parts()
+        if parts is None or self._laser_now is not None:
+            return self._laser()
+        return self.world.laser(max_range=parts[2], beams=parts[0])
+
+    def _laser_for_mask(self):
+        """The laser as the action mask reads it: without noise, cast only as far as a
+        reading can block a heading (farther ones read +inf and give no point)."""
+        parts = self._parts()
+        if parts is None or self._laser_now is not None:
+            return self._laser()
+        return self.world.laser(max_range=parts[3])
+
     def _info(self, **info):
         if self.action_mask:
             info['action_mask'] = self.allowed_headings()
@@ -124,20 +168,22 @@ class NavigationEnv(gym.Env):
         ``mask_sonar_window`` seconds show the step blocked."""
         w = self.world
         pose = w.pose if self.state_source == 'ground_truth' else w.odom_pose
-        return self.stepper.mask(pose, w.time, self._laser(), w.laser_spec.angles)
+        return self.stepper.mask(pose, w.time, self._laser_for_mask(), w.laser_spec.angles)
 
     def step(self, action):
         if not self.action_space.contains(action):
             raise ValueError(f'action must be an integer in 0..7, got {action!r}')
         w = self.world
         v, om = self.stepper.start(action, w.pose, w.time)
+        parts = self._parts()
+        laser, angles = ((self._laser, w.laser_spec.angles) if parts is None
+                         else (self._laser_ahead, parts[1]))
         touched = False
         while True:
             w.command(v, om)
             touched |= w.step(self.control_period)
             fresh = self._observe()
-            v, om, outcome = self.stepper.tick(w.pose, w.time, self._laser,
-                                               w.laser_spec.angles, fresh)
+            v, om, outcome = self.stepper.tick(w.pose, w.time, laser, angles, fresh)
             if outcome is not None:
                 break
         w.command(0.0, 0.0)

@@ -197,7 +197,7 @@ def blocked_headings(points, yaw, config=None, samples=6):
     blocked = np.zeros(N_HEADINGS, dtype=bool)
     if P.size == 0:
         return blocked
-    reach = cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
+    reach = _mask_reach(cfg)
     half = cfg.ahead_half_angle + SonarSpec.cone / 2
     beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
     u = np.linspace(0.0, cfg.step_length, samples)
@@ -207,6 +207,24 @@ def blocked_headings(points, yaw, config=None, samples=6):
     rel = wrap_angle(np.arctan2(Q[..., 1], Q[..., 0]) - beta[:, None, None])
     hit = (dist < reach) & (np.abs(rel) <= half)
     return hit.any(axis=(1, 2))
+
+
+def _mask_reach(cfg):
+    return cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
+
+
+def obstacle_range(config=None):
+    """The farthest reading (metres) that :meth:`HeadingController.obstacle_ahead` counts
+    as an obstacle: a sensor cast only this far, reading +inf beyond, stops the same steps."""
+    cfg = config or ControllerConfig()
+    return cfg.robot_front + cfg.safety_distance
+
+
+def mask_range(config=None):
+    """Distance (metres) from the robot's centre beyond which an obstacle point blocks no
+    heading in :func:`blocked_headings`: a step's length plus the reach it tests."""
+    cfg = config or ControllerConfig()
+    return cfg.step_length + _mask_reach(cfg)
 
 
 def drop_goal_points(points, pose, task):
