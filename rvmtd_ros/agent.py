@@ -70,8 +70,8 @@ class CompassStepper:
         clock: those stamped ``t``."""
         prev, self._last_t = self._last_t, t
         if prev is not None and prev < t:
-            return self.sonar.stamped(lambda st: prev < st <= t)
-        return self.sonar.stamped(lambda st: st == t)
+            return self.sonar.between(prev, t)
+        return self.sonar.at(t)
 
     def start(self, action, pose, t):
         """Begin compass step ``action`` at ``pose``; return its first command ``(v, w)``."""

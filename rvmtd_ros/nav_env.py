@@ -18,7 +18,8 @@ from sim_bridge.sensors import SONAR_PER_PERIOD
 from sim_bridge.world import START_CLEARANCE, World, wrap_angle
 from sim_bridge.worlds import load_world
 
-#: Metres cast beyond the farthest reading that the obstacle check or the action mask reads.
+#: Metres the laser and sonar are cast beyond the farthest reading that the obstacle check
+#: or the action mask reads.
 _LASER_MARGIN = 0.1
 
 
@@ -83,6 +84,7 @@ class NavigationEnv(gym.Env):
                                       self.world.sonar_spec.bearings_deg)
         self._laser_now = None
         self._laser_parts = (None,)
+        self._sonar_parts = (None,)
         x0, y0, x1, y1 = self.occ_map.extent
         self.observation_space = spaces.Box(np.array([x0, y0]), np.array([x1, y1]),
                                             dtype=np.float64)
@@ -114,7 +116,7 @@ class NavigationEnv(gym.Env):
         ``sonar_per_period`` transducers fire, stamped with the sim time; the laser scan is
         cast when first read."""
         w = self.world
-        for i, r in zip(*w.fire_sonar(self.sonar_per_period)):
+        for i, r in zip(*w.fire_sonar(self.sonar_per_period, self._sonar_reach())):
             self.stepper.record_sonar(i, w.time, r)
         self._laser_now = None
         return self.stepper.fresh_sonar(w.time)
@@ -140,6 +142,18 @@ class NavigationEnv(gym.Env):
                          mask_range(cfg) + spec.offset + _LASER_MARGIN)
             self._laser_parts = (cfg, parts)
         return self._laser_parts[1]
+
+    def _sonar_reach(self):
+        """How far the sonar is cast: without noise, as far as the obstacle check or the
+        action mask reads a reading (the only readers of the sonar here), farther ones
+        reading +inf; with noise, the full range, to draw the same noise."""
+        cfg = self.stepper.controller.cfg
+        if self._sonar_parts[0] is not cfg:
+            reach = None
+            if not self.world.sonar_spec.noise_std:
+                reach = max(obstacle_range(cfg), mask_range(cfg)) + _LASER_MARGIN
+            self._sonar_parts = (cfg, reach)
+        return self._sonar_parts[1]
 
     def _laser_ahead(self):
         """The laser as the obstacle check reads it: without noise, only the beams ahead

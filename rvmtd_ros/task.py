@@ -103,6 +103,7 @@ class HeadingController:
     def __init__(self, config=None):
         self.cfg = config or ControllerConfig()
         self.phase = 'idle'
+        self._ahead_cache = {}
 
     def start(self, action, pose, t):
         self.target = heading_angle(action)
@@ -120,14 +121,22 @@ class HeadingController:
         for r, a in ((laser, laser_angles), (sonar, sonar_bearings)):
             if r is None:
                 continue
-            r = np.asarray(r, dtype=float)
-            a = np.asarray(a, dtype=float)
-            ahead = np.abs(wrap_angle(a)) <= cfg.ahead_half_angle
-            rr = r[ahead]
-            rr = rr[~np.isnan(rr)]
-            if np.any(np.isneginf(rr)) or np.any(rr[np.isfinite(rr)] < limit):
+            # NaN < limit and +inf < limit are False, -inf < limit is True
+            if (np.asarray(r, dtype=float)[self._ahead(a)] < limit).any():
                 return True
         return False
+
+    def _ahead(self, angles):
+        """Which of ``angles`` (radians, robot frame) lie within ``ahead_half_angle`` of
+        forward; remembered per set of angles (a scan's, a few sonar bearings')."""
+        a = np.asarray(angles, dtype=float)
+        key = (self.cfg.ahead_half_angle, a.shape, a.tobytes())
+        ahead = self._ahead_cache.get(key)
+        if ahead is None:
+            if len(self._ahead_cache) >= 256:
+                self._ahead_cache.clear()
+            ahead = self._ahead_cache[key] = np.abs(wrap_angle(a)) <= self.cfg.ahead_half_angle
+        return ahead
 
     def update(self, pose, t, blocked=False):
         """:return: ``(v, w, outcome)``, outcome ``None`` while the step runs, else
@@ -273,12 +282,16 @@ class SonarReadings:
     def __init__(self, bearings_deg=SONAR_BEARINGS_DEG):
         self.bearings = np.radians(np.asarray(bearings_deg, dtype=float))
         self._last = {}  # transducer index -> (stamp, range)
+        self._stamps = np.full(self.bearings.size, np.nan)  # NaN: no reading yet
+        self._ranges = np.full(self.bearings.size, np.nan)
 
     def record(self, index, stamp, value):
         """Keep transducer ``index``'s reading ``value`` taken at ``stamp`` (seconds);
         an index outside the ring is ignored."""
         if 0 <= index < self.bearings.size:
-            self._last[int(index)] = (float(stamp), float(value))
+            i, st, r = int(index), float(stamp), float(value)
+            self._last[i] = (st, r)
+            self._stamps[i], self._ranges[i] = st, r
 
     def stamped(self, keep):
         """Ranges and bearings (radians) of the transducers, in ring order, whose latest
@@ -286,9 +299,22 @@ class SonarReadings:
         idx = [i for i in sorted(self._last) if keep(self._last[i][0])]
         return (np.array([self._last[i][1] for i in idx], dtype=float), self.bearings[idx])
 
+    def _select(self, keep):
+        return self._ranges[keep], self.bearings[keep]
+
+    def between(self, t0, t1):
+        """Those stamped after ``t0`` and up to ``t1``: ``stamped(lambda st: t0 < st <= t1)``."""
+        st = self._stamps
+        return self._select((st > t0) & (st <= t1))  # NaN (no reading) compares False
+
+    def at(self, t):
+        """Those stamped ``t``: ``stamped(lambda st: st == t)``."""
+        return self._select(self._stamps == t)
+
     def within(self, t, window, tol=1e-9):
         """Those taken in the ``window`` seconds up to ``t`` (0: those stamped ``t``)."""
-        return self.stamped(lambda st: t - window - tol <= st <= t + tol)
+        st = self._stamps
+        return self._select((st >= t - window - tol) & (st <= t + tol))
 
 
 @dataclass(frozen=True)

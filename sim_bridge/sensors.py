@@ -157,9 +157,13 @@ class RayCaster:
         r = self.cast(np.repeat(origin[None, :], angles.size, axis=0), angles, reach)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
 
-    def sonar(self, pose, spec, rng=None, only=None):
+    def sonar(self, pose, spec, rng=None, only=None, max_range=None):
         """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone;
-        with ``only`` (transducer indices), those cones' alone, in that order."""
+        with ``only`` (transducer indices), those cones' alone, in that order.
+
+        :param max_range: cast only this far: readings beyond it read ``+inf``, those within
+            it are the full cast's. With noise, it draws other noise than the full one.
+        """
         x, y, th = pose
         geometry = self._sonar_geometry.get(spec)
         if geometry is None:
@@ -171,10 +175,12 @@ class RayCaster:
         if only is not None:
             bearings = bearings[np.asarray(only, dtype=int)]
         mounts = th + bearings
-        origins = np.stack([x + spec.ring_radius * np.cos(mounts),
-                            y + spec.ring_radius * np.sin(mounts)], axis=1)
+        origins = np.empty((mounts.size, 2))
+        origins[:, 0] = x + spec.ring_radius * np.cos(mounts)
+        origins[:, 1] = y + spec.ring_radius * np.sin(mounts)
         angles = (mounts[:, None] + spread[None, :]).ravel()
-        r = self.cast(np.repeat(origins, spec.rays_per_cone, axis=0), angles, spec.range_max)
+        reach = spec.range_max if max_range is None else min(spec.range_max, max_range)
+        r = self.cast(np.repeat(origins, spec.rays_per_cone, axis=0), angles, reach)
         r = r.reshape(len(bearings), spec.rays_per_cone).min(axis=1)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
 

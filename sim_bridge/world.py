@@ -305,11 +305,12 @@ class World:
         :meth:`~sim_bridge.sensors.RayCaster.laser`)."""
         return self.caster.laser(self.pose, self.laser_spec, self.rng, max_range, beams)
 
-    def sonar(self, only=None):
-        """The 16 sonar ranges, or those of the transducer indices ``only``."""
-        return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only)
+    def sonar(self, only=None, max_range=None):
+        """The 16 sonar ranges, or those of the transducer indices ``only``; ``max_range``:
+        cast only so far (see :meth:`~sim_bridge.sensors.RayCaster.sonar`)."""
+        return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only, max_range)
 
-    def fire_sonar(self, k):
+    def fire_sonar(self, k, max_range=None):
         """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in
         sequence; the order runs on across resets.
 
@@ -318,7 +319,7 @@ class World:
         n = len(self.sonar_spec.bearings_deg)
         fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
         self._sonar_next = (self._sonar_next + k) % n
-        return fire, self.sonar(only=fire)
+        return fire, self.sonar(only=fire, max_range=max_range)
 
 
 def wrap_angle(a):
