@@ -9,7 +9,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import OccupancyGrid, Odometry
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan, Range
+from std_msgs.msg import Bool
 from visualization_msgs.msg import Marker
 
 
@@ -129,6 +131,18 @@ class ObservationMessages:
         self._scan = laser_scan(np.zeros(laser_spec.beams), laser_spec, 0.0)
         self._sonar = sonar_ranges(np.zeros(len(sonar_spec.bearings_deg)), sonar_spec, 0.0)
         self._odom = {}
+        self._clock = Clock(clock=stamp(0.0))
+        self._bool = Bool()
+
+    def clock(self, t):
+        msg = self._clock
+        msg.clock.sec, msg.clock.nanosec = _sec_nanosec(t)
+        return msg
+
+    def collision(self, collided):
+        msg = self._bool
+        msg.data = bool(collided)
+        return msg
 
     def laser_scan(self, ranges, t):
         msg = self._scan

@@ -197,13 +197,12 @@ class SimulatorNode(Node):
         self._publish_observation(collided)
 
     def _publish_observation(self, collided):
-        w, t = self.world, self.world.time
-        self.pub_clock.publish(Clock(clock=conv.stamp(t)))
+        w, t, msgs = self.world, self.world.time, self.msgs
+        self.pub_clock.publish(msgs.clock(t))
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
-        msgs = self.msgs
         for m in msgs.sonar_ranges(ranges, t, only=fire):
             self.pub_sonar.publish(m)
-        self.pub_collision.publish(Bool(data=bool(collided)))
+        self.pub_collision.publish(msgs.collision(collided))
         self.pub_truth.publish(msgs.odometry(w.pose, w.vel, t, 'map'))
         self.pub_odom.publish(msgs.odometry(w.odom_pose, w.vel, t, 'odom'))
         self.pub_scan.publish(msgs.laser_scan(w.laser(), t))  # last: a full set

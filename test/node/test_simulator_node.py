@@ -99,6 +99,9 @@ def test_reused_observation_messages_equal_freshly_built_ones():
         for frame in ('map', 'odom'):
             pose, vel = rng.uniform(-5, 5, 3), rng.uniform(-1, 1, 2)
             assert msgs.odometry(pose, vel, t, frame) == conv.odometry(pose, vel, t, frame)
+        assert msgs.clock(t) == Clock(clock=conv.stamp(t))
+        for collided in (True, False, np.bool_(True)):
+            assert msgs.collision(collided) == Bool(data=bool(collided))
 
 
 def test_lockstep_advances_one_control_period_per_command(ros):
