@@ -1,10 +1,10 @@
 """The simulated world: a PeopleBot-like differential-drive robot among the map's walls.
 
 Physics is pymunk. Walls are the map's blocking cells merged into rectangles, and the
-grid's edge is a wall too (the robot cannot leave the map). The robot's
-command is applied inside the physics step (``velocity_func``), so contacts are resolved
-against it and the robot cannot push into walls or tunnel at top speed. Sensors are
-computed only when asked for (:meth:`World.laser`, :meth:`World.sonar`).
+grid's edge is a wall too (the robot cannot leave the map). The robot's command becomes its
+velocity inside each physics step, before contacts are resolved, so they are resolved against
+it and the robot cannot push into walls or tunnel at top speed. Sensors are computed only
+when asked for (:meth:`World.laser`, :meth:`World.sonar`).
 """
 
 from __future__ import annotations
@@ -111,6 +111,7 @@ class World:
         self.cmd = (0.0, 0.0)
         self.vel = (0.0, 0.0)
         self.collided = False
+        self._contact = False  # a contact in the physics step under way (_touch)
         self._build_space()
         self._odom = (0.0, 0.0, 0.0)
         self.reset(pose=self._any_free_pose())
@@ -146,17 +147,24 @@ class World:
         self.shape = pymunk.Poly.create_box(self.body, (spec.length, spec.width), radius=0.0)
         self.shape.collision_type = ROBOT
         self.shape.friction = 0.0
-        self.body.velocity_func = self._velocity_func
         space.add(self.body, self.shape)
         self._cpbody = self.body._body
         space.on_collision(ROBOT, WALL, begin=self._touch, pre_solve=self._touch)
         self.space = space
 
+    # The robot's command becomes its velocity in every physics step, after the positions
+    # move and before the contact impulses act on it, as a velocity_func would set it. A
+    # velocity_func is a Python call from C in every step, so instead: the contact
+    # callbacks, which run in that same phase of a step with contacts, set it
+    # (_touch), and a step without contacts, which has no impulses, sets it after the step
+    # (World.step). Chipmunk's own velocity update in between leaves a velocity unchanged
+    # (no gravity, no damping, no forces), so the motion is the same as a velocity_func's.
     def _touch(self, arbiter, space, data):
         self.collided = True
+        self._contact = True
+        self._command_velocity()
 
-    def _velocity_func(self, body, gravity, damping, dt):
-        # called every physics step: the C calls behind body.angle / velocity directly
+    def _command_velocity(self):
         v, w = self.vel
         b = self._cpbody
         th = _cp.cpBodyGetAngle(b)
@@ -272,13 +280,19 @@ class World:
         ox, oy, oth = self._odom
         x0, y0, th0 = self._pose_tuple()
         cos, sin = math.cos, math.sin
+        cp, b = _cp, self._cpbody
         self.collided = False
         for _ in range(n):
             v += min(max(cv - v, -dv), dv)
             w += min(max(cw - w, -dw), dw)
             self.vel = (v, w)
+            self._contact = False
             space.step(dt)
-            x1, y1, th1 = self._pose_tuple()
+            p, a = cp.cpBodyGetPosition(b), cp.cpBodyGetAngle(b)
+            if not self._contact:  # no impulses: the command is the velocity (see _touch)
+                cp.cpBodySetVelocity(b, (v * cos(a), v * sin(a)))
+                cp.cpBodySetAngularVelocity(b, w)
+            x1, y1, th1 = p.x, p.y, (a + _PI) % _TWO_PI - _PI
             # dead reckoning: the true displacement in the robot frame, with optional
             # relative errors on distance and angle, accumulated in the odometry frame
             dx, dy = x1 - x0, y1 - y0

@@ -49,6 +49,8 @@ def test_world_moves_and_senses_as_the_baseline_bit_for_bit(noise):
             assert new.time == old.time and new.vel == old.vel
             assert np.array_equal(new.pose, old.pose)
             assert np.array_equal(new.odom_pose, old.odom_pose)
+            assert new.body.velocity == old.body.velocity  # what the next step starts from
+            assert new.body.angular_velocity == old.body.angular_velocity
             if k % 4 == 0:
                 assert np.array_equal(new.laser(), old.laser())
                 assert np.array_equal(new.fire_sonar(4)[1], old.fire_sonar(4)[1])
