@@ -281,13 +281,23 @@ class World:
         x0, y0, th0 = self._pose_tuple()
         cos, sin = math.cos, math.sin
         cp, b = _cp, self._cpbody
+        t = self.time
         self.collided = False
-        for _ in range(n):
+        for i in range(n):
             v += min(max(cv - v, -dv), dv)
             w += min(max(cw - w, -dw), dw)
             self.vel = (v, w)
             self._contact = False
-            space.step(dt)
+            if i == 0:
+                space.step(dt)  # also what was added or queued since the last step
+            else:
+                # what Space.step does around the C step when nothing is queued: nothing
+                # here adds, removes or queues anything during a step
+                space._locked = True
+                try:
+                    cp.cpSpaceStep(space._space, dt)
+                finally:
+                    space._locked = False
             p, a = cp.cpBodyGetPosition(b), cp.cpBodyGetAngle(b)
             if not self._contact:  # no impulses: the command is the velocity (see _touch)
                 cp.cpBodySetVelocity(b, (v * cos(a), v * sin(a)))
@@ -309,7 +319,8 @@ class World:
             ox, oy, oth = (ox + c * fwd - s * side, oy + s * fwd + c * side,
                            (oth + dth + _PI) % _TWO_PI - _PI)
             x0, y0, th0 = x1, y1, th1
-            self.time += dt
+            t += dt
+        self.time = t
         self._odom = (ox, oy, oth)
         return self.collided
 

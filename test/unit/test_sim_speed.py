@@ -19,7 +19,7 @@ from rvmtd_ros.task import (
     mask_range,
     obstacle_range,
 )
-from sim_bridge.sensors import LaserSpec, SonarSpec
+from sim_bridge.sensors import LaserSpec, RayCaster, SonarSpec
 from sim_bridge.world import OdometryNoise, World, wrap_angle
 from sim_bridge.worlds import load_world
 
@@ -55,6 +55,25 @@ def test_world_moves_and_senses_as_the_baseline_bit_for_bit(noise):
                 assert np.array_equal(new.laser(), old.laser())
                 assert np.array_equal(new.fire_sonar(4)[1], old.fire_sonar(4)[1])
     assert touched > 5  # the walls were hit: contacts are covered too
+
+
+@pytest.mark.parametrize('world', ['s1', 's2'])
+def test_casts_give_the_baseline_march_exactly(world):
+    occ, _ = load_world(world, need_task=True)
+    old, new = sim_baseline.RayCaster(occ), RayCaster(occ)
+    rng = np.random.default_rng(5)
+    x1, y1 = occ.width * occ.resolution, occ.height * occ.resolution
+    hits = 0
+    for _ in range(60):
+        n = int(rng.choice([3, 20, 181]))
+        origins = rng.uniform(occ.origin[:2], np.add(occ.origin[:2], (x1, y1)), (n, 2))
+        angles = rng.uniform(-4.0, 4.0, n)
+        max_range = float(rng.choice([0.5, 1.3, 5.0, 8.0, 32.767]))
+        want = old.cast(origins, angles, max_range)
+        hits += np.isfinite(want).sum()
+        for chunk in (1, 7, 64):
+            assert np.array_equal(new.cast(origins, angles, max_range, chunk=chunk), want)
+    assert hits > 1000
 
 
 def test_part_scans_read_as_the_full_scan_within_their_range():
