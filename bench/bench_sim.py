@@ -126,6 +126,7 @@ def _env_rate(steps):
 
 def _baseline_tree(commit, into):
     root = os.path.dirname(HERE)
+    os.makedirs(into, exist_ok=True)
     try:
         archive = subprocess.run(['git', '-C', root, 'archive', commit], check=True,
                                  capture_output=True).stdout
