@@ -164,9 +164,12 @@ def before_after(commit, env_steps, train_episodes, rounds):
         rates = {name: [] for name, _ in trees}
         for _ in range(rounds):
             for name, tree in trees:
-                rates[name].append(float(_in_tree(
-                    tree, [os.path.join(tree, 'bench', 'bench_sim.py'), '--env-rate',
-                           str(env_steps)]).split()[-1]))
+                # this script, importing the tree's code
+                rate, where = _in_tree(tree, [os.path.abspath(__file__), '--env-rate',
+                                              str(env_steps)]).split()
+                if not os.path.abspath(where).startswith(os.path.abspath(tree) + os.sep):
+                    raise RuntimeError(f'{name} run imported {where}, not from {tree}')
+                rates[name].append(float(rate))
         b, c = (float(np.median(rates[n])) for n, _ in trees)
         print(f'  {"env, random actions":22s} {b:8.1f} -> {c:8.1f} compass steps/s  '
               f'({c / b:.2f}x; median of {rounds}, alternated)')
@@ -339,7 +342,9 @@ def main():
     ap.add_argument('--env-rate', type=int, default=0, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.env_rate:  # a subprocess of before_after, maybe in the baseline's tree
-        print(f'{_env_rate(a.env_rate):.3f}')
+        import rvmtd_ros.nav_env
+
+        print(f'{_env_rate(a.env_rate):.3f} {rvmtd_ros.nav_env.__file__}')
         return
     print(f'headless, world s1, laser range {a.laser_range} m, one core:')
     res = headless(a.steps, a.laser_range)
