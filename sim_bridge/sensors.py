@@ -107,7 +107,6 @@ class RayCaster:
         cos = np.cos(angles).astype(np.float32)
         sin = np.sin(angles).astype(np.float32)
         n = len(ox)
-        dist = np.full(n, np.inf)
         if n * steps.size <= 4096:
             chunk = steps.size  # few rays: one run costs less than the bookkeeping
         blocked, stride = self._blocked, self._stride
@@ -118,7 +117,12 @@ class RayCaster:
         idx += (ox[:, None] + cos[:, None] * run).astype(np.int32)
         ended = blocked[idx]  # (rays, run): free False, blocked or outside True
         done = ended.any(axis=1)
-        dist[done] = np.maximum((ended[done].argmax(axis=1) - 0.5) * res, 0.0)
+        first = ended.argmax(axis=1)  # 0 where not done
+        if run.size == steps.size or done.all():  # every ray ended or sampled to the end
+            dist = np.maximum((first - 0.5) * res, 0.0)
+            return np.where(done & (dist <= max_range), dist, np.inf)
+        dist = np.full(n, np.inf)
+        dist[done] = np.maximum((first[done] - 0.5) * res, 0.0)
         live = np.flatnonzero(~done)  # rays without a hit so far
         start = run.size
         chunk *= 2
