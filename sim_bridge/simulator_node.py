@@ -197,13 +197,12 @@ class SimulatorNode(Node):
         self._publish_observation(collided)
 
     def _publish_observation(self, collided):
-        w, t = self.world, self.world.time
+        w, t, msgs = self.world, self.world.time, self.msgs
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
-        msgs = self.msgs
         self._last_obs = (
-            Clock(clock=conv.stamp(t)), msgs.sonar_ranges(ranges, t, only=fire),
-            Bool(data=bool(collided)), msgs.odometry(w.pose, w.vel, t, 'map'),
-            msgs.odometry(w.odom_pose, w.vel, t, 'odom'), msgs.laser_scan(w.laser(), t))
+            msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),
+            msgs.odometry(w.pose, w.vel, t, 'map'), msgs.odometry(w.odom_pose, w.vel, t, 'odom'),
+            msgs.laser_scan(w.laser(), t))
         self._republish_observation()
 
     def _republish_observation(self):

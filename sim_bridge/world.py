@@ -1,10 +1,10 @@
 """The simulated world: a PeopleBot-like differential-drive robot among the map's walls.
 
 Physics is pymunk. Walls are the map's blocking cells merged into rectangles, and the
-grid's edge is a wall too (the robot cannot leave the map). The robot's
-command is applied inside the physics step (``velocity_func``), so contacts are resolved
-against it and the robot cannot push into walls or tunnel at top speed. Sensors are
-computed only when asked for (:meth:`World.laser`, :meth:`World.sonar`).
+grid's edge is a wall too (the robot cannot leave the map). The robot's command becomes its
+velocity inside each physics step, before contacts are resolved, so they are resolved against
+it and the robot cannot push into walls or tunnel at top speed. Sensors are computed only
+when asked for (:meth:`World.laser`, :meth:`World.sonar`).
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as _cp  # the C calls Body's properties wrap (pymunk 7)
 from sim_bridge.sensors import LaserSpec, RayCaster, SonarSpec
 
 ROBOT, WALL = 1, 2
+_PI, _TWO_PI = math.pi, 2 * math.pi
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,9 @@ class World:
         self.cmd = (0.0, 0.0)
         self.vel = (0.0, 0.0)
         self.collided = False
+        self._contact = False  # a contact in the physics step under way (_touch)
         self._build_space()
-        self.odom_pose = np.zeros(3)
+        self._odom = (0.0, 0.0, 0.0)
         self.reset(pose=self._any_free_pose())
 
     # ------------------------------------------------------------------ construction
@@ -144,26 +147,49 @@ class World:
         self.shape = pymunk.Poly.create_box(self.body, (spec.length, spec.width), radius=0.0)
         self.shape.collision_type = ROBOT
         self.shape.friction = 0.0
-        self.body.velocity_func = self._velocity_func
         space.add(self.body, self.shape)
+        self._cpbody = self.body._body
         space.on_collision(ROBOT, WALL, begin=self._touch, pre_solve=self._touch)
         self.space = space
 
+    # The robot's command becomes its velocity in every physics step, after the positions
+    # move and before the contact impulses act on it, as a velocity_func would set it. A
+    # velocity_func is a Python call from C in every step, so instead: the contact
+    # callbacks, which run in that same phase of a step with contacts, set it
+    # (_touch), and a step without contacts, which has no impulses, sets it after the step
+    # (World.step). Chipmunk's own velocity update in between leaves a velocity unchanged
+    # (no gravity, no damping, no forces), so the motion is the same as a velocity_func's.
     def _touch(self, arbiter, space, data):
         self.collided = True
+        self._contact = True
+        self._command_velocity()
 
-    def _velocity_func(self, body, gravity, damping, dt):
+    def _command_velocity(self):
         v, w = self.vel
-        th = body.angle
-        body.velocity = (v * math.cos(th), v * math.sin(th))
-        body.angular_velocity = w
+        b = self._cpbody
+        th = _cp.cpBodyGetAngle(b)
+        _cp.cpBodySetVelocity(b, (v * math.cos(th), v * math.sin(th)))
+        _cp.cpBodySetAngularVelocity(b, w)
 
     # ------------------------------------------------------------------ state
+    def _pose_tuple(self):
+        p = _cp.cpBodyGetPosition(self._cpbody)
+        return p.x, p.y, (_cp.cpBodyGetAngle(self._cpbody) + _PI) % _TWO_PI - _PI
+
     @property
     def pose(self):
         """Ground-truth ``(x, y, theta)`` with theta in (-pi, pi]."""
-        p = self.body.position
-        return np.array([p.x, p.y, wrap_angle(self.body.angle)])
+        return np.array(self._pose_tuple())
+
+    @property
+    def odom_pose(self):
+        """Dead-reckoned ``(x, y, theta)`` in the odometry frame (see :meth:`step`)."""
+        return np.array(self._odom)
+
+    @odom_pose.setter
+    def odom_pose(self, pose):
+        x, y, th = (float(v) for v in pose)
+        self._odom = (x, y, th)
 
     def pose_is_free(self, x, y, margin=0.0):
         row, col = self.map.world_to_cell(x, y)
@@ -222,7 +248,7 @@ class World:
         self.space.reindex_shapes_for_body(self.body)
         self.cmd = (0.0, 0.0)
         self.vel = (0.0, 0.0)
-        self.odom_pose = np.array([x, y, th])
+        self._odom = (x, y, th)
         self.collided = False
         return self.pose
 
@@ -238,56 +264,83 @@ class World:
     def step(self, duration=None):
         """Advance the physics by ``duration`` seconds (one physics step by default).
 
+        Odometry integrates each physics step's true displacement.
+
         :return: True if the robot touched a wall during it.
         """
         n = 1 if duration is None else max(1, int(round(duration / self.physics_dt)))
         spec = self.robot
         dt = self.physics_dt
+        dv, dw = spec.max_accel * dt, spec.max_turn_accel * dt
+        cv, cw = self.cmd
+        v, w = self.vel
+        space = self.space
+        noise = self.odometry_noise
+        rng = self.rng if (noise.distance_std or noise.angle_std) else None
+        ox, oy, oth = self._odom
+        x0, y0, th0 = self._pose_tuple()
+        cos, sin = math.cos, math.sin
+        cp, b = _cp, self._cpbody
+        t = self.time
         self.collided = False
-        for _ in range(n):
-            v, w = self.vel
-            cv, cw = self.cmd
-            v += min(max(cv - v, -spec.max_accel * dt), spec.max_accel * dt)
-            w += min(max(cw - w, -spec.max_turn_accel * dt), spec.max_turn_accel * dt)
+        for i in range(n):
+            v += min(max(cv - v, -dv), dv)
+            w += min(max(cw - w, -dw), dw)
             self.vel = (v, w)
-            before = self.pose
-            self.space.step(dt)
-            self._integrate_odometry(before, self.pose)
-            self.time += dt
+            self._contact = False
+            if i == 0:
+                space.step(dt)  # also what was added or queued since the last step
+            else:
+                # what Space.step does around the C step when nothing is queued: nothing
+                # here adds, removes or queues anything during a step
+                space._locked = True
+                try:
+                    cp.cpSpaceStep(space._space, dt)
+                finally:
+                    space._locked = False
+            p, a = cp.cpBodyGetPosition(b), cp.cpBodyGetAngle(b)
+            if not self._contact:  # no impulses: the command is the velocity (see _touch)
+                cp.cpBodySetVelocity(b, (v * cos(a), v * sin(a)))
+                cp.cpBodySetAngularVelocity(b, w)
+            x1, y1, th1 = p.x, p.y, (a + _PI) % _TWO_PI - _PI
+            # dead reckoning: the true displacement in the robot frame, with optional
+            # relative errors on distance and angle, accumulated in the odometry frame
+            dx, dy = x1 - x0, y1 - y0
+            c, s = cos(th0), sin(th0)
+            fwd, side = c * dx + s * dy, -s * dx + c * dy
+            dth = (th1 - th0 + _PI) % _TWO_PI - _PI
+            if rng is not None:
+                if noise.distance_std:
+                    k = 1.0 + rng.normal(0.0, noise.distance_std)
+                    fwd, side = fwd * k, side * k
+                if noise.angle_std:
+                    dth *= 1.0 + rng.normal(0.0, noise.angle_std)
+            c, s = cos(oth), sin(oth)
+            ox, oy, oth = (ox + c * fwd - s * side, oy + s * fwd + c * side,
+                           (oth + dth + _PI) % _TWO_PI - _PI)
+            x0, y0, th0 = x1, y1, th1
+            t += dt
+        self.time = t
+        self._odom = (ox, oy, oth)
         return self.collided
 
-    def _integrate_odometry(self, before, after):
-        """Dead reckoning: the true displacement in the robot frame, with optional relative
-        errors on distance and angle, accumulated in the odometry frame."""
-        dx, dy = after[0] - before[0], after[1] - before[1]
-        c, s = math.cos(before[2]), math.sin(before[2])
-        fwd, side = c * dx + s * dy, -s * dx + c * dy
-        dth = wrap_angle(after[2] - before[2])
-        noise = self.odometry_noise
-        if noise.distance_std:
-            k = 1.0 + self.rng.normal(0.0, noise.distance_std)
-            fwd, side = fwd * k, side * k
-        if noise.angle_std:
-            dth *= 1.0 + self.rng.normal(0.0, noise.angle_std)
-        c, s = math.cos(self.odom_pose[2]), math.sin(self.odom_pose[2])
-        self.odom_pose = np.array([self.odom_pose[0] + c * fwd - s * side,
-                                   self.odom_pose[1] + s * fwd + c * side,
-                                   wrap_angle(self.odom_pose[2] + dth)])
-
     # ------------------------------------------------------------------ sensors
-    def laser(self):
-        return self.caster.laser(self.pose, self.laser_spec, self.rng)
+    def laser(self, max_range=None, beams=None):
+        """The laser scan; ``max_range`` and ``beams``: a part of it (see
+        :meth:`~sim_bridge.sensors.RayCaster.laser`)."""
+        return self.caster.laser(self.pose, self.laser_spec, self.rng, max_range, beams)
 
-    def sonar(self, only=None):
-        """The 16 sonar ranges, or those of the transducer indices ``only``."""
-        return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only)
+    def sonar(self, only=None, max_range=None):
+        """The 16 sonar ranges, or those of the transducer indices ``only``; ``max_range``:
+        cast only so far (see :meth:`~sim_bridge.sensors.RayCaster.sonar`)."""
+        return self.caster.sonar(self.pose, self.sonar_spec, self.rng, only, max_range)
 
     @property
     def sonar_next(self):
         """The index of the transducer the ring fires next (:meth:`fire_sonar`)."""
         return self._sonar_next
 
-    def fire_sonar(self, k):
+    def fire_sonar(self, k, max_range=None):
         """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in
         sequence; the order runs on across resets.
 
@@ -296,7 +349,7 @@ class World:
         n = len(self.sonar_spec.bearings_deg)
         fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
         self._sonar_next = (self._sonar_next + k) % n
-        return fire, self.sonar(only=fire)
+        return fire, self.sonar(only=fire, max_range=max_range)
 
 
 def wrap_angle(a):
