@@ -1,0 +1,186 @@
+"""Kernel-based reinforcement learning (Ormoneit & Sen 2002) over stored transitions.
+
+The transitions ``(s_j, a_j, r_j, s'_j, terminal_j)`` of every episode are kept. The action
+value of any state ``s`` is a kernel average over the stored transitions of the same action,
+
+    ``Q(s, a) = sum_{j: a_j = a} w_j(s) [r_j + gamma (1 - terminal_j) V(s'_j)]``,
+    ``w_j(s) = k(s, s_j) / sum_{i: a_i = a} k(s, s_i)``,
+
+with ``V(s') = max_a Q(s', a)`` over the actions allowed at ``s'``. The weights are
+normalised, so the backup is a non-expansion and the Bellman operator on the values of the
+stored next states a ``gamma``-contraction: iterating it converges to its one fixed point
+whatever the start (Gordon 1995: averagers are stable, least-squares regressors are not).
+
+A pair ``(s, a)`` whose kernel mass ``sum_{j: a_j = a} k(s, s_j)`` is under ``min_mass`` is
+*unknown* and valued at the optimistic bound (R-max style): with rewards that are never
+positive that is 0, so the untried side of a doorway stays attractive until it is tried.
+
+The state kernel is an isotropic Gaussian ``exp(-|s - s'|^2 / (2 variance))`` truncated at
+``radius`` standard deviations, so the weight matrices are sparse (``scipy.sparse``) and a
+narrow kernel does not reach through walls as a wide one does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
+
+
+def kernel_matrix(X, Y, variance, radius=3.0):
+    """Truncated Gaussian kernel ``exp(-|x - y|^2 / (2 variance))`` between the rows of
+    ``X`` ``(m, d)`` and ``Y`` ``(n, d)``, zero beyond ``radius`` standard deviations.
+
+    :return: a CSR matrix ``(m, n)``.
+    """
+    X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
+    if variance <= 0:
+        raise ValueError(f'kernel variance must be > 0, got {variance!r}')
+    if len(X) == 0 or len(Y) == 0:
+        return sparse.csr_matrix((len(X), len(Y)))
+    pairs = cKDTree(X).sparse_distance_matrix(cKDTree(Y), radius * np.sqrt(variance),
+                                              output_type='ndarray')
+    k = np.exp(-pairs['v'] ** 2 / (2.0 * variance))
+    return sparse.csr_matrix((k, (pairs['i'], pairs['j'])), shape=(len(X), len(Y)))
+
+
+class TransitionStore:
+    """The transitions observed so far, as growing arrays.
+
+    :param n_dims: state dimensions. :param n_actions: number of actions.
+    """
+
+    FIELDS = ('S', 'A', 'R', 'S2', 'T', 'M')
+
+    def __init__(self, n_dims, n_actions):
+        self.n_dims, self.n_actions = int(n_dims), int(n_actions)
+        self._rows = []
+        self._arrays = None
+
+    def __len__(self):
+        return len(self._rows) + (0 if self._arrays is None else self._arrays[1].size)
+
+    def add(self, s, a, r, s_next, terminal, allowed_next=None):
+        """Store one transition; ``allowed_next``: the action mask of ``s_next`` (``None``
+        for all actions)."""
+        if not 0 <= int(a) < self.n_actions:
+            raise ValueError(f'action {a!r} outside 0 .. {self.n_actions - 1}')
+        mask = (np.ones(self.n_actions, bool) if allowed_next is None
+                else np.asarray(allowed_next, bool).reshape(self.n_actions))
+        self._rows.append((np.asarray(s, float).reshape(self.n_dims), int(a), float(r),
+                           np.asarray(s_next, float).reshape(self.n_dims), bool(terminal),
+                           mask))
+
+    def arrays(self):
+        """``(S (n, d), A (n,), R (n,), S2 (n, d), T (n,), M (n, n_actions))``."""
+        if self._rows:
+            new = [np.array([row[k] for row in self._rows]) for k in range(6)]
+            new[0] = new[0].reshape(-1, self.n_dims)
+            new[3] = new[3].reshape(-1, self.n_dims)
+            new[5] = new[5].reshape(-1, self.n_actions)
+            if self._arrays is None:
+                self._arrays = tuple(new)
+            else:
+                self._arrays = tuple(np.concatenate([o, n]) for o, n in zip(self._arrays, new))
+            self._rows = []
+        if self._arrays is None:
+            return (np.zeros((0, self.n_dims)), np.zeros(0, int), np.zeros(0),
+                    np.zeros((0, self.n_dims)), np.zeros(0, bool),
+                    np.zeros((0, self.n_actions), bool))
+        return self._arrays
+
+    def to_arrays(self, prefix):
+        """The transitions as named arrays, for a model file."""
+        return {prefix + k: v for k, v in zip(self.FIELDS, self.arrays())}
+
+    def set_arrays(self, arrays, prefix):
+        """Take back what :meth:`to_arrays` wrote (checked for consistent shapes)."""
+        S, A, R, S2, T, M = (np.asarray(arrays[prefix + k]) for k in self.FIELDS)
+        n = A.size
+        if (S.shape != (n, self.n_dims) or S2.shape != (n, self.n_dims) or R.shape != (n,)
+                or T.shape != (n,) or M.shape != (n, self.n_actions)
+                or (n and (A.min() < 0 or A.max() >= self.n_actions))):
+            raise ValueError(f'model file: stored transitions of inconsistent shapes (S '
+                             f'{S.shape}, A {A.shape}, R {R.shape}, S2 {S2.shape}, T '
+                             f'{T.shape}, M {M.shape}) for {self.n_dims} state dimensions '
+                             f'and {self.n_actions} actions')
+        self._rows = []
+        self._arrays = (S.astype(float), A.astype(int), R.astype(float), S2.astype(float),
+                        T.astype(bool), M.astype(bool))
+
+
+class KBRLValues:
+    """The KBRL fixed point over a :class:`TransitionStore`'s transitions.
+
+    :param store: the transitions. :param gamma: discount factor.
+    :param variance: the Gaussian state kernel's variance. :param radius: its truncation,
+        in standard deviations.
+    :param min_mass: kernel mass of same-action transitions under which a pair is unknown.
+    :param optimistic: the value of unknown pairs (an upper bound on the return).
+    :param tol: stop when no value changes by more than this. :param max_iter: cap on
+        sweeps. :param V0: values of the next states to start from (e.g. an earlier
+        solution's, for the transitions it had); default ``optimistic``.
+    :ivar V_: ``V(s'_j)`` at the fixed point. :ivar iterations_: sweeps taken.
+    :ivar residual_: the last sweep's largest change.
+    """
+
+    def __init__(self, store, gamma, variance, min_mass, optimistic=0.0, radius=3.0,
+                 tol=1e-4, max_iter=5000, V0=None):
+        self.gamma, self.variance, self.radius = float(gamma), float(variance), float(radius)
+        self.min_mass, self.optimistic = float(min_mass), float(optimistic)
+        self.n_actions = store.n_actions
+        S, A, R, S2, T, M = store.arrays()
+        self.S, self.A, self.R, self.S2, self.T = S, A, R, S2, T
+        M = M.copy()
+        M[~M.any(1)] = True
+        self.M = M
+        self.by_action = [np.flatnonzero(A == a) for a in range(self.n_actions)]
+        V = np.full(A.size, self.optimistic)
+        if V0 is not None:
+            V0 = np.asarray(V0, float)
+            V[:min(V0.size, V.size)] = V0[:V.size]
+        # weights from the next states to each action's transitions, computed once
+        self._W = [self._weights(S2, a) for a in range(self.n_actions)]
+        self.iterations_, self.residual_ = 0, 0.0
+        for _ in range(max_iter):
+            V_new = self._greedy(self._q_from(self._W, V))
+            self.residual_ = float(np.abs(V_new - V).max()) if V.size else 0.0
+            V = V_new
+            self.iterations_ += 1
+            if self.residual_ <= tol:
+                break
+        self.V_ = V
+
+    def _weights(self, X, a):
+        """Normalised weights ``(m, n_a)`` of action ``a``'s transitions at ``X`` and the
+        rows that are known (mass at least ``min_mass``)."""
+        J = self.by_action[a]
+        K = kernel_matrix(X, self.S[J], self.variance, self.radius)
+        mass = np.asarray(K.sum(1)).ravel()
+        known = mass >= self.min_mass
+        inv = np.where(known, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+        return sparse.diags(inv) @ K, known
+
+    def _q_from(self, weights, V):
+        m = weights[0][0].shape[0]
+        Q = np.full((m, self.n_actions), self.optimistic)
+        for a, (W, known) in enumerate(weights):
+            J = self.by_action[a]
+            if J.size:
+                y = self.R[J] + self.gamma * np.where(self.T[J], 0.0, V[J])
+                Q[:, a] = np.where(known, W @ y, self.optimistic)
+        return Q
+
+    def _greedy(self, Q):
+        return np.where(self.M, Q, -np.inf).max(1)
+
+    def q_values(self, X):
+        """``Q(x, a)`` at states ``X`` ``(m, d)`` for every action: one backup of the fixed
+        point, shape ``(m, n_actions)``."""
+        X = np.atleast_2d(np.asarray(X, float))
+        return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_)
+
+    def q_stored(self):
+        """``Q(s_j, a_j)`` of every stored transition's own pair, shape ``(n,)``."""
+        Q = self.q_values(self.S)
+        return Q[np.arange(self.A.size), self.A]

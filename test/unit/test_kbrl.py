@@ -1,0 +1,91 @@
+"""Kernel-based RL over stored transitions: the fixed point against closed forms."""
+
+import numpy as np
+import pytest
+from rvmtd_core.kbrl import KBRLValues, TransitionStore, kernel_matrix
+
+GAMMA = 0.9
+
+
+def chain(n=4, stay_reward=-5.0):
+    """States 0 .. n on a line, 1 m apart. Action 0 moves right (-1), the step into n ends
+    the episode; action 1 stays put (``stay_reward``)."""
+    st = TransitionStore(1, 2)
+    for i in range(n):
+        st.add([i], 0, -1.0, [i + 1], i == n - 1)
+        st.add([i], 1, stay_reward, [i], False)
+    return st
+
+
+def test_chain_fixed_point_is_the_discounted_step_count():
+    # variance 0.01: neighbours 1 m apart are 10 sigma away, beyond the truncation
+    kb = KBRLValues(chain(), GAMMA, variance=0.01, min_mass=0.5, tol=1e-12)
+    Q = kb.q_values(np.arange(4.0)[:, None])
+    steps = 4 - np.arange(4)
+    v = -(1 - GAMMA ** steps) / (1 - GAMMA)
+    np.testing.assert_allclose(Q[:, 0], v, atol=1e-9)
+    np.testing.assert_allclose(Q[:, 1], -5.0 + GAMMA * v, atol=1e-9)
+    assert kb.residual_ <= 1e-12
+
+
+def test_weights_are_normalised_averages():
+    st = TransitionStore(1, 1)
+    st.add([0.0], 0, -1.0, [5.0], True)
+    st.add([0.1], 0, -3.0, [5.0], True)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5)
+    k = np.exp(-0.1 ** 2 / 0.02)
+    assert kb.q_values([[0.0]])[0, 0] == pytest.approx((-1.0 - 3.0 * k) / (1 + k))
+    assert kb.q_values([[0.05]])[0, 0] == pytest.approx(-2.0)
+
+
+def test_untried_pairs_are_optimistic_until_tried():
+    st = TransitionStore(1, 2)
+    for i in range(3):
+        st.add([i], 0, -1.0, [i + 1], i == 2)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, optimistic=0.0)
+    # action 1 never tried: 0 everywhere, so V = 0 and action 0 is worth just its reward
+    np.testing.assert_allclose(kb.q_values(np.arange(3.0)[:, None]), [[-1, 0]] * 3)
+    # masking action 1 out at the next states brings the chain's values back
+    st2 = TransitionStore(1, 2)
+    for i in range(3):
+        st2.add([i], 0, -1.0, [i + 1], i == 2, allowed_next=[True, False])
+    kb2 = KBRLValues(st2, GAMMA, variance=0.01, min_mass=0.5)
+    np.testing.assert_allclose(kb2.q_values([[0.0]])[0, 0], -(1 + GAMMA + GAMMA ** 2))
+    # far from every stored state, both actions are unknown
+    np.testing.assert_allclose(kb2.q_values([[10.0]]), [[0.0, 0.0]])
+
+
+def test_fixed_point_does_not_depend_on_the_start():
+    rng = np.random.default_rng(0)
+    st = TransitionStore(2, 3)
+    for _ in range(200):
+        s = rng.uniform(0, 3, 2)
+        a = int(rng.integers(3))
+        s2 = np.clip(s + [[0.3, 0], [0, 0.3], [-0.3, -0.3]][a], 0, 3)
+        st.add(s, a, -1.0, s2, bool(s2.sum() < 0.4))
+    a = KBRLValues(st, GAMMA, variance=0.05, min_mass=0.2, tol=1e-10)
+    b = KBRLValues(st, GAMMA, variance=0.05, min_mass=0.2, tol=1e-10,
+                   V0=rng.uniform(-50, 0, len(st)))
+    np.testing.assert_allclose(a.V_, b.V_, atol=1e-8)
+    assert a.V_.max() <= 0.0 and a.V_.min() >= -1 / (1 - GAMMA) - 1e-9
+
+
+def test_kernel_matrix_truncates_at_the_radius():
+    K = kernel_matrix([[0.0, 0.0]], [[0.0, 0.0], [0.29, 0.0], [0.31, 0.0]], 0.01, radius=3)
+    np.testing.assert_allclose(K.toarray(), [[1.0, np.exp(-0.29 ** 2 / 0.02), 0.0]])
+
+
+def test_store_round_trip_and_bad_arrays():
+    st = chain()
+    arrays = st.to_arrays('t_')
+    back = TransitionStore(1, 2)
+    back.set_arrays(arrays, 't_')
+    for x, y in zip(st.arrays(), back.arrays()):
+        np.testing.assert_array_equal(x, y)
+    back.add([9.0], 1, -1.0, [9.0], False)
+    assert len(back) == len(st) + 1
+    arrays['t_R'] = arrays['t_R'][:-1]
+    with pytest.raises(ValueError, match='inconsistent shapes'):
+        TransitionStore(1, 2).set_arrays(arrays, 't_')
+    with pytest.raises(ValueError, match='action 2'):
+        st.add([0.0], 2, -1.0, [0.0], False)
