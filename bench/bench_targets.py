@@ -17,14 +17,16 @@ from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
-def run(world, method, seed, episodes, targets=None, starts=30):
-    """Train and evaluate one seed; return a dict of the figures."""
-    overrides = {'targets': targets} if targets else None
+def run(world, method, seed, episodes, targets=None, starts=30, options=None):
+    """Train and evaluate one seed (``options``: more learner options); return a dict of
+    the figures."""
+    overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides)
     ev = evaluate_greedy(learner, world, starts)
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
-    return {'world': world, 'method': method, 'targets': targets or 'default', 'seed': seed,
+    return {'world': world, 'method': method, 'targets': targets or 'default',
+            'options': options or {}, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
@@ -36,13 +38,23 @@ def main():
     ap.add_argument('--worlds', nargs='+', default=['s1', 's2'])
     ap.add_argument('--methods', nargs='+', default=['rvmtd'])
     ap.add_argument('--targets', default=None, help="RVMTD target kind (e.g. 'kbrl')")
+    ap.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
+                    help='more learner options, VALUE as JSON or a plain string')
     ap.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
     ap.add_argument('--episodes', type=int, default=100)
     a = ap.parse_args()
+    options = {}
+    for item in a.set:
+        name, _, value = item.partition('=')
+        try:
+            options[name] = json.loads(value)
+        except json.JSONDecodeError:
+            options[name] = value
     for world in a.worlds:
         for method in a.methods:
             for seed in a.seeds:
-                print(json.dumps(run(world, method, seed, a.episodes, a.targets)), flush=True)
+                print(json.dumps(run(world, method, seed, a.episodes, a.targets,
+                                     options=options)), flush=True)
 
 
 if __name__ == '__main__':

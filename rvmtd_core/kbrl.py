@@ -117,6 +117,9 @@ class KBRLValues:
         in standard deviations.
     :param min_mass: kernel mass of same-action transitions under which a pair is unknown.
     :param optimistic: the value of unknown pairs (an upper bound on the return).
+    :param unknown: ``'optimistic'``: unknown pairs take part in ``V``'s max at the
+        optimistic value (R-max); ``'ignore'``: ``V`` maximises over the known allowed
+        actions only, and is optimistic only where no allowed action is known.
     :param tol: stop when no value changes by more than this. :param max_iter: cap on
         sweeps. :param V0: values of the next states to start from (e.g. an earlier
         solution's, for the transitions it had); default ``optimistic``.
@@ -125,7 +128,10 @@ class KBRLValues:
     """
 
     def __init__(self, store, gamma, variance, min_mass, optimistic=0.0, radius=3.0,
-                 tol=1e-4, max_iter=5000, V0=None):
+                 tol=1e-4, max_iter=5000, V0=None, unknown='optimistic'):
+        if unknown not in ('optimistic', 'ignore'):
+            raise ValueError(f"unknown must be 'optimistic' or 'ignore', got {unknown!r}")
+        self.unknown = unknown
         self.gamma, self.variance, self.radius = float(gamma), float(variance), float(radius)
         self.min_mass, self.optimistic = float(min_mass), float(optimistic)
         self.n_actions = store.n_actions
@@ -141,6 +147,10 @@ class KBRLValues:
             V[:min(V0.size, V.size)] = V0[:V.size]
         # weights from the next states to each action's transitions, computed once
         self._W = [self._weights(S2, a) for a in range(self.n_actions)]
+        if unknown == 'ignore':
+            self._ok = self.M & np.stack([k for _, k in self._W], 1).reshape(self.M.shape)
+        else:
+            self._ok = self.M
         self.iterations_, self.residual_ = 0, 0.0
         for _ in range(max_iter):
             V_new = self._greedy(self._q_from(self._W, V))
@@ -172,7 +182,9 @@ class KBRLValues:
         return Q
 
     def _greedy(self, Q):
-        return np.where(self.M, Q, -np.inf).max(1)
+        ok = self._ok
+        V = np.where(ok, Q, -np.inf).max(1, initial=-np.inf)
+        return np.where(ok.any(1), V, self.optimistic)
 
     def q_values(self, X):
         """``Q(x, a)`` at states ``X`` ``(m, d)`` for every action: one backup of the fixed

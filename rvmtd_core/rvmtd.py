@@ -45,6 +45,12 @@ discounted returns: the paper's ``y = H^{-1} R`` for every visited pair rather t
 dictionary entries only. The model's own fit errors never come back as targets; within an
 episode the rows so far, anchored at the latest pair, are refitted every ``refit_every``
 steps without being committed, and committed at its end.
+
+``kbrl`` keeps every transition and bootstraps through a non-expansive operator: the
+targets of the visited pairs are the fixed point of kernel-based RL (Ormoneit & Sen 2002,
+:mod:`rvmtd_core.kbrl`), a normalised kernel average over the stored transitions of the
+same action with a narrow state kernel, recomputed from all of them at every refit, and the
+RVM compresses them over the dictionary's features (:class:`KBRLTargets`).
 """
 
 from __future__ import annotations
@@ -65,11 +71,12 @@ from rvmtd_core.config import (
 )
 from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
+from rvmtd_core.kbrl import KBRLValues, TransitionStore
 from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM
 from scipy.linalg import solve_banded
 
-TARGETS = ('paper', 'lambda', 'joint')
+TARGETS = ('paper', 'lambda', 'joint', 'kbrl')
 
 
 @dataclass(frozen=True)
@@ -87,8 +94,9 @@ class RVMTDConfig:
     targets: str = option(
         'lambda', "what the RVM is fitted to: 'lambda' (bootstrapped lambda-returns of every "
         "visited pair), 'joint' (partial returns to the episode's last pair, its value fitted "
-        "jointly) or 'paper' (the paper's equations per dictionary entry: rvmtd-paper)",
-        choices=TARGETS)
+        "jointly), 'kbrl' (kernel-based RL values of every visited pair, bootstrapped through "
+        "a kernel average over the stored transitions) or 'paper' (the paper's equations per "
+        'dictionary entry: rvmtd-paper)', choices=TARGETS)
     nu: float = option(0.1, 'ALD threshold of the dictionary (Eq. 9)', positive)
     gamma: float = option(0.99, 'discount factor', unit_interval)
     lam: float = option(0.9, "lambda of the lambda-return targets ('lambda' only)",
@@ -117,14 +125,27 @@ class RVMTDConfig:
         'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
         "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
         'targets, so such a region is valued at the mean return', choices=('zero', 'mean'))
+    kbrl_variance: float = option(
+        0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration (m^2 in "
+        'navigation; truncated at 3 standard deviations)', positive)
+    kbrl_min_mass: float = option(
+        0.5, "'kbrl': kernel mass of same-action transitions under which a pair is unknown",
+        positive)
+    kbrl_unknown: str = option(
+        'optimistic', "'kbrl': an unknown pair is valued at the optimistic bound "
+        "('optimistic', R-max) or left out of the max over actions unless no action is known "
+        "('ignore')", choices=('optimistic', 'ignore'))
 
     def __post_init__(self):
         validate(self)
+        if self.targets == 'kbrl' and self.optimistic_value is None:
+            raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
+                             'of unknown pairs)')
         if self.prior_mean == 'mean' and self.targets != 'lambda':
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
-                             'noise_var'))
+                             'noise_var', 'kbrl_variance', 'kbrl_min_mass'))
 
     @property
     def method(self):
@@ -257,9 +278,11 @@ class Episode:
     :ivar last_state: the latest transition's next state (``None`` before the first).
     :ivar last_allowed: its action mask (1 = allowed).
     :ivar terminal: the latest transition ended in a terminal state.
+    :ivar last_action: the latest transition's action.
     """
 
     last_state: np.ndarray | None = None
+    last_action: int | None = None
     last_allowed: np.ndarray | None = None
     terminal: bool = False
 
@@ -586,8 +609,79 @@ class PaperTargets(Targets):
             self.y_[sg.entry] = yi
 
 
+class KBRLTargets(Targets):
+    """Rows of kernel-based RL values: every visited pair ``(s_j, a_j)`` with the target
+    ``Q_KBRL(s_j, a_j)``, the fixed point of a kernel-averaging Bellman operator over all the
+    stored transitions (:class:`~rvmtd_core.kbrl.KBRLValues`), recomputed from every
+    transition at each refit (warm-started), so no target carries the RVM's own fit errors
+    and none need forgetting (the max over actions makes them off-policy). The RVM is
+    fitted to them over the dictionary's features; unknown pairs of the value iteration
+    take the optimistic bound (R-max) or are left out of the max (``kbrl_unknown``).
+    Refits at episode ends and every ``max(refit_every, MIN_REFIT_STEPS)`` steps within.
+
+    :ivar store_: the transitions (from the first step on). :ivar values_: the last
+        :class:`~rvmtd_core.kbrl.KBRLValues`.
+    """
+
+    name = 'kbrl'
+    #: fewest steps between refits within an episode (a value iteration over every
+    #: transition is too dear for every step)
+    MIN_REFIT_STEPS = 25
+    #: cap on value-iteration sweeps per refit: warm-started, the iteration carries on
+    #: from one refit to the next
+    MAX_SWEEPS = 300
+
+    def __init__(self, config):
+        self.config = config
+
+    def begin(self):
+        return RowEpisode()
+
+    def _store(self, model):
+        if not hasattr(self, 'store_'):
+            self.store_ = TransitionStore(model.n_dims, model.n_actions)
+        return self.store_
+
+    def step(self, model, ep, s, r, added, idx, coef):
+        self._store(model).add(s, ep.last_action, r, ep.last_state, ep.terminal,
+                               ep.last_allowed)
+        ep.rewards.append(r)
+        every = max(self.config.refit_every, self.MIN_REFIT_STEPS)
+        if self.config.refit_every and not ep.terminal and ep.steps % every == 0:
+            self._refit(model)
+
+    def end(self, model, ep):
+        if ep.rewards:
+            self._refit(model)
+
+    def _refit(self, model):
+        c = self.config
+        old = getattr(self, 'values_', None)
+        self.values_ = KBRLValues(self.store_, c.gamma, c.kbrl_variance, c.kbrl_min_mass,
+                                  optimistic=c.optimistic_value, unknown=c.kbrl_unknown,
+                                  V0=None if old is None else old.V_, tol=1e-3,
+                                  max_iter=self.MAX_SWEEPS)
+        y = self.values_.q_stored()
+        D = model.dictionary
+        Phi = model.kernel(self.values_.S, self.values_.A, D.states_, D.actions_)
+        model.rvm.fit_gram(Phi.T @ Phi, Phi.T @ y, float(y @ y), float(y.size),
+                           float(y.sum()), warm_start=True)
+        model._publish_model()
+
+    def get_arrays(self):
+        return self.store_.to_arrays('kbrl_') if hasattr(self, 'store_') else {}
+
+    def set_arrays(self, arrays, size):
+        if 'kbrl_A' in arrays:
+            self.store_ = TransitionStore(np.asarray(arrays['kbrl_S']).shape[1],
+                                          np.asarray(arrays['kbrl_M']).shape[1])
+            self.store_.set_arrays(arrays, 'kbrl_')
+
+
 def make_targets(config):
     """The strategy of ``config``'s target kind."""
+    if config.targets == 'kbrl':
+        return KBRLTargets(config)
     if config.targets == 'paper':
         return PaperTargets(config.gamma)
     if config.targets == 'joint':
@@ -721,6 +815,7 @@ class RVMTD(Learner):
         ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
         ep.last_state = s_next
+        ep.last_action = a
         ep.terminal = bool(terminal)
         self.strategy.step(self, ep, s, r, added, idx, coef)
 

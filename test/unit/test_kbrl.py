@@ -89,3 +89,80 @@ def test_store_round_trip_and_bad_arrays():
         TransitionStore(1, 2).set_arrays(arrays, 't_')
     with pytest.raises(ValueError, match='action 2'):
         st.add([0.0], 2, -1.0, [0.0], False)
+
+
+def test_ignoring_unknown_pairs_propagates_the_tried_ones():
+    st = TransitionStore(1, 2)
+    for i in range(3):
+        st.add([i], 0, -1.0, [i + 1], i == 2)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, unknown='ignore', tol=1e-12)
+    Q = kb.q_values(np.arange(3.0)[:, None])
+    np.testing.assert_allclose(Q[:, 0], [-(1 + GAMMA + GAMMA ** 2), -(1 + GAMMA), -1.0])
+    np.testing.assert_allclose(Q[:, 1], 0.0)  # still optimistic for acting
+    with pytest.raises(ValueError, match='unknown'):
+        KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, unknown='pessimistic')
+
+
+class _Chain:
+    """States 0 .. n - 1 on a line, one action moving right, -1 a step, ends at n."""
+
+    def __init__(self, n=12, seed=0):
+        self.n, self.rng, self.i = n, np.random.default_rng(seed), 0
+
+    def reset(self, seed=None):
+        self.i = int(self.rng.integers(0, self.n))
+        return np.array([float(self.i)]), {}
+
+    def step(self, a):
+        self.i += 1
+        return np.array([float(self.i)]), -1.0, self.i >= self.n, False, {}
+
+
+def _kbrl_learner(**options):
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+    from rvmtd_core.rvmtd import RVMTD
+
+    kernel = StateActionKernel(GaussianKernel([0.1]), TableActionKernel([[1.0]]))
+    return RVMTD(kernel, **{'nu': 1e-3, 'gamma': GAMMA, 'targets': 'kbrl',
+                            'optimistic_value': 0.0, 'kbrl_variance': 0.01, **options})
+
+
+def test_rvmtd_kbrl_targets_recover_the_chain_values():
+    from rvmtd_core.control import run_episode
+
+    n = 12
+    L = _kbrl_learner()
+    rng, env = np.random.default_rng(0), _Chain(n)
+    for _ in range(40):
+        run_episode(env, L, rng, 0.0)
+    # the rows' targets are the closed form itself ...
+    kb = L.strategy.values_
+    i = kb.S[:, 0].astype(int)
+    np.testing.assert_allclose(kb.q_stored(), -(1 - GAMMA ** (n - i)) / (1 - GAMMA),
+                               atol=1e-2)
+    # ... and the sparse model compresses them
+    V = np.array([L.q_values([float(s)], explore=False)[0] for s in range(n)])
+    truth = -(1 - GAMMA ** (n - np.arange(n))) / (1 - GAMMA)
+    assert np.max(np.abs(V - truth)) < 0.05 * np.ptp(truth)
+    assert L.relevance_vectors <= len(L.dictionary)
+
+
+def test_rvmtd_kbrl_is_saved_with_its_transitions_and_checked(tmp_path):
+    from rvmtd_core.control import run_episode
+    from rvmtd_core.persistence import load_model, save_model
+
+    with pytest.raises(ValueError, match="targets='kbrl' needs optimistic_value"):
+        _kbrl_learner(optimistic_value=None)
+    L = _kbrl_learner()
+    rng, env = np.random.default_rng(1), _Chain(seed=1)
+    for _ in range(5):
+        run_episode(env, L, rng, 0.0)
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    assert L2.config == L.config
+    for x, y in zip(L.strategy.store_.arrays(), L2.strategy.store_.arrays()):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(L2.q_values([3.0]), L.q_values([3.0]))
+    # the loaded model learns on from every transition it had
+    run_episode(_Chain(seed=2), L2, rng, 0.0)
+    assert len(L2.strategy.values_.A) > len(L.strategy.values_.A)
