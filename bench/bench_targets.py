@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 from bench_nav import train_headless
+from rvmtd_core.kbrl import KBRLPolicy
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
@@ -23,6 +24,15 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None):
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides)
     ev = evaluate_greedy(learner, world, starts)
+    extra = {}
+    if hasattr(getattr(learner, 'strategy', None), 'values_'):
+        # the ceiling of the compression: greedy on the KBRL Q of the same transitions
+        # (the RVM's values where that is unknown)
+        learner.strategy._refit(learner)
+        kb = evaluate_greedy(KBRLPolicy(learner.strategy.values_, learner), world,
+                             starts)
+        extra = {'kbrl_q_greedy_reach': kb.reached_fraction,
+                 'kbrl_q_within_10pct': kb.within_10pct}
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
     return {'world': world, 'method': method, 'targets': targets or 'default',
@@ -30,7 +40,9 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None):
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
-            'steps_per_s': steps / wall, 'wall_s': wall}
+            'steps_per_s': steps / wall, 'wall_s': wall,
+            'relevance_vectors': learner.relevance_vectors,
+            **extra}
 
 
 def main():

@@ -171,14 +171,15 @@ class KBRLValues:
         inv = np.where(known, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
         return sparse.diags(inv) @ K, known
 
-    def _q_from(self, weights, V):
+    def _q_from(self, weights, V, unknown_value=None):
+        fill = self.optimistic if unknown_value is None else unknown_value
         m = weights[0][0].shape[0]
-        Q = np.full((m, self.n_actions), self.optimistic)
+        Q = np.full((m, self.n_actions), fill)
         for a, (W, known) in enumerate(weights):
             J = self.by_action[a]
             if J.size:
                 y = self.R[J] + self.gamma * np.where(self.T[J], 0.0, V[J])
-                Q[:, a] = np.where(known, W @ y, self.optimistic)
+                Q[:, a] = np.where(known, W @ y, fill)
         return Q
 
     def _greedy(self, Q):
@@ -186,13 +187,36 @@ class KBRLValues:
         V = np.where(ok, Q, -np.inf).max(1, initial=-np.inf)
         return np.where(ok.any(1), V, self.optimistic)
 
-    def q_values(self, X):
+    def q_values(self, X, unknown_value=None):
         """``Q(x, a)`` at states ``X`` ``(m, d)`` for every action: one backup of the fixed
-        point, shape ``(m, n_actions)``."""
+        point, shape ``(m, n_actions)``; unknown pairs at ``unknown_value`` (default the
+        optimistic bound)."""
         X = np.atleast_2d(np.asarray(X, float))
-        return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_)
+        return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_,
+                            unknown_value)
 
     def q_stored(self):
         """``Q(s_j, a_j)`` of every stored transition's own pair, shape ``(n,)``."""
         Q = self.q_values(self.S)
         return Q[np.arange(self.A.size), self.A]
+
+
+class KBRLPolicy:
+    """A learner-like view of a :class:`KBRLValues` for greedy rollouts
+    (:func:`rvmtd_core.control.select_action`): acting on the KBRL ``Q`` itself where it
+    is known, and on ``fallback``'s values (a learner's posterior mean) where not.
+
+    :param values: the fixed point. :param fallback: a learner, or ``None`` for the
+        optimistic bound.
+    """
+
+    def __init__(self, values, fallback=None):
+        self.values, self.fallback = values, fallback
+        self.n_actions = values.n_actions
+
+    def q_values(self, s, explore=True):
+        s = np.reshape(np.asarray(s, float), (1, -1))
+        q = self.values.q_values(s, np.nan)[0]
+        if self.fallback is None:
+            return np.where(np.isnan(q), self.values.optimistic, q)
+        return np.where(np.isnan(q), self.fallback.q_values(s[0], explore=False), q)

@@ -166,3 +166,17 @@ def test_rvmtd_kbrl_is_saved_with_its_transitions_and_checked(tmp_path):
     # the loaded model learns on from every transition it had
     run_episode(_Chain(seed=2), L2, rng, 0.0)
     assert len(L2.strategy.values_.A) > len(L.strategy.values_.A)
+
+
+def test_kbrl_policy_acts_on_known_values_and_falls_back_elsewhere():
+    from rvmtd_core.kbrl import KBRLPolicy
+
+    class Fallback:
+        def q_values(self, s, explore=True):
+            return np.array([-7.0, -8.0])
+
+    st = TransitionStore(1, 2)
+    st.add([0.0], 1, -1.0, [5.0], True)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5)
+    np.testing.assert_allclose(KBRLPolicy(kb, Fallback()).q_values([0.0]), [-7.0, -1.0])
+    np.testing.assert_allclose(KBRLPolicy(kb).q_values([0.0]), [0.0, -1.0])
