@@ -1,0 +1,182 @@
+"""Kernel-based RL over stored transitions: the fixed point against closed forms."""
+
+import numpy as np
+import pytest
+from rvmtd_core.kbrl import KBRLValues, TransitionStore, kernel_matrix
+
+GAMMA = 0.9
+
+
+def chain(n=4, stay_reward=-5.0):
+    """States 0 .. n on a line, 1 m apart. Action 0 moves right (-1), the step into n ends
+    the episode; action 1 stays put (``stay_reward``)."""
+    st = TransitionStore(1, 2)
+    for i in range(n):
+        st.add([i], 0, -1.0, [i + 1], i == n - 1)
+        st.add([i], 1, stay_reward, [i], False)
+    return st
+
+
+def test_chain_fixed_point_is_the_discounted_step_count():
+    # variance 0.01: neighbours 1 m apart are 10 sigma away, beyond the truncation
+    kb = KBRLValues(chain(), GAMMA, variance=0.01, min_mass=0.5, tol=1e-12)
+    Q = kb.q_values(np.arange(4.0)[:, None])
+    steps = 4 - np.arange(4)
+    v = -(1 - GAMMA ** steps) / (1 - GAMMA)
+    np.testing.assert_allclose(Q[:, 0], v, atol=1e-9)
+    np.testing.assert_allclose(Q[:, 1], -5.0 + GAMMA * v, atol=1e-9)
+    assert kb.residual_ <= 1e-12
+
+
+def test_weights_are_normalised_averages():
+    st = TransitionStore(1, 1)
+    st.add([0.0], 0, -1.0, [5.0], True)
+    st.add([0.1], 0, -3.0, [5.0], True)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5)
+    k = np.exp(-0.1 ** 2 / 0.02)
+    assert kb.q_values([[0.0]])[0, 0] == pytest.approx((-1.0 - 3.0 * k) / (1 + k))
+    assert kb.q_values([[0.05]])[0, 0] == pytest.approx(-2.0)
+
+
+def test_untried_pairs_are_optimistic_until_tried():
+    st = TransitionStore(1, 2)
+    for i in range(3):
+        st.add([i], 0, -1.0, [i + 1], i == 2)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, optimistic=0.0)
+    # action 1 never tried: 0 everywhere, so V = 0 and action 0 is worth just its reward
+    np.testing.assert_allclose(kb.q_values(np.arange(3.0)[:, None]), [[-1, 0]] * 3)
+    # masking action 1 out at the next states brings the chain's values back
+    st2 = TransitionStore(1, 2)
+    for i in range(3):
+        st2.add([i], 0, -1.0, [i + 1], i == 2, allowed_next=[True, False])
+    kb2 = KBRLValues(st2, GAMMA, variance=0.01, min_mass=0.5)
+    np.testing.assert_allclose(kb2.q_values([[0.0]])[0, 0], -(1 + GAMMA + GAMMA ** 2))
+    # far from every stored state, both actions are unknown
+    np.testing.assert_allclose(kb2.q_values([[10.0]]), [[0.0, 0.0]])
+
+
+def test_fixed_point_does_not_depend_on_the_start():
+    rng = np.random.default_rng(0)
+    st = TransitionStore(2, 3)
+    for _ in range(200):
+        s = rng.uniform(0, 3, 2)
+        a = int(rng.integers(3))
+        s2 = np.clip(s + [[0.3, 0], [0, 0.3], [-0.3, -0.3]][a], 0, 3)
+        st.add(s, a, -1.0, s2, bool(s2.sum() < 0.4))
+    a = KBRLValues(st, GAMMA, variance=0.05, min_mass=0.2, tol=1e-10)
+    b = KBRLValues(st, GAMMA, variance=0.05, min_mass=0.2, tol=1e-10,
+                   V0=rng.uniform(-50, 0, len(st)))
+    np.testing.assert_allclose(a.V_, b.V_, atol=1e-8)
+    assert a.V_.max() <= 0.0 and a.V_.min() >= -1 / (1 - GAMMA) - 1e-9
+
+
+def test_kernel_matrix_truncates_at_the_radius():
+    K = kernel_matrix([[0.0, 0.0]], [[0.0, 0.0], [0.29, 0.0], [0.31, 0.0]], 0.01, radius=3)
+    np.testing.assert_allclose(K.toarray(), [[1.0, np.exp(-0.29 ** 2 / 0.02), 0.0]])
+
+
+def test_store_round_trip_and_bad_arrays():
+    st = chain()
+    arrays = st.to_arrays('t_')
+    back = TransitionStore(1, 2)
+    back.set_arrays(arrays, 't_')
+    for x, y in zip(st.arrays(), back.arrays()):
+        np.testing.assert_array_equal(x, y)
+    back.add([9.0], 1, -1.0, [9.0], False)
+    assert len(back) == len(st) + 1
+    arrays['t_R'] = arrays['t_R'][:-1]
+    with pytest.raises(ValueError, match='inconsistent shapes'):
+        TransitionStore(1, 2).set_arrays(arrays, 't_')
+    with pytest.raises(ValueError, match='action 2'):
+        st.add([0.0], 2, -1.0, [0.0], False)
+
+
+def test_ignoring_unknown_pairs_propagates_the_tried_ones():
+    st = TransitionStore(1, 2)
+    for i in range(3):
+        st.add([i], 0, -1.0, [i + 1], i == 2)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, unknown='ignore', tol=1e-12)
+    Q = kb.q_values(np.arange(3.0)[:, None])
+    np.testing.assert_allclose(Q[:, 0], [-(1 + GAMMA + GAMMA ** 2), -(1 + GAMMA), -1.0])
+    np.testing.assert_allclose(Q[:, 1], 0.0)  # still optimistic for acting
+    with pytest.raises(ValueError, match='unknown'):
+        KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5, unknown='pessimistic')
+
+
+class _Chain:
+    """States 0 .. n - 1 on a line, one action moving right, -1 a step, ends at n."""
+
+    def __init__(self, n=12, seed=0):
+        self.n, self.rng, self.i = n, np.random.default_rng(seed), 0
+
+    def reset(self, seed=None):
+        self.i = int(self.rng.integers(0, self.n))
+        return np.array([float(self.i)]), {}
+
+    def step(self, a):
+        self.i += 1
+        return np.array([float(self.i)]), -1.0, self.i >= self.n, False, {}
+
+
+def _kbrl_learner(**options):
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+    from rvmtd_core.rvmtd import RVMTD
+
+    kernel = StateActionKernel(GaussianKernel([0.1]), TableActionKernel([[1.0]]))
+    return RVMTD(kernel, **{'nu': 1e-3, 'gamma': GAMMA, 'targets': 'kbrl',
+                            'optimistic_value': 0.0, 'kbrl_variance': 0.01, **options})
+
+
+def test_rvmtd_kbrl_targets_recover_the_chain_values():
+    from rvmtd_core.control import run_episode
+
+    n = 12
+    L = _kbrl_learner()
+    rng, env = np.random.default_rng(0), _Chain(n)
+    for _ in range(40):
+        run_episode(env, L, rng, 0.0)
+    # the rows' targets are the closed form itself ...
+    kb = L.strategy.values_
+    i = kb.S[:, 0].astype(int)
+    np.testing.assert_allclose(kb.q_stored(), -(1 - GAMMA ** (n - i)) / (1 - GAMMA),
+                               atol=1e-2)
+    # ... and the sparse model compresses them
+    V = np.array([L.q_values([float(s)], explore=False)[0] for s in range(n)])
+    truth = -(1 - GAMMA ** (n - np.arange(n))) / (1 - GAMMA)
+    assert np.max(np.abs(V - truth)) < 0.05 * np.ptp(truth)
+    assert L.relevance_vectors <= len(L.dictionary)
+
+
+def test_rvmtd_kbrl_is_saved_with_its_transitions_and_checked(tmp_path):
+    from rvmtd_core.control import run_episode
+    from rvmtd_core.persistence import load_model, save_model
+
+    with pytest.raises(ValueError, match="targets='kbrl' needs optimistic_value"):
+        _kbrl_learner(optimistic_value=None)
+    L = _kbrl_learner()
+    rng, env = np.random.default_rng(1), _Chain(seed=1)
+    for _ in range(5):
+        run_episode(env, L, rng, 0.0)
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    assert L2.config == L.config
+    for x, y in zip(L.strategy.store_.arrays(), L2.strategy.store_.arrays()):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(L2.q_values([3.0]), L.q_values([3.0]))
+    # the loaded model learns on from every transition it had
+    run_episode(_Chain(seed=2), L2, rng, 0.0)
+    assert len(L2.strategy.values_.A) > len(L.strategy.values_.A)
+
+
+def test_kbrl_policy_acts_on_known_values_and_falls_back_elsewhere():
+    from rvmtd_core.kbrl import KBRLPolicy
+
+    class Fallback:
+        def q_values(self, s, explore=True):
+            return np.array([-7.0, -8.0])
+
+    st = TransitionStore(1, 2)
+    st.add([0.0], 1, -1.0, [5.0], True)
+    kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5)
+    np.testing.assert_allclose(KBRLPolicy(kb, Fallback()).q_values([0.0]), [-7.0, -1.0])
+    np.testing.assert_allclose(KBRLPolicy(kb).q_values([0.0]), [0.0, -1.0])
