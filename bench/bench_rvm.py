@@ -43,27 +43,8 @@ def _sinc(n, seed=0):
 
 
 def rvmtd_like_chain(M, seed=0, batches=10, rows=300, width=0.08):
-    """Sufficient statistics ``(G, b, tt, n, t_sum)`` after each of ``batches`` batches of
-    rows: Gaussian features against M dictionary points in the unit square, targets a sum
-    of 40 bumps plus noise. Fitted warm-started with ``max_iter=50`` this keeps a third to
-    a half of the entries relevant and runs the 50 iterations, as RVMTD's refits do."""
-    rng = np.random.default_rng(seed)
-    D = rng.uniform(0, 1, (M, 2))
-    centres = rng.uniform(0, 1, (40, 2))
-    amp = rng.normal(0, 1, 40)
-    G, b = np.zeros((M, M)), np.zeros(M)
-    tt = n = t_sum = 0.0
-    out = []
-    for _ in range(batches):
-        X = rng.uniform(0, 1, (rows, 2))
-        P = np.exp(-((X[:, None] - D[None]) ** 2).sum(-1) / (2 * width ** 2))
-        bumps = np.exp(-((X[:, None] - centres[None]) ** 2).sum(-1) / (2 * 0.1 ** 2))
-        y = bumps @ amp + rng.normal(0, 0.3, rows)
-        G += P.T @ P
-        b += P.T @ y
-        tt, n, t_sum = tt + y @ y, n + rows, t_sum + y.sum()
-        out.append((G.copy(), b.copy(), tt, n, t_sum))
-    return out
+    """An RVMTD-like chain of growing statistics (:func:`reference_rvm.gram_chain`)."""
+    return list(reference_rvm.gram_chain(M, seed, batches, rows, width, bumps=40))
 
 
 def _interleaved(fns, repeats):

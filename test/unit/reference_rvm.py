@@ -457,3 +457,25 @@ def fit_batch_rvm(Phi, t, max_iter=5000, tol=1e-6, alpha_max=1e12, fit_noise=Tru
     return BatchRVMResult(
         keep, mu, alpha, float(beta), log_marginal_likelihood(P, t, alpha, beta), it
     )
+
+
+def gram_chain(M, seed, batches, rows, width, bumps):
+    """RVMTD-like statistics ``(G, b, tt, n, t_sum)`` after each batch of ``rows`` rows:
+    Gaussian features of width ``width`` against ``M`` dictionary points in the unit square,
+    targets a sum of ``bumps`` random bumps plus noise (many relevance vectors). Shared by the
+    tests against the previous FastRVM and by ``bench/bench_rvm.py``."""
+    rng = np.random.default_rng(seed)
+    D = rng.uniform(0, 1, (M, 2))
+    centres = rng.uniform(0, 1, (bumps, 2))
+    amp = rng.normal(0, 1, bumps)
+    G, b = np.zeros((M, M)), np.zeros(M)
+    tt = n = t_sum = 0.0
+    for _ in range(batches):
+        X = rng.uniform(0, 1, (rows, 2))
+        P = np.exp(-((X[:, None] - D[None]) ** 2).sum(-1) / (2 * width ** 2))
+        near = np.exp(-((X[:, None] - centres[None]) ** 2).sum(-1) / (2 * 0.1 ** 2))
+        y = near @ amp + rng.normal(0, 0.3, rows)
+        G += P.T @ P
+        b += P.T @ y
+        tt, n, t_sum = tt + y @ y, n + rows, t_sum + y.sum()
+        yield G.copy(), b.copy(), tt, n, t_sum

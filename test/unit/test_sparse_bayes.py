@@ -102,23 +102,7 @@ def test_spd_inverse_is_the_symmetric_inverse_and_falls_back_when_singular():
 
 # ---------------------------------------------------------------- against the previous FastRVM
 def _rvmtd_like_chain(M, seed, batches=6, rows=200, width=0.08):
-    """Statistics after each batch of rows: Gaussian features against M dictionary points
-    in the unit square, targets a sum of bumps plus noise (many relevance vectors)."""
-    rng = np.random.default_rng(seed)
-    D = rng.uniform(0, 1, (M, 2))
-    centres = rng.uniform(0, 1, (30, 2))
-    amp = rng.normal(0, 1, 30)
-    G, b = np.zeros((M, M)), np.zeros(M)
-    tt = n = t_sum = 0.0
-    for _ in range(batches):
-        X = rng.uniform(0, 1, (rows, 2))
-        P = np.exp(-((X[:, None] - D[None]) ** 2).sum(-1) / (2 * width ** 2))
-        bumps = np.exp(-((X[:, None] - centres[None]) ** 2).sum(-1) / (2 * 0.1 ** 2))
-        y = bumps @ amp + rng.normal(0, 0.3, rows)
-        G += P.T @ P
-        b += P.T @ y
-        tt, n, t_sum = tt + y @ y, n + rows, t_sum + y.sum()
-        yield G.copy(), b.copy(), tt, n, t_sum
+    return reference_rvm.gram_chain(M, seed, batches, rows, width, bumps=30)
 
 
 def _rel(a, b):
