@@ -16,6 +16,29 @@ def _node(cls, ros, **params):
     return ros.add(cls(context=ros.ctx,
                        parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
 
+def _pose_at(sec, x=3.0, y=4.6):
+    """Ground truth at ``(x, y)`` facing east, stamped ``sec``."""
+    from nav_msgs.msg import Odometry
+
+    o = Odometry()
+    o.header.stamp.sec = sec
+    o.pose.pose.position.x, o.pose.pose.position.y = x, y
+    o.pose.pose.orientation.w = 1.0
+    return o
+
+
+def _scan_at(sec, ranges, range_min=0.02, range_max=8.0):
+    """A 181-beam scan over 180 degrees stamped ``sec``."""
+    from sensor_msgs.msg import LaserScan
+
+    s = LaserScan()
+    s.header.stamp.sec = sec
+    s.angle_min, s.angle_increment = -1.57, 3.14 / 180
+    s.range_min, s.range_max = range_min, range_max
+    s.ranges = ranges
+    return s
+
+
 
 def test_lockstep_episodes_end_reset_publish_stats_and_resume(ros, tmp_path):
     model, results = str(tmp_path / 'model.npz'), str(tmp_path / 'results.csv')
@@ -142,16 +165,9 @@ def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
     cmds = ros.collect(Twist, 'cmd_vel')
     assert ros.spin_until(lambda: scan_pub.get_subscription_count() > 0)
     for k in range(30):
-        o = Odometry()
-        o.header.stamp.sec = k + 1
-        o.pose.pose.position.x, o.pose.pose.position.y = 3.0, 4.6
-        o.pose.pose.orientation.w = 1.0
-        odom_pub.publish(o)
-        s = LaserScan()
-        s.header.stamp.sec = k + 1
-        s.angle_min, s.angle_increment = -1.57, 3.14 / 180
-        s.ranges = [float('nan'), float('inf'), float('-inf')] * 60 + [float('nan')]
-        scan_pub.publish(s)
+        odom_pub.publish(_pose_at(k + 1))
+        scan_pub.publish(_scan_at(k + 1, [float('nan'), float('inf'), float('-inf')] * 60
+                                  + [float('nan')], range_min=0.0, range_max=0.0))
         ros.spin_for(0.02)
     assert ros.spin_until(lambda: len(cmds) > 5)
     assert all(np.isfinite([c.linear.x, c.angular.z]).all() for c in cmds)
@@ -168,18 +184,9 @@ def test_scans_from_another_clock_are_dropped_and_a_second_publisher_is_reported
     odom_pub = ros.probe.create_publisher(Odometry, 'ground_truth', 10)
     assert ros.spin_until(lambda: scan_pub.get_subscription_count() > 0)
     for k in range(10):
-        o = Odometry()
-        o.header.stamp.sec = k + 1
-        o.pose.pose.position.x, o.pose.pose.position.y = 3.0, 4.6
-        o.pose.pose.orientation.w = 1.0
-        odom_pub.publish(o)
+        odom_pub.publish(_pose_at(k + 1))
         for pub, sec in ((scan_pub, k + 1), (other, 1_700_000_000 + k)):
-            s = LaserScan()
-            s.header.stamp.sec = sec
-            s.angle_min, s.angle_increment = -1.57, 3.14 / 180
-            s.range_min, s.range_max = 0.02, 8.0
-            s.ranges = [5.0] * 181
-            pub.publish(s)
+            pub.publish(_scan_at(sec, [5.0] * 181))
         ros.spin_for(0.05)
     assert ros.spin_until(lambda: learner.scan_check.dropped >= 5)
     assert learner.agent.in_episode  # the scans of the pose's clock are acted on
