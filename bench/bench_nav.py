@@ -1,4 +1,4 @@
-"""Navigation learning curves on S1 and S2, RVMTD against GPTD, headless and over ROS.
+"""Navigation learning curves on S1, S2 and the generated worlds, RVMTD against GPTD, headless and over ROS.
 
 For every (world, method, seed) it trains for ``--episodes`` episodes with the task's preset
 (``rvmtd-experiment --env nav-<world>``'s settings), then rolls the greedy policy out from
@@ -34,16 +34,39 @@ from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
+from sim_bridge.worlds import maps_dir
 
 
-def train_headless(world, method, seed, episodes, overrides=None, on_episode=None):
+#: The worlds every learning figure is measured on: the paper's two and three generated
+#: ones nobody tuned for (``maps/generated``).
+ALL_WORLDS = ('s1', 's2', 'gen1', 'gen2', 'gen3')
+
+
+def world_path(world):
+    """``'s1'`` and ``'s2'`` as they are, ``'genN'`` the installed generated world's task
+    file, anything else a task file path."""
+    if world in ('s1', 's2'):
+        return world
+    generated = os.path.join(maps_dir(), 'generated', f'{world}_task.yaml')
+    return generated if os.path.exists(generated) else world
+
+
+def env_name_of(world):
+    """``rvmtd-experiment --env`` name of ``world`` (see :func:`world_path`)."""
+    w = world_path(world)
+    return f'nav-{w}' if w in ('s1', 's2') else f'nav:{w}'
+
+
+def train_headless(world, method, seed, episodes, overrides=None, on_episode=None,
+                   schedule=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
-    (``overrides``: learner options to change); return ``(rows, learner, wall seconds)``."""
-    env_name = f'nav-{world}'
+    (``overrides``: learner options to change; ``schedule``: exploration, default the
+    method's); return ``(rows, learner, wall seconds)``."""
+    env_name = env_name_of(world)
     preset = nav.get_preset(env_name)
     t0 = time.perf_counter()
     rows, learner = core.run_seed(
-        preset, env_name, method, seed, episodes,
+        preset, env_name, method, seed, episodes, schedule=schedule,
         learner_opts={**presets.preset_learner_opts(preset), **(overrides or {})},
         on_episode=on_episode)
     return rows, learner, time.perf_counter() - t0
@@ -51,7 +74,7 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
 
 def _headless(world, method, seed, episodes, starts):
     rows, learner, wall = train_headless(world, method, seed, episodes)
-    ev = evaluate_greedy(learner, world, starts)
+    ev = evaluate_greedy(learner, world_path(world), starts)
     return rows, wall, ev
 
 
@@ -59,13 +82,13 @@ def _ros(world, method, seed, episodes, starts, out):
     d = os.path.join(out, f'{world}_{method}_ros', f'seed{seed}')
     bindir = os.path.dirname(sys.executable)
     t0 = time.perf_counter()
-    subprocess.run([os.path.join(bindir, 'rvmtd-train'), '--world', world, '--method',
+    subprocess.run([os.path.join(bindir, 'rvmtd-train'), '--world', world_path(world), '--method',
                     method, '--episodes', str(episodes), '--seed', str(seed), '--out', d],
                    check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     rows = results.read_results(os.path.join(d, 'results.csv'))
     learner, _ = load_model(os.path.join(d, 'model.npz'))
-    return rows, wall, evaluate_greedy(learner, world, starts)
+    return rows, wall, evaluate_greedy(learner, world_path(world), starts)
 
 
 def _report(label, runs):
@@ -101,7 +124,8 @@ def _report(label, runs):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--worlds', nargs='+', default=['s1', 's2'])
+    ap.add_argument('--worlds', nargs='+', default=list(ALL_WORLDS),
+                    help='s1, s2, gen1..gen3 or task files')
     ap.add_argument('--methods', nargs='+', default=['rvmtd', 'gptd'])
     ap.add_argument('--seeds', type=int, default=5)
     ap.add_argument('--episodes', type=int, default=300)

@@ -10,36 +10,42 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from bench_nav import train_headless
+from bench_nav import ALL_WORLDS, train_headless, world_path
+from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kbrl import KBRLPolicy
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
-def run(world, method, seed, episodes, targets=None, starts=30, options=None):
-    """Train and evaluate one seed (``options``: more learner options); return a dict of
-    the figures."""
+def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None):
+    """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
+    initial exploration rate, default the method's); return a dict of the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
-    rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides)
-    ev = evaluate_greedy(learner, world, starts)
+    schedule = None if epsilon is None else EpsilonSchedule(epsilon)
+    rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
+                                         schedule=schedule)
+    ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
     if hasattr(getattr(learner, 'strategy', None), 'values_'):
         # the ceiling of the compression: greedy on the KBRL Q of the same transitions
         # (the RVM's values where that is unknown)
         learner.strategy._refit(learner)
-        kb = evaluate_greedy(KBRLPolicy(learner.strategy.values_, learner), world,
-                             starts)
+        kb = evaluate_greedy(KBRLPolicy(learner.strategy.values_, learner),
+                             world_path(world), starts)
         extra = {'kbrl_q_greedy_reach': kb.reached_fraction,
                  'kbrl_q_within_10pct': kb.within_10pct}
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
     return {'world': world, 'method': method, 'targets': targets or 'default',
-            'options': options or {}, 'seed': seed,
+            'options': options or {}, 'epsilon': epsilon, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
+            'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
             'steps_per_s': steps / wall, 'wall_s': wall,
             'relevance_vectors': learner.relevance_vectors,
             **extra}
@@ -47,13 +53,17 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--worlds', nargs='+', default=['s1', 's2'])
+    ap.add_argument('--worlds', nargs='+', default=list(ALL_WORLDS),
+                    help='s1, s2, gen1..gen3 or task files')
     ap.add_argument('--methods', nargs='+', default=['rvmtd'])
     ap.add_argument('--targets', default=None, help="RVMTD target kind (e.g. 'kbrl')")
     ap.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
                     help='more learner options, VALUE as JSON or a plain string')
     ap.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
     ap.add_argument('--episodes', type=int, default=100)
+    ap.add_argument('--epsilon', type=float, default=None,
+                    help="initial exploration rate (default the method's)")
+    ap.add_argument('--jobs', type=int, default=1, help='runs at a time')
     a = ap.parse_args()
     options = {}
     for item in a.set:
@@ -62,11 +72,11 @@ def main():
             options[name] = json.loads(value)
         except json.JSONDecodeError:
             options[name] = value
-    for world in a.worlds:
-        for method in a.methods:
-            for seed in a.seeds:
-                print(json.dumps(run(world, method, seed, a.episodes, a.targets,
-                                     options=options)), flush=True)
+    jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon)
+            for w in a.worlds for m in a.methods for s in a.seeds]
+    with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
+        for out in pool.map(run, *zip(*jobs)):
+            print(json.dumps(out), flush=True)
 
 
 if __name__ == '__main__':
