@@ -1,4 +1,5 @@
-"""Navigation learning curves on S1, S2 and the generated worlds, RVMTD against GPTD, headless and over ROS.
+"""Navigation learning curves on S1, S2 and the generated worlds, RVMTD against GPTD,
+headless and over ROS.
 
 For every (world, method, seed) it trains for ``--episodes`` episodes with the task's preset
 (``rvmtd-experiment --env nav-<world>``'s settings), then rolls the greedy policy out from
@@ -35,7 +36,6 @@ from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
 from sim_bridge.worlds import maps_dir
-
 
 #: The worlds every learning figure is measured on: the paper's two and three generated
 #: ones nobody tuned for (``maps/generated``).

@@ -124,6 +124,11 @@ class RVMTDConfig:
         None, 'cap on fast-RVM iterations per refit; None: 50 for lambda and joint, whose '
         'frequent warm-started refits carry the optimisation on from one to the next, 1000 '
         'for paper, which refits once per episode', optional(count))
+    optimistic_cut: bool = option(
+        False, "'joint': end the return of the rows so far at a next state with an allowed "
+        'action the dictionary cannot represent, valued there at the optimistic bound, so '
+        'that the optimism of the frontier propagates back along the episode (as R-max does '
+        'through bootstrapping); needs optimistic_value')
     prior_mean: str = option(
         'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
         "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
@@ -144,6 +149,10 @@ class RVMTDConfig:
         if self.targets == 'kbrl' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
                              'of unknown pairs)')
+        if self.optimistic_cut and (self.targets != 'joint' or self.optimistic_value is None):
+            raise ValueError("RVMTDConfig: optimistic_cut needs targets='joint' and an "
+                             f'optimistic_value, not targets={self.targets!r} and '
+                             f'optimistic_value={self.optimistic_value!r}')
         if self.prior_mean == 'mean' and self.targets != 'lambda':
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
@@ -652,6 +661,11 @@ class JointTargets(RowTargets):
     ``G_t - gamma^{L-t} G_L`` (the partial return from ``t`` to ``L``), for ``t < L``.
     Within an episode the rows so far are fitted every ``refit_every`` steps without being
     committed; they are committed at its end.
+
+    :param cut_value: ``None``, or the optimistic bound at which the rows so far end when
+        a step leads to a state with an allowed action the dictionary cannot represent
+        (``optimistic_cut``): they are committed then as a terminal episode whose last
+        reward is followed by ``cut_value``, and the episode's rows start anew.
     """
 
     name = 'joint'
@@ -659,12 +673,35 @@ class JointTargets(RowTargets):
     #: rebuilds them at every refit (``O(T M^2)``), the reference the sums are tested against
     incremental = True
 
+    def __init__(self, gamma, forget, refit_every, cut_value=None):
+        super().__init__(gamma, forget, refit_every)
+        self.cut_value = cut_value
+
     def begin(self):
-        return JointEpisode(sums=EpisodeSums(self.gamma) if self.incremental else None)
+        return JointEpisode(sums=self._new_sums())
+
+    def _new_sums(self):
+        return EpisodeSums(self.gamma) if self.incremental else None
 
     def _observe(self, model, ep, coef, r):
         if ep.sums is not None:
             ep.sums.push(coef, r, model.dictionary.K_)
+        if (self.cut_value is not None and not ep.terminal
+                and model.novel(ep.last_state[None])[0][ep.last_allowed].any()):
+            self._cut(model, ep)
+
+    def _cut(self, model, ep):
+        """Commit the rows so far as ending at the optimistic bound, and start anew."""
+        tail = self.gamma * self.cut_value
+        if self._has_sums(model, ep):
+            ep.sums.r += tail
+            rows = ep.sums.statistics(terminal=True)
+        else:
+            K = model.dictionary.K_
+            rows = RowStatistics.from_rows(*self.rows(ep, K.shape[0], tail=tail), K)
+        self.statistics(model.dictionary.K_).commit(rows, ep.steps, self.forget)
+        ep.clear_rows()
+        ep.sums = self._new_sums()
 
     def _refit_due(self, steps):
         return steps % self.refit_every == 0
@@ -675,13 +712,18 @@ class JointTargets(RowTargets):
     def _refit_at_end(self, model, ep):
         self._fit(model, ep, commit=True)
 
-    def rows(self, ep, size):
-        """The episode's rows in ALD coordinates ``(T', size)`` and their targets."""
+    def rows(self, ep, size, tail=None):
+        """The episode's rows in ALD coordinates ``(T', size)`` and their targets; with
+        ``tail``, the rows of a terminal episode whose last reward is followed by ``tail``
+        (a cut)."""
         R = np.asarray(ep.rewards, dtype=float)
         T = R.size
         coef = ep.coef_matrix(size)
+        if tail is not None:
+            R = R.copy()
+            R[-1] += tail
         G = self._discounted_returns(R)
-        if ep.terminal:
+        if ep.terminal or tail is not None:
             return coef, G
         disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
         return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
@@ -702,7 +744,9 @@ class JointTargets(RowTargets):
     def _fit(self, model, ep, commit):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
         stats = self.statistics(model.dictionary.K_)
-        if commit:
+        if not ep.steps:  # none since a cut committed them
+            stats.fit(model.rvm)
+        elif commit:
             stats.commit(self.episode_statistics(model, ep), ep.steps, self.forget)
             stats.fit(model.rvm)
         elif self._has_sums(model, ep):
@@ -861,7 +905,8 @@ def make_targets(config):
     if config.targets == 'paper':
         return PaperTargets(config.gamma)
     if config.targets == 'joint':
-        return JointTargets(config.gamma, config.forget, config.refit_every)
+        return JointTargets(config.gamma, config.forget, config.refit_every,
+                            config.optimistic_value if config.optimistic_cut else None)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 

@@ -266,6 +266,42 @@ def test_joint_refits_within_an_episode_commit_nothing_until_it_ends():
     assert L.strategy.stats_.n == pytest.approx(2.0)  # three pairs anchored at the last: two rows
 
 
+@pytest.mark.parametrize('incremental', [True, False])
+def test_optimistic_cut_ends_the_rows_at_each_novel_next_state(incremental):
+    gamma, bound = 0.9, 0.5
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0,
+              optimistic_value=bound, optimistic_cut=True)
+    L.strategy.incremental = incremental
+    R = np.array([-1.0, -2.0, 4.0, -1.0])
+    _joint_episode(L, R, terminal=False)  # 0 -> 1 -> 2 -> 3 -> 4, each next state new
+    L.end_episode()
+    # each step its own row, ending at the bound: Q(x_t) = r_t + gamma * bound
+    assert np.allclose(L.strategy.stats_.C, np.eye(4))
+    assert np.allclose(L.strategy.stats_.d, R + gamma * bound)
+    assert L.strategy.stats_.n == 4
+    C1, d1 = L.strategy.stats_.C.copy(), L.strategy.stats_.d.copy()
+    # the same states again, ending at 3 (known): no cut, rows anchored at the last pair
+    L.begin_episode()
+    R2 = [-1.0, -1.0, -3.0]
+    for t in range(3):
+        L.update([float(t)], 0, R2[t], [float(t + 1)], 0, False)
+    assert L.strategy.stats_.n == 4  # nothing committed within the episode
+    L.end_episode()
+    A = np.array([[1.0, 0.0, -gamma ** 2, 0.0], [0.0, 1.0, -gamma, 0.0]])
+    y = np.array([R2[0] + gamma * R2[1], R2[1]])
+    C = L.strategy.stats_.C
+    assert np.allclose(C[:4, :4] - C1, A.T @ A)
+    assert np.allclose(L.strategy.stats_.d[:4] - d1, A.T @ y)
+
+
+def test_optimistic_cut_needs_joint_targets_and_a_bound():
+    with pytest.raises(ValueError, match='optimistic_cut needs'):
+        RVMTD(_chain_kernel(), nu=0.1, targets='joint', optimistic_cut=True)
+    with pytest.raises(ValueError, match='optimistic_cut needs'):
+        RVMTD(_chain_kernel(), nu=0.1, targets='lambda', optimistic_value=0.0,
+              optimistic_cut=True)
+
+
 def test_joint_targets_are_checked_and_saved(tmp_path):
     from rvmtd_core.persistence import load_model, save_model
 
