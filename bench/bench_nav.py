@@ -31,11 +31,13 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core import presets, results
+from rvmtd_core.control import run_episode
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
 from sim_bridge.worlds import maps_dir
+from tabular_q import TabularQ
 
 #: The worlds every learning figure is measured on: the paper's two and three generated
 #: ones nobody tuned for (``maps/generated``).
@@ -57,6 +59,30 @@ def env_name_of(world):
     return f'nav-{w}' if w in ('s1', 's2') else f'nav:{w}'
 
 
+#: The tabular baseline's method name (:mod:`tabular_q`).
+TABULAR = 'tabular-q'
+
+
+def _train_tabular(preset, env_name, seed, episodes, schedule=None):
+    """Q-learning with replay on 0.25 m cells, with GPTD's exploration schedule, on the
+    same episodes (seeds and starts) as the learners of :func:`train_headless`."""
+    env = preset.make_env()
+    learner = TabularQ(env.action_space.n)
+    schedule = schedule or core.default_schedule('gptd')
+    rng = np.random.default_rng(seed)
+    rows = []
+    for ep in range(episodes):
+        res = run_episode(env, learner, rng, schedule(ep), learn=True,
+                          seed=seed * 100003 + ep)
+        rows.append({'method': TABULAR, 'env': env_name, 'seed': seed, 'episode': ep + 1,
+                     'steps': res.steps, 'return': round(res.ret, 6),
+                     'dictionary_size': learner.dictionary_size, 'relevance_vectors': '',
+                     'wall_s': round(res.wall_s, 6), 'epsilon': round(schedule(ep), 6),
+                     'outcome': core.outcome_of(res), 'greedy_steps': '',
+                     'greedy_return': ''})
+    return rows, learner
+
+
 def train_headless(world, method, seed, episodes, overrides=None, on_episode=None,
                    schedule=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
@@ -65,6 +91,9 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
     env_name = env_name_of(world)
     preset = nav.get_preset(env_name)
     t0 = time.perf_counter()
+    if method == TABULAR:
+        rows, learner = _train_tabular(preset, env_name, seed, episodes, schedule)
+        return rows, learner, time.perf_counter() - t0
     rows, learner = core.run_seed(
         preset, env_name, method, seed, episodes, schedule=schedule,
         learner_opts={**presets.preset_learner_opts(preset), **(overrides or {})},
@@ -126,7 +155,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--worlds', nargs='+', default=list(ALL_WORLDS),
                     help='s1, s2, gen1..gen3 or task files')
-    ap.add_argument('--methods', nargs='+', default=['rvmtd', 'gptd'])
+    ap.add_argument('--methods', nargs='+', default=['rvmtd', 'rvmtd-paper', 'gptd', TABULAR])
     ap.add_argument('--seeds', type=int, default=5)
     ap.add_argument('--episodes', type=int, default=300)
     ap.add_argument('--starts', type=int, default=30)
