@@ -102,13 +102,19 @@ def test_format_1_files_load_to_the_values_they_had(name):
     assert L.episodes_ == int(want['episodes'])
     assert L.dictionary_size == int(want['dictionary_size'])
     S, A = want['states'], want['actions']
-    assert np.array_equal(L.q_values_batch(S, explore=True), want['q_explore'])
-    assert np.array_equal(L.q_values_batch(S, explore=False), want['q_greedy'])
+    # to rounding: the same arithmetic on another CPU's BLAS kernels may differ in the
+    # last bits
+    def same(got, expected):
+        return np.allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+    assert same(L.q_values_batch(S, explore=True), want['q_explore'])
+    assert same(L.q_values_batch(S, explore=False), want['q_greedy'])
     mean, std = L.predict(S, A, return_std=True)
-    assert np.array_equal(mean, want['mean']) and np.array_equal(std, want['std'])
+    assert same(mean, want['mean']) and same(std, want['std'])
     continue_episode(L, want['low'], want['high'])
-    assert np.allclose(L.q_values_batch(S, explore=False), want['q_after'], rtol=1e-9,
-                       atol=1e-9)
+    # learning on amplifies those last bits through the RVM's iterations
+    assert np.allclose(L.q_values_batch(S, explore=False), want['q_after'], rtol=1e-6,
+                       atol=1e-6)
 
 
 def _rewrite_header(src, dst, change):
