@@ -124,6 +124,15 @@ class RVMTDConfig:
         None, 'cap on fast-RVM iterations per refit; None: 50 for lambda and joint, whose '
         'frequent warm-started refits carry the optimisation on from one to the next, 1000 '
         'for paper, which refits once per episode', optional(count))
+    novelty: str = option(
+        'ald', "which pairs are valued at the optimistic bound: 'ald', those the dictionary "
+        "cannot represent (ALD residual above nu); 'visits', those not yet tried: no "
+        'visited pair with the same action in the same cell of side novelty_cell state-kernel '
+        'standard deviations (the kernel reaches through walls, the cells far less)',
+        choices=('ald', 'visits'))
+    novelty_cell: float = option(
+        0.35, "'visits': side of the cells, in standard deviations of the state kernel per "
+        'dimension (0.35: 0.35 m for the robot kernel of variance 1 m^2)', positive)
     optimistic_cut: bool = option(
         False, "'joint': end the return of the rows so far at a next state with an allowed "
         'action the dictionary cannot represent, valued there at the optimistic bound, so '
@@ -157,7 +166,7 @@ class RVMTDConfig:
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
-                             'noise_var', 'kbrl_variance', 'kbrl_min_mass'))
+                             'noise_var', 'kbrl_variance', 'kbrl_min_mass', 'novelty_cell'))
 
     @property
     def method(self):
@@ -935,6 +944,8 @@ class RVMTD(Learner):
         self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
                            noise_var=config.noise_var)
         self._episode = None
+        #: the (cell, action) pairs tried (``novelty='visits'``)
+        self.visited_ = set()
 
     # ------------------------------------------------------------------ values
     @property
@@ -976,8 +987,17 @@ class RVMTD(Learner):
             Q = np.where(self.novel(S), bound, Q)
         return Q
 
+    def _cells(self, S):
+        """The novelty cells of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
+        side = self.config.novelty_cell * np.sqrt(self.kernel.state_kernel.variances)
+        return np.floor(np.atleast_2d(S) / side).astype(np.int64)
+
     def novel(self, S):
-        """ALD residual above ``nu`` for every (state, action), shape ``(m, n_actions)``."""
+        """For every (state, action), shape ``(m, n_actions)``: not tried yet in the
+        state's cell (``novelty='visits'``), or an ALD residual above ``nu``."""
+        if self.config.novelty == 'visits':
+            return np.array([[(key, a) not in self.visited_ for a in range(self.n_actions)]
+                             for key in map(tuple, self._cells(S).tolist())], dtype=bool)
         m, na = S.shape[0], self.n_actions
         D = self.dictionary
         if len(D) == 0:
@@ -1035,6 +1055,8 @@ class RVMTD(Learner):
         ep = self._episode
         ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
+        if self.config.novelty == 'visits':
+            self.visited_.add((tuple(self._cells(s)[0].tolist()), a))
         ep.last_state = s_next
         ep.last_action = a
         ep.terminal = bool(terminal)
@@ -1072,6 +1094,9 @@ class RVMTD(Learner):
         if self.fitted:
             arrays['offset'] = np.array([self.offset_])
         arrays.update(self.strategy.get_arrays())
+        if self.visited_:
+            arrays['visited'] = np.array([(*cell, a) for cell, a in sorted(self.visited_)],
+                                         dtype=np.int64)
         return arrays
 
     def set_arrays(self, arrays):
@@ -1079,6 +1104,11 @@ class RVMTD(Learner):
         self.rvm.set_state(arrays)
         self.strategy.set_arrays(arrays, len(self.dictionary))
         self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
+        visited = np.asarray(arrays.get('visited', np.zeros((0, self.n_dims + 1))))
+        if visited.ndim != 2 or visited.shape[1] != self.n_dims + 1:
+            raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '
+                             f'(n, {self.n_dims + 1})')
+        self.visited_ = {(tuple(int(v) for v in row[:-1]), int(row[-1])) for row in visited}
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
         if 'offset' in arrays:

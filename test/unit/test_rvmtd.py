@@ -348,3 +348,27 @@ def test_before_any_fit_values_are_zero_or_the_optimistic_bound(targets, explore
     _joint_episode(L, [-1.0, -1.0], terminal=True)
     L.end_episode()
     assert L.fitted and L.q_values([0.0], explore=False)[0] < 0
+
+
+def test_visit_novelty_holds_until_the_pair_is_tried_in_its_cell(tmp_path):
+    from rvmtd_core.persistence import load_model, save_model
+
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    L = RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, novelty='visits',
+              novelty_cell=0.5)
+    L.begin_episode()
+    L.update([0.1], 0, -1.0, [0.3], 1, False)
+    # cell [0, 0.5) has action 0 tried; action 1 there and anything in [0.5, 1) is new
+    assert L.novel(np.array([[0.4], [0.6]])).tolist() == [[False, True], [True, True]]
+    # the ALD test calls (0.6, 0) known: the kernel reaches that far
+    ald = RVMTD(k, nu=0.3, gamma=0.9, targets='joint', optimistic_value=0.0)
+    ald.begin_episode()
+    ald.update([0.1], 0, -1.0, [0.3], 1, False)
+    assert not ald.novel(np.array([[0.6]]))[0, 0]
+    L.update([0.3], 1, -1.0, [0.7], 0, False)
+    L.end_episode()
+    assert L.novel(np.array([[0.2]])).tolist() == [[False, False]]
+    assert L.q_values([0.6]).tolist() == [0.0, 0.0]  # novel: the bound
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    assert L2.visited_ == L.visited_ == {((0,), 0), ((0,), 1)}
