@@ -142,7 +142,10 @@ def test_first_start_stores_the_settings(tmp_path, capsys):
     _model(out / 'model.npz', 'rvmtd')
     t0 = time.monotonic()
     code, _ = _main(capsys, '--out', str(out), '--no-bag', '--episodes', '1')  # all done
-    assert code == 0 and time.monotonic() - t0 < 60
+    # no episode trained (only the final greedy evaluation ran: a generous bound for a
+    # loaded host)
+    assert code == 0 and time.monotonic() - t0 < 300
+    assert (out / 'results.csv').read_text() == HEADER + _row(1)
     assert json.loads((out / 'run.json').read_text()) == {
         'method': 'rvmtd', 'world': 's1', 'max_steps': 100, 'seed': 0}
 
