@@ -63,6 +63,7 @@ import numpy as np
 from rvmtd_core.config import (
     as_dict,
     count,
+    non_negative,
     non_negative_int,
     open_unit_interval,
     option,
@@ -138,6 +139,10 @@ class RVMTDConfig:
         'action the dictionary cannot represent, valued there at the optimistic bound, so '
         'that the optimism of the frontier propagates back along the episode (as R-max does '
         'through bootstrapping); needs optimistic_value')
+    td_weight: float = option(
+        0.0, "'joint': weight of one-step TD rows Q(x_t) - gamma Q(x_t+1) = r_t (as GPTD's "
+        'model has) beside the partial-return rows, so that values propagate where paths '
+        'cross; 0 for none', non_negative)
     prior_mean: str = option(
         'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
         "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
@@ -158,6 +163,9 @@ class RVMTDConfig:
         if self.targets == 'kbrl' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
                              'of unknown pairs)')
+        if self.td_weight and self.targets != 'joint':
+            raise ValueError(f"RVMTDConfig: td_weight needs targets='joint', not "
+                             f'{self.targets!r}')
         if self.optimistic_cut and (self.targets != 'joint' or self.optimistic_value is None):
             raise ValueError("RVMTDConfig: optimistic_cut needs targets='joint' and an "
                              f'optimistic_value, not targets={self.targets!r} and '
@@ -166,7 +174,8 @@ class RVMTDConfig:
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
-                             'noise_var', 'kbrl_variance', 'kbrl_min_mass', 'novelty_cell'))
+                             'noise_var', 'kbrl_variance', 'kbrl_min_mass', 'novelty_cell',
+                             'td_weight'))
 
     @property
     def method(self):
@@ -252,6 +261,27 @@ class RowStatistics:
         self.n = f * self.n + rows.n
         self.ysum = f * self.ysum + rows.ysum
         self.e = f * self.e + rows.e
+
+    def add_row(self, a, y, K, weight=1.0):
+        """Add one row ``a`` (ALD coordinates over ``K``'s entries, grown to them) with
+        target ``y`` and ``weight``, in place."""
+        self.grow(K)
+        a = np.pad(np.asarray(a, dtype=float), (0, K.shape[0] - len(a)))
+        phi = K @ a
+        self.C = _add_outer(self.C, weight, a, a)
+        self.G = _add_outer(self.G, weight, phi, phi)
+        self.d = self.d + (weight * y) * a
+        self.b = self.b + (weight * y) * phi
+        self.e = self.e + weight * a
+        self.yy += weight * y * y
+        self.n += weight
+        self.ysum += weight * y
+
+    def plus(self, other):
+        """The statistics of both sets of rows (over the same entries)."""
+        return RowStatistics(self.C + other.C, self.d + other.d, self.G + other.G,
+                             self.b + other.b, self.yy + other.yy, self.n + other.n,
+                             self.ysum + other.ysum, self.e + other.e)
 
     def to_arrays(self, prefix):
         """The statistics as named arrays, for a model file."""
@@ -485,6 +515,8 @@ class JointEpisode(RowEpisode):
     """
 
     sums: EpisodeSums | None = None
+    td: RowStatistics | None = None
+    td_prev: np.ndarray | None = None
 
 
 @dataclass
@@ -682,12 +714,28 @@ class JointTargets(RowTargets):
     #: rebuilds them at every refit (``O(T M^2)``), the reference the sums are tested against
     incremental = True
 
-    def __init__(self, gamma, forget, refit_every, cut_value=None):
+    def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
+        self.td_weight = td_weight
 
     def begin(self):
-        return JointEpisode(sums=self._new_sums())
+        return JointEpisode(sums=self._new_sums(),
+                            td=RowStatistics.empty() if self.td_weight else None)
+
+    def _observe_td(self, model, ep, coef, r):
+        """The TD row of the previous step, ``c_{t-1} - gamma c_t`` with its reward, and,
+        at a terminal step, ``c_t`` with ``r_t``."""
+        K = model.dictionary.K_
+        ep.td.grow(K)
+        if ep.td_prev is not None:
+            prev_c, prev_r = ep.td_prev
+            a = np.pad(prev_c, (0, K.shape[0] - prev_c.size)) - self.gamma * np.pad(
+                coef, (0, K.shape[0] - coef.size))
+            ep.td.add_row(a, prev_r, K, self.td_weight)
+        ep.td_prev = (np.asarray(coef, dtype=float), float(r))
+        if ep.terminal:
+            ep.td.add_row(coef, r, K, self.td_weight)
 
     def _new_sums(self):
         return EpisodeSums(self.gamma) if self.incremental else None
@@ -695,6 +743,8 @@ class JointTargets(RowTargets):
     def _observe(self, model, ep, coef, r):
         if ep.sums is not None:
             ep.sums.push(coef, r, model.dictionary.K_)
+        if ep.td is not None:
+            self._observe_td(model, ep, coef, r)
         if (self.cut_value is not None and not ep.terminal
                 and model.novel(ep.last_state[None])[0][ep.last_allowed].any()):
             self._cut(model, ep)
@@ -708,9 +758,26 @@ class JointTargets(RowTargets):
         else:
             K = model.dictionary.K_
             rows = RowStatistics.from_rows(*self.rows(ep, K.shape[0], tail=tail), K)
-        self.statistics(model.dictionary.K_).commit(rows, ep.steps, self.forget)
+        self.statistics(model.dictionary.K_).commit(self._with_td(model, ep, rows), ep.steps,
+                                                    self.forget)
         ep.clear_rows()
         ep.sums = self._new_sums()
+
+    def _with_td(self, model, ep, rows, keep=False):
+        """``rows`` plus the episode's TD rows not yet committed (forgotten unless
+        ``keep``)."""
+        if ep.td is None:
+            return rows
+        ep.td.grow(model.dictionary.K_)
+        rows.grow(model.dictionary.K_)
+        out = rows.plus(ep.td)
+        if not keep:
+            ep.td = RowStatistics.empty()
+        return out
+
+    def end(self, model, ep):
+        if ep.rewards or (ep.td is not None and ep.td.n):
+            self._refit_at_end(model, ep)
 
     def _refit_due(self, steps):
         return steps % self.refit_every == 0
@@ -754,14 +821,21 @@ class JointTargets(RowTargets):
         """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
         stats = self.statistics(model.dictionary.K_)
         if not ep.steps:  # none since a cut committed them
-            stats.fit(model.rvm)
+            if commit and ep.td is not None and ep.td.n:
+                stats.commit(self._with_td(model, ep, RowStatistics.empty()), 0, self.forget)
+                stats.fit(model.rvm)
+            else:
+                stats.fit(model.rvm, extra=None if ep.td is None or not ep.td.n else
+                          self._with_td(model, ep, RowStatistics.empty(), keep=True))
         elif commit:
-            stats.commit(self.episode_statistics(model, ep), ep.steps, self.forget)
+            stats.commit(self._with_td(model, ep, self.episode_statistics(model, ep)),
+                         ep.steps, self.forget)
             stats.fit(model.rvm)
-        elif self._has_sums(model, ep):
+        elif self._has_sums(model, ep) and ep.td is None:
             model.rvm.fit_gram(*ep.sums.fit_terms(ep.terminal, stats), warm_start=True)
         else:
-            stats.fit(model.rvm, extra=self.episode_statistics(model, ep))
+            stats.fit(model.rvm, extra=self._with_td(model, ep, self.episode_statistics(
+                model, ep), keep=True))
         model._publish_model()
 
 
@@ -915,7 +989,8 @@ def make_targets(config):
         return PaperTargets(config.gamma)
     if config.targets == 'joint':
         return JointTargets(config.gamma, config.forget, config.refit_every,
-                            config.optimistic_value if config.optimistic_cut else None)
+                            config.optimistic_value if config.optimistic_cut else None,
+                            config.td_weight)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 

@@ -294,6 +294,34 @@ def test_optimistic_cut_ends_the_rows_at_each_novel_next_state(incremental):
     assert np.allclose(L.strategy.stats_.d[:4] - d1, A.T @ y)
 
 
+@pytest.mark.parametrize('terminal', [True, False])
+def test_td_rows_are_added_beside_the_joint_rows(terminal):
+    gamma, w = 0.9, 2.0
+    R = np.array([-1.0, -2.0, 4.0])
+    rows = {}
+    for weight in (0.0, w):
+        L = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=1.0,
+                  td_weight=weight, refit_every=1)
+        _joint_episode(L, R, terminal=terminal)
+        L.end_episode()
+        rows[weight] = L.strategy.stats_
+    # one TD row per step but the last: e_t - gamma e_{t+1}, target r_t; the terminal
+    # step's own row e_L with r_L
+    A = [np.eye(3)[t] - gamma * np.eye(3)[t + 1] for t in range(2)]
+    y = list(R[:2])
+    if terminal:
+        A.append(np.eye(3)[2])
+        y.append(R[2])
+    A, y = np.array(A), np.array(y)
+    assert np.allclose(rows[w].C - rows[0.0].C, w * A.T @ A)
+    assert np.allclose(rows[w].d - rows[0.0].d, w * A.T @ y)
+    assert rows[w].n - rows[0.0].n == pytest.approx(w * len(y))
+    K = L.dictionary.K_
+    assert np.allclose(rows[w].G, K @ rows[w].C @ K)
+    with pytest.raises(ValueError, match="td_weight needs targets='joint'"):
+        RVMTD(_chain_kernel(), nu=0.1, targets='lambda', td_weight=1.0)
+
+
 def test_optimistic_cut_needs_joint_targets_and_a_bound():
     with pytest.raises(ValueError, match='optimistic_cut needs'):
         RVMTD(_chain_kernel(), nu=0.1, targets='joint', optimistic_cut=True)
