@@ -69,6 +69,7 @@ class RayCaster:
 
     def __init__(self, occ_map, max_range=32.767):
         self.map = occ_map
+        self.max_range = float(max_range)
         self.clear = clearance(occ_map)
         self.res = occ_map.resolution
         h, w = occ_map.height, occ_map.width

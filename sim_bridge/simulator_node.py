@@ -12,6 +12,13 @@ local), ``/clock``, ``collision`` (Bool) and ``landmark`` (Marker); subscribes `
 Lockstep mode advances one control period per command received and publishes the
 resulting observation stamped with the new sim time; free-running mode advances at
 ``real_time_factor`` times real time. Sim time only moves forward, also across resets.
+
+With ``robots`` > 1 it hosts that many robots, each in a world of its own (the
+single-robot task; they do not see each other), with the topics and services above under
+``robot_<k>/`` (``robot_0/scan``, ``robot_0/cmd_vel``, ``robot_0/reset_robot``, ...);
+``robot_offset`` numbers them on from another process's, and ``publish_clock:=false``
+leaves ``/clock`` to another process. In lockstep a period advances every robot once all
+have commanded; one silent for ``stall_timeout`` wall seconds no longer holds the others.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from sensor_msgs.msg import LaserScan, Range
 from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
 from sim_bridge.params import Param, count, declare, non_negative, positive
+from sim_bridge.robots import LockstepBarrier, robot_prefixes, robot_seed
 from sim_bridge.run_node import run_node
 from sim_bridge.sensors import SONAR_PER_PERIOD, LaserSpec, SonarSpec
 from sim_bridge.world import START_CLEARANCE, OdometryNoise, World
@@ -65,6 +73,16 @@ PARAMS = (
           positive),
     Param('idle_republish', 1.0, 'lockstep: wall seconds between repeats of the last '
           'observation while no command arrives, for subscribers that join late', positive),
+    Param('robots', 1, 'robots hosted, each with its own world and topics under robot_<k>/ '
+          '(one robot at robot_offset 0: the bare names)', count),
+    Param('robot_offset', 0, 'index k of the first robot hosted (robot_<k>/...), so that '
+          'several simulator processes host disjoint robots',
+          lambda v: None if isinstance(v, int) and v >= 0 else 'must be an integer >= 0'),
+    Param('publish_clock', True, 'publish /clock (with several simulator processes, only '
+          'one should)'),
+    Param('stall_timeout', 5.0, 'lockstep with several robots: wall seconds after a '
+          "robot's last command for which the others wait for it; then it is stepped with "
+          'them, its watchdog stopping it, until it commands again', positive),
 )
 
 SENSOR_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -72,8 +90,33 @@ MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+class _Robot:
+    """One hosted robot: its world, its reused messages and publishers, its command
+    bookkeeping (the simulator node's; the physics is :class:`World`'s)."""
+
+    def __init__(self, slot, index, prefix, world):
+        self.slot = slot  # position among the process's robots
+        self.index = index  # k of robot_<k>
+        self.prefix = prefix
+        self.name = prefix.rstrip('/') or 'robot'
+        self.world = world
+        self.msgs = conv.ObservationMessages(world.laser_spec, world.sonar_spec)
+        self.last_cmd_time = -math.inf
+        self.last_obs = None
+        self.last_obs_wall = time.monotonic()
+        self.reset_pending = False  # reset; its observation comes with the next period
+
+
 class SimulatorNode(Node):
-    """The simulator as a ROS 2 node; all wiring here, the physics in :class:`World`."""
+    """The simulator as a ROS 2 node; all wiring here, the physics in :class:`World`.
+
+    With ``robots`` > 1 each robot has a world of its own (the single-robot task, seeded
+    per robot) and its own topics and services under ``robot_<k>/``; ``map``, ``landmark``,
+    ``pause`` and ``/clock`` are the process's. In lockstep a control period advances every
+    robot once each has commanded (:class:`~sim_bridge.robots.LockstepBarrier`), each
+    robot's observation published as soon as it is stepped, and a reset takes effect at once
+    but is observed at the next period, so that every robot's world keeps one sim time.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
@@ -85,98 +128,147 @@ class SimulatorNode(Node):
         except (MapError, OSError) as exc:
             raise ValueError(f'parameter world: {exc}') from exc
         seed = None if cfg['seed'] == -1 else int(cfg['seed'])
-        self.world = World(
-            self.map,
-            laser=LaserSpec(range_max=cfg['laser_range_max'], noise_std=cfg['laser_noise_std']),
-            sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
-            physics_dt=1.0 / cfg['physics_rate'],
-            odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']),
-            seed=seed)
         self.region = self.task.start_region if self.task else None
         self.start_mask = self.task.start_mask if self.task else None
-        self.world.reset(region=self.region, clearance=cfg['reset_clearance'],
-                         within=self.start_mask)
+        self.robots = []
+        caster = None
+        for slot, prefix in enumerate(robot_prefixes(cfg['robots'], cfg['robot_offset'])):
+            index = cfg['robot_offset'] + slot
+            world = World(
+                self.map,
+                laser=LaserSpec(range_max=cfg['laser_range_max'],
+                                noise_std=cfg['laser_noise_std']),
+                sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
+                physics_dt=1.0 / cfg['physics_rate'],
+                odometry_noise=OdometryNoise(cfg['odom_noise_distance'],
+                                             cfg['odom_noise_angle']),
+                seed=robot_seed(seed, index), caster=caster)
+            caster = world.caster
+            world.reset(region=self.region, clearance=cfg['reset_clearance'],
+                        within=self.start_mask)
+            self.robots.append(_Robot(slot, index, prefix, world))
+        self.world = self.robots[0].world
         self.paused = False
-        self.last_cmd_time = -math.inf
-        self.last_obs_wall = time.monotonic()
-        self.msgs = conv.ObservationMessages(self.world.laser_spec, self.world.sonar_spec)
+        self.barrier = (LockstepBarrier(len(self.robots), cfg['stall_timeout'],
+                                        time.monotonic())
+                        if cfg['lockstep'] and len(self.robots) > 1 else None)
+        self._stalled = []
+        if self.barrier is not None:
+            self._after_reset = self.create_timer(1e-4, self._period_after_reset)
+            self._after_reset.cancel()
 
-        self.pub_scan = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
-        self.pub_sonar = self.create_publisher(Range, 'sonar', QoSProfile(
-            depth=16 * 50, reliability=ReliabilityPolicy.RELIABLE))
-        self.pub_odom = self.create_publisher(Odometry, 'odom', SENSOR_QOS)
-        self.pub_truth = self.create_publisher(Odometry, 'ground_truth', SENSOR_QOS)
-        self.pub_collision = self.create_publisher(Bool, 'collision', SENSOR_QOS)
+        sonar_qos = QoSProfile(depth=16 * 50, reliability=ReliabilityPolicy.RELIABLE)
+        cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
+        for r in self.robots:
+            p = r.prefix
+            r.pub_scan = self.create_publisher(LaserScan, p + 'scan', SENSOR_QOS)
+            r.pub_sonar = self.create_publisher(Range, p + 'sonar', sonar_qos)
+            r.pub_odom = self.create_publisher(Odometry, p + 'odom', SENSOR_QOS)
+            r.pub_truth = self.create_publisher(Odometry, p + 'ground_truth', SENSOR_QOS)
+            r.pub_collision = self.create_publisher(Bool, p + 'collision', SENSOR_QOS)
         self.pub_map = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
         self.pub_marker = self.create_publisher(Marker, 'landmark', MAP_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd, 10)
-        self.create_subscription(PoseWithCovarianceStamped, 'initialpose', self._on_pose, 10)
-        self.create_service(Trigger, 'reset_robot', self._on_reset)
+            depth=10, reliability=ReliabilityPolicy.RELIABLE)) if cfg['publish_clock'] else None
+        for r in self.robots:
+            p = r.prefix
+            self.create_subscription(cmd_type, p + 'cmd_vel',
+                                     lambda msg, r=r: self._on_cmd(r, msg), 10)
+            self.create_subscription(PoseWithCovarianceStamped, p + 'initialpose',
+                                     lambda msg, r=r: self._on_pose(r, msg), 10)
+            self.create_service(Trigger, p + 'reset_robot',
+                                lambda req, res, r=r: self._on_reset(r, req, res))
         self.create_service(SetBool, 'pause', self._on_pause)
 
         # Sim time starts one control period in, so /clock never reads 0.
-        self.world.step(cfg['control_period'])
+        for r in self.robots:
+            r.world.step(cfg['control_period'])
         self.pub_map.publish(conv.occupancy_grid(self.map, self.world.time))
         if self.task:
             self.pub_marker.publish(conv.landmark_marker(self.task, self.world.time))
         if cfg['lockstep']:
-            self.create_timer(cfg['idle_republish'] / 4, self._idle)
+            wait = cfg['idle_republish'] if self.barrier is None else min(
+                cfg['idle_republish'], cfg['stall_timeout'])
+            self.create_timer(wait / 4, self._idle)
         else:
             period = cfg['control_period'] / cfg['real_time_factor']
             self.create_timer(period, self._tick)
-        self._publish_observation(collided=False)
+        for r in self.robots:
+            self._publish_observation(r, collided=False)
         mode = 'lockstep' if cfg['lockstep'] else f'free-running x{cfg["real_time_factor"]}'
-        x, y, _ = self.world.pose
+        if len(self.robots) == 1:
+            x, y, _ = self.world.pose
+            where = f'robot at ({x:.2f}, {y:.2f})'
+        else:
+            where = (f'{len(self.robots)} robots ({self.robots[0].name} .. '
+                     f'{self.robots[-1].name}), each in a world of its own')
         self.get_logger().info(
             f'world {cfg["world"]} ({self.map.width}x{self.map.height} cells), {mode}, '
-            f'robot at ({x:.2f}, {y:.2f}); waiting for cmd_vel')
+            f'{where}; waiting for cmd_vel')
 
     def _refuse_changes(self, params):
         return SetParametersResult(successful=False,
                                    reason='simulator parameters are read at start-up only')
 
     # ------------------------------------------------------------------ callbacks
-    def _on_cmd(self, msg):
+    def _on_cmd(self, robot, msg):
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         v, w = twist.linear.x, twist.angular.z
         if not (math.isfinite(v) and math.isfinite(w)):
             self.get_logger().warning(f'ignoring cmd_vel with non-finite velocity ({v}, {w})')
             return
-        self.world.command(v, w)
-        self.last_cmd_time = self.world.time
-        if self.cfg['lockstep'] and not self.paused:
+        robot.world.command(v, w)
+        robot.last_cmd_time = robot.world.time
+        if not self.cfg['lockstep'] or self.paused:
+            return
+        if self.barrier is None:
             self._advance(self.cfg['control_period'])
+        elif self.barrier.command(robot.slot, time.monotonic()):
+            self._period()
 
-    def _on_pose(self, msg):
+    def _on_pose(self, robot, msg):
         p = msg.pose.pose
         pose = (p.position.x, p.position.y, conv.quaternion_yaw(p.orientation))
         try:
-            self.world.reset(pose)
+            robot.world.reset(pose)
         except ValueError as exc:
             self.get_logger().warning(f'ignoring initialpose: {exc}')
             return
-        self._publish_observation(collided=False)
+        robot.reset_pending = False
+        self._publish_observation(robot, collided=False)
 
-    def _on_reset(self, request, response):
+    def _on_reset(self, robot, request, response):
         try:
-            pose = self.world.reset(region=self.region, clearance=self.cfg['reset_clearance'],
-                                    within=self.start_mask)
+            pose = robot.world.reset(region=self.region, clearance=self.cfg['reset_clearance'],
+                                     within=self.start_mask)
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response
-        self.world.step(self.world.physics_dt)  # time moves on, never back
-        self._publish_observation(collided=False)
+        if len(self.robots) == 1:
+            robot.world.step(robot.world.physics_dt)  # time moves on, never back
+            self._publish_observation(robot, collided=False)
+        else:
+            # observed at the next period, which steps every world alike: one sim time
+            robot.reset_pending = True
+            if self.barrier is not None and not self.paused:
+                self.barrier.ready(robot.slot, time.monotonic())
+                if self.barrier.due(time.monotonic()):
+                    self._after_reset.reset()  # once this answer is out: the observation
+                    # follows it
         response.success = True
         response.message = f'robot at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
         return response
 
+    def _period_after_reset(self):
+        self._after_reset.cancel()
+        if self.barrier.due(time.monotonic()) and not self.paused:
+            self._period()
+
     def _on_pause(self, request, response):
         self.paused = bool(request.data)
         if self.paused:
-            self.world.command(0.0, 0.0)
+            for r in self.robots:
+                r.world.command(0.0, 0.0)
         response.success = True
         response.message = 'paused' if self.paused else 'running'
         return response
@@ -186,38 +278,61 @@ class SimulatorNode(Node):
             self._advance(self.cfg['control_period'])
 
     def _idle(self):
-        if time.monotonic() - self.last_obs_wall > self.cfg['idle_republish']:
-            self._republish_observation()
+        now = time.monotonic()
+        if self.barrier is not None and not self.paused:
+            stalled = self.barrier.stalled(now)
+            if stalled != self._stalled:
+                names = ', '.join(self.robots[i].name for i in stalled) or 'none'
+                self.get_logger().info(f'robots without a command for '
+                                       f'{self.cfg["stall_timeout"]:.1f} s, no longer waited '
+                                       f'for: {names}')
+                self._stalled = stalled
+            if self.barrier.due(now):
+                self._period()
+                return
+        for r in self.robots:
+            if now - r.last_obs_wall > self.cfg['idle_republish'] and not r.reset_pending:
+                self._republish_observation(r)
 
     # ------------------------------------------------------------------ stepping
-    def _advance(self, duration):
-        if self.world.time - self.last_cmd_time > self.cfg['watchdog_timeout']:
-            self.world.command(0.0, 0.0)  # the cmd_vel watchdog
-        collided = self.world.step(duration)
-        self._publish_observation(collided)
+    def _period(self):
+        """A lockstep period of every robot (several robots: the barrier is due)."""
+        self.barrier.advance()
+        self._advance(self.cfg['control_period'])
 
-    def _publish_observation(self, collided):
-        w, t, msgs = self.world, self.world.time, self.msgs
+    def _advance(self, duration):
+        for r in self.robots:  # each observation out as soon as it is there
+            w = r.world
+            if w.time - r.last_cmd_time > self.cfg['watchdog_timeout']:
+                w.command(0.0, 0.0)  # the cmd_vel watchdog
+            collided = w.step(duration)
+            r.reset_pending = False
+            self._publish_observation(r, collided)
+
+    def _publish_observation(self, robot, collided):
+        w, msgs = robot.world, robot.msgs
+        t = w.time
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
-        self._last_obs = (
+        robot.last_obs = (
             msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),
             msgs.odometry(w.pose, w.vel, t, 'map'), msgs.odometry(w.odom_pose, w.vel, t, 'odom'),
             msgs.laser_scan(w.laser(), t))
-        self._republish_observation()
+        self._republish_observation(robot)
 
-    def _republish_observation(self):
-        """Publish the last observation (again: the sonar ring does not fire anew, so a
-        subscriber that joins late or missed it sees the same ring order as one that did
-        not)."""
-        clock, sonar, collided, truth, odom, scan = self._last_obs
-        self.pub_clock.publish(clock)
+    def _republish_observation(self, robot):
+        """Publish the robot's last observation (again: the sonar ring does not fire anew, so
+        a subscriber that joins late or missed it sees the same ring order as one that did
+        not); the first robot's carries the clock."""
+        clock, sonar, collided, truth, odom, scan = robot.last_obs
+        if self.pub_clock is not None and robot.slot == 0:
+            self.pub_clock.publish(clock)
         for m in sonar:
-            self.pub_sonar.publish(m)
-        self.pub_collision.publish(collided)
-        self.pub_truth.publish(truth)
-        self.pub_odom.publish(odom)
-        self.pub_scan.publish(scan)  # last: a full set
-        self.last_obs_wall = time.monotonic()
+            robot.pub_sonar.publish(m)
+        robot.pub_collision.publish(collided)
+        robot.pub_truth.publish(truth)
+        robot.pub_odom.publish(odom)
+        robot.pub_scan.publish(scan)  # last: a full set
+        robot.last_obs_wall = time.monotonic()
 
 
 def main(args=None):

@@ -90,10 +90,12 @@ class World:
     :param physics_dt: seconds per physics step.
     :param odometry_noise: :class:`OdometryNoise` (default none).
     :param seed: seeds resets and sensor / odometry noise.
+    :param caster: a :class:`~sim_bridge.sensors.RayCaster` of ``occ_map`` to share with other
+        worlds of the same map (it keeps no state of a robot); default a new one.
     """
 
     def __init__(self, occ_map, robot=None, laser=None, sonar=None, physics_dt=0.01,
-                 odometry_noise=None, seed=None):
+                 odometry_noise=None, seed=None, caster=None):
         if not physics_dt > 0:
             raise ValueError(f'physics_dt must be > 0, got {physics_dt!r}')
         self.map = occ_map
@@ -105,7 +107,10 @@ class World:
         self.physics_dt = float(physics_dt)
         self.odometry_noise = odometry_noise
         self.rng = np.random.default_rng(seed)
-        self.caster = RayCaster(occ_map, max(laser.range_max, sonar.range_max))
+        reach = max(laser.range_max, sonar.range_max)
+        if caster is None or caster.map is not occ_map or caster.max_range < reach:
+            caster = RayCaster(occ_map, reach)
+        self.caster = caster
         self.clear = self.caster.clear
         self.time = 0.0
         self.cmd = (0.0, 0.0)

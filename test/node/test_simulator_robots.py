@@ -1,0 +1,148 @@
+"""The simulator node hosting several robots: names, the lockstep barrier, resets."""
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from sim_bridge.messages import seconds
+from sim_bridge.simulator_node import SimulatorNode
+from std_srvs.srv import Trigger
+
+
+def make_sim(ros, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(SimulatorNode(context=ros.ctx, parameter_overrides=overrides))
+
+
+def _stamps(msgs):
+    return [seconds(m.header.stamp) for m in msgs]
+
+
+def _command(ros, pubs, names):
+    t = Twist()
+    t.linear.x, t.angular.z = 0.3, 0.2
+    for n in names:
+        pubs[n].publish(t)
+
+
+def _settle(ros, truth):
+    """Wait until every robot's observation of the period is in (robot 0's comes first)."""
+    assert ros.spin_until(lambda: len({len(v) for v in truth.values()}) == 1)
+
+
+def _setup(ros, robots=2, **params):
+    sim = make_sim(ros, lockstep=True, robots=robots, idle_republish=100.0, **params)
+    names = [f'robot_{k}' for k in range(robots)]
+    truth = {n: ros.collect(Odometry, f'{n}/ground_truth') for n in names}
+    cmd = {n: ros.probe.create_publisher(Twist, f'{n}/cmd_vel', 10) for n in names}
+    assert ros.spin_until(lambda: all(c.get_subscription_count() > 0 for c in cmd.values()))
+    ros.spin_for(0.3)
+    return sim, names, truth, cmd
+
+
+def test_each_robot_has_its_own_topics_and_a_world_seeded_of_its_own(ros):
+    sim = make_sim(ros, lockstep=True, robots=3, seed=5)
+    single = SimulatorNode(context=ros.ctx, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('seed', value=5)])
+    try:
+        # robot 0 of several starts where a lone robot of the same seed does
+        assert np.array_equal(sim.robots[0].world.pose, single.world.pose)
+    finally:
+        single.destroy_node()
+    poses = [tuple(r.world.pose) for r in sim.robots]
+    assert len(set(poses)) == 3  # robots differ
+    topics = dict(ros.probe.get_topic_names_and_types())
+    for k in range(3):
+        for t in ('scan', 'sonar', 'odom', 'ground_truth', 'collision', 'cmd_vel'):
+            assert f'/robot_{k}/{t}' in topics, (k, t)
+    assert '/scan' not in topics and '/cmd_vel' not in topics
+    assert '/map' in topics and '/clock' in topics
+    services = dict(ros.probe.get_service_names_and_types())
+    assert {f'/robot_{k}/reset_robot' for k in range(3)} <= set(services)
+    assert sim.robots[0].world.caster is sim.robots[2].world.caster  # one ray caster
+
+
+def test_a_period_advances_every_robot_once_all_have_commanded(ros):
+    sim, names, truth, cmd = _setup(ros)
+    n0 = {n: len(truth[n]) for n in names}
+    _command(ros, cmd, ['robot_0'])
+    ros.spin_for(0.5)
+    assert all(len(truth[n]) == n0[n] for n in names)  # robot 1 has not commanded yet
+    for k in range(1, 4):
+        _command(ros, cmd, names)
+        assert ros.spin_until(lambda k=k: all(len(truth[n]) >= n0[n] + k for n in names))
+    ros.spin_for(0.2)
+    assert all(len(truth[n]) == n0[n] + 3 for n in names)  # one observation per period
+    stamps = [_stamps(truth[n][-3:]) for n in names]
+    assert stamps[0] == stamps[1]  # one sim time
+    assert np.allclose(np.diff(stamps[0]), 0.1, atol=1e-6)
+    assert sim.robots[0].world.time == sim.robots[1].world.time
+
+
+def test_a_robot_that_stops_commanding_holds_the_others_only_for_the_stall_timeout(ros):
+    sim, names, truth, cmd = _setup(ros, stall_timeout=0.5, watchdog_timeout=0.25)
+    for _ in range(2):  # both drive
+        n = len(truth['robot_0'])
+        _command(ros, cmd, names)
+        assert ros.spin_until(lambda n=n: len(truth['robot_0']) > n)
+    assert sim.robots[1].world.cmd != (0.0, 0.0)
+    _settle(ros, truth)
+    n = {r: len(truth[r]) for r in names}
+    for _ in range(6):  # robot 1 goes silent; robot 0 goes on, at most a timeout later each
+        before = len(truth['robot_0'])
+        _command(ros, cmd, ['robot_0'])
+        assert ros.spin_until(lambda b=before: len(truth['robot_0']) > b, 3.0)
+    _settle(ros, truth)
+    ros.spin_for(0.1)
+    assert len(truth['robot_1']) - n['robot_1'] == len(truth['robot_0']) - n['robot_0'] == 6
+    assert sim.robots[1].world.cmd == (0.0, 0.0)  # its watchdog stopped it
+    assert _stamps(truth['robot_1'][-1:]) == _stamps(truth['robot_0'][-1:])
+    # it takes part again from its next command: then it is waited for
+    _command(ros, cmd, ['robot_1'])
+    ros.spin_for(0.2)
+    before = len(truth['robot_0'])
+    _command(ros, cmd, ['robot_0'])
+    assert ros.spin_until(lambda: len(truth['robot_0']) > before, 0.4)
+
+
+def test_a_reset_is_observed_at_the_next_period_with_one_sim_time(ros):
+    sim, names, truth, cmd = _setup(ros)
+    client = ros.probe.create_client(Trigger, 'robot_1/reset_robot')
+    assert client.wait_for_service(timeout_sec=5.0)
+    before = len(truth['robot_1'])
+    _command(ros, cmd, names)
+    assert ros.spin_until(lambda: len(truth['robot_1']) > before)
+    _settle(ros, truth)
+    n1 = len(truth['robot_1'])
+    _command(ros, cmd, ['robot_0'])  # robot 0 commands; robot 1 is reset instead
+    fut = client.call_async(Trigger.Request())
+    assert ros.spin_until(fut.done)
+    assert fut.result().success
+    assert ros.spin_until(lambda: len(truth['robot_1']) > n1)
+    p = truth['robot_1'][-1].pose.pose.position
+    assert np.allclose((p.x, p.y), sim.robots[1].world.pose[:2])  # the reset pose
+    assert truth['robot_1'][-1].twist.twist.linear.x == 0.0
+    assert _stamps(truth['robot_1'][-1:]) == _stamps(truth['robot_0'][-1:])
+    assert sim.robots[0].world.time == sim.robots[1].world.time
+
+
+def test_an_offset_names_the_robots_and_the_clock_can_be_left_to_another_process(ros):
+    make_sim(ros, lockstep=True, robots=1, robot_offset=2, publish_clock=False,
+             idle_republish=0.1)
+    scans = ros.collect(LaserScan, 'robot_2/scan')
+    clock = ros.collect(Clock, '/clock')
+    assert ros.spin_until(lambda: len(scans) >= 2)
+    ros.spin_for(0.3)
+    assert clock == [] and ros.probe.count_publishers('/clock') == 0
+
+
+@pytest.mark.parametrize('params, message', [
+    (dict(robots=0), 'robots'), (dict(robot_offset=-1), 'robot_offset'),
+    (dict(stall_timeout=0.0), 'stall_timeout'),
+])
+def test_bad_robot_parameters_are_refused_by_name(ros, params, message):
+    with pytest.raises(ValueError, match=message):
+        make_sim(ros, **params)
