@@ -52,6 +52,7 @@ class GPTD(Learner):
     """
 
     method = 'gptd'
+    _episode_attr = '_ep'
 
     def __init__(self, kernel, config=None, **options):
         config = build_config(GPTDConfig, config, options)
@@ -104,13 +105,30 @@ class GPTD(Learner):
             coef = np.zeros(n)
             coef[idx] = 1.0
             k = np.append(k, self.kernel.diag(s[None, :], np.array([a]))[0])
-        self._ep = {'a_prev': coef, 'k_prev': k, 'c': np.zeros(n), 'd': 0.0, 's_inv': 0.0}
+        self._ep = {'a_prev': coef, 'k_prev': k, 'c': np.zeros(n), 'd': 0.0, 's_inv': 0.0,
+                    'x_prev': (s, a)}
+
+    def _follow_dictionary(self, ep):
+        """Extend the episode's vectors to entries another episode added since its last
+        update (several robots on one model, :meth:`swap_episode`): the previous pair's
+        ALD coefficients and ``c`` take 0 on them (the old approximation still holds), its
+        kernel vector their kernel values."""
+        n, m = len(self.dictionary), ep['k_prev'].size
+        if n == m:
+            return
+        s, a = ep['x_prev']
+        D = self.dictionary
+        k_new = self.kernel(s[None, :], np.array([a]), D.states_[m:], D.actions_[m:])[0]
+        ep['k_prev'] = np.append(ep['k_prev'], k_new)
+        ep['a_prev'] = np.append(ep['a_prev'], np.zeros(n - m))
+        ep['c'] = np.append(ep['c'], np.zeros(n - m))
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         if self._ep is None:
             self._start(s, a)
         ep = self._ep
+        self._follow_dictionary(ep)
         g, sig2 = self.gamma, self.config.sigma**2
         lam = g * sig2 * ep['s_inv']
         c_prev, a_prev, k_prev = ep['c'], ep['a_prev'], ep['k_prev']
@@ -147,7 +165,8 @@ class GPTD(Learner):
             c = lam * c_prev + h - self.C_ @ dk
             s_t = (1 + g * g) * sig2 + dk @ (c + lam * c_prev) - lam * g * sig2
         self._apply(c, d, s_t)
-        ep.update({'a_prev': a_t, 'k_prev': k_t, 'c': c, 'd': d, 's_inv': 1.0 / s_t})
+        ep.update({'a_prev': a_t, 'k_prev': k_t, 'c': c, 'd': d, 's_inv': 1.0 / s_t,
+                   'x_prev': (s_next, a_next)})
 
     def _apply(self, c, d, s_t):
         self.alpha_ = self.alpha_ + c * (d / s_t)

@@ -21,6 +21,8 @@ class Learner:
     """
 
     method = 'base'
+    #: the attribute that holds the episode in progress (:meth:`swap_episode`)
+    _episode_attr = '_episode'
 
     def __init__(self, kernel, gamma):
         self.kernel = kernel
@@ -51,6 +53,16 @@ class Learner:
 
     def end_episode(self):
         raise NotImplementedError
+
+    def swap_episode(self, state):
+        """Make ``state`` the episode in progress (``None``: none) and return the one it
+        replaces, so that several episodes, one per robot, go on at once on one model, each
+        kept aside while another updates (:class:`SharedLearner`). What an episode keeps is
+        its own; the dictionary and the model are shared, and an episode's record follows
+        the dictionary's growth by the others (see the learners' ``update``)."""
+        old = getattr(self, self._episode_attr, None)
+        setattr(self, self._episode_attr, state)
+        return old
 
     @property
     def dictionary_size(self):
@@ -110,3 +122,57 @@ def coerce_floats(config, names):
         v = getattr(config, name)
         if isinstance(v, int) and not isinstance(v, bool):
             object.__setattr__(config, name, float(v))
+
+
+class SharedLearner:
+    """One learner that several robots feed at once, each its own episodes: one
+    :meth:`view` per robot, which is what that robot's control loop drives as its learner.
+
+    Every transition of every robot updates the one model (dictionary, weights, fit); each
+    robot's episode in progress is swapped in for its own calls (:meth:`Learner.swap_episode`)
+    and kept aside otherwise. With one robot it is the learner itself, call for call.
+
+    :param learner: a :class:`Learner`.
+    """
+
+    def __init__(self, learner):
+        self.learner = learner
+
+    def view(self):
+        """A new robot's view of the learner (:class:`EpisodeView`)."""
+        return EpisodeView(self.learner)
+
+
+class EpisodeView:
+    """A learner as one robot of a :class:`SharedLearner` sees it: values and settings are
+    the shared learner's; ``begin_episode``, ``update``, ``end_episode`` and
+    ``abort_episode`` act on this robot's episode."""
+
+    def __init__(self, learner):
+        self._learner = learner
+        self._state = None  # this robot's episode while another one's is in
+
+    def __getattr__(self, name):
+        return getattr(self._learner, name)
+
+    def _run(self, fn, *args, **kwargs):
+        other = self._learner.swap_episode(self._state)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            self._state = self._learner.swap_episode(other)
+
+    def begin_episode(self):
+        return self._run(self._learner.begin_episode)
+
+    def update(self, *args, **kwargs):
+        return self._run(self._learner.update, *args, **kwargs)
+
+    def end_episode(self):
+        return self._run(self._learner.end_episode)
+
+    def abort_episode(self):
+        abort = getattr(self._learner, 'abort_episode', None)
+        if abort is not None:
+            self._run(abort)
+        self._state = None

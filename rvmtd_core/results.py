@@ -1,6 +1,8 @@
 """Results files: one row per episode in ``results.csv``, and their summary.
 
-``results.csv`` has the columns :data:`RESULT_COLUMNS`; ``rvmtd-experiment`` rewrites it
+``results.csv`` has the columns :data:`RESULT_COLUMNS` (``robot``: which of several robots
+sharing one learner ran the episode; files from before it have no such column and read as
+before); ``rvmtd-experiment`` rewrites it
 atomically after each seed (:func:`write_results`), the learner node appends a row per
 episode and syncs it (:func:`append_result`); both read it back with :func:`read_results`.
 """
@@ -17,7 +19,7 @@ from rvmtd_core.persistence import atomic_write_bytes
 
 RESULT_COLUMNS = ('method', 'env', 'seed', 'episode', 'steps', 'return', 'dictionary_size',
                   'relevance_vectors', 'wall_s', 'epsilon', 'outcome', 'greedy_steps',
-                  'greedy_return')
+                  'greedy_return', 'robot')
 
 
 def read_results(path):
@@ -57,6 +59,8 @@ def read_results_strict(path):
         raise ValueError(str(exc) if str(exc).startswith(path) else f'{path}: {exc}') from exc
     prev = 0
     for i, row in enumerate(rows, 2):
+        if 'robot' in row and row['robot'] is None:
+            row['robot'] = ''  # a row written without the newest, optional column
         if None in row or any(v is None for v in row.values()):
             raise ValueError(f'{path}, line {i}: wrong number of fields')
         try:
@@ -88,14 +92,23 @@ def append_result(path, row):
     """Append one row (missing columns left empty) to the results file at ``path``, with a
     header if the file is new, and sync it to disk before returning."""
     new = not os.path.exists(path)
-    row = {k: ('' if row.get(k) is None else row.get(k)) for k in RESULT_COLUMNS}
+    columns = RESULT_COLUMNS if new else (_header(path) or RESULT_COLUMNS)
+    row = {k: ('' if row.get(k) is None else row.get(k)) for k in columns}
     with open(path, 'a', newline='') as f:
-        w = csv.DictWriter(f, fieldnames=RESULT_COLUMNS, extrasaction='ignore')
+        # an older file's own columns, so its rows stay aligned with its header
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction='ignore')
         if new:
             w.writeheader()
         w.writerow(row)
         f.flush()
         os.fsync(f.fileno())
+
+
+def _header(path):
+    """The columns of the results file at ``path`` (``None`` if it has no header)."""
+    with open(path, newline='') as f:
+        first = next(csv.reader(f), None)
+    return tuple(first) if first else None
 
 
 def merge_rows(old, new):

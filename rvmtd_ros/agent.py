@@ -106,11 +106,36 @@ class CompassStepper:
         return action_mask(pts, pose, self.task, self.controller.cfg)
 
 
+class EpisodeCount:
+    """Episodes done, counted over the robots that share one learner: numbers are given in
+    the order episodes end (1, 2, 3, ... over all robots, each once), and each robot's own
+    count is kept too.
+
+    :param done: episodes done before (a resumed run counts on from there).
+    :param per_robot: ``{robot: episodes done}`` before, if known.
+    """
+
+    def __init__(self, done=0, per_robot=None):
+        self.done = int(done)
+        self.per_robot = {int(k): int(v) for k, v in (per_robot or {}).items()}
+
+    def finish(self, robot):
+        """Robot ``robot`` ended an episode: return its number."""
+        self.done += 1
+        self.per_robot[robot] = self.per_robot.get(robot, 0) + 1
+        return self.done
+
+    def state(self):
+        """The counts as JSON-able data (a checkpoint's)."""
+        return {'done': self.done, 'per_robot': {str(k): v for k, v in self.per_robot.items()}}
+
+
 @dataclass(frozen=True)
 class EpisodeEnd:
     """What :meth:`NavigationAgent.learn` reports when an episode has ended.
 
-    :param episode: its number, from 1. :param outcome: ``'goal'`` or ``'timeout'``.
+    :param episode: its number, from 1 (over every robot sharing the learner).
+    :param outcome: ``'goal'`` or ``'timeout'``. :param robot: the robot that ran it.
     """
 
     episode: int
@@ -118,6 +143,7 @@ class EpisodeEnd:
     ret: float
     outcome: str
     wall_s: float
+    robot: int = 0
 
 
 class NavigationAgent:
@@ -130,20 +156,29 @@ class NavigationAgent:
         :class:`~rvmtd_core.control.EpsilonSchedule`.
     :param rng: ``numpy.random.Generator`` for exploration and tie-breaking.
     :param learn: update the learner; ``False`` acts greedily on it without exploring.
-    :param episode: episodes already done (a resumed run counts on from there).
+    :param episode: episodes already done (a resumed run counts on from there), or an
+        :class:`EpisodeCount` shared with the other robots of one learner (each robot's
+        agent then drives an :class:`~rvmtd_core.learner.EpisodeView` of it).
+    :param robot: this robot's index (in :class:`EpisodeEnd` and the count).
     """
 
-    def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0):
+    def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0, robot=0):
         self.learner = learner
         self.stepper = stepper
         self.task = stepper.task
         self.schedule = schedule
         self.rng = rng
         self.learn_enabled = bool(learn)
-        self.episode = int(episode)
+        self.count = episode if isinstance(episode, EpisodeCount) else EpisodeCount(episode)
+        self.robot = int(robot)
         self.current = None  # the Episode in progress
         self._wall0 = None
         self._finished_step = False
+
+    @property
+    def episode(self):
+        """Episodes done (over every robot of a shared count)."""
+        return self.count.done
 
     @property
     def in_episode(self):
@@ -185,10 +220,9 @@ class NavigationAgent:
         if not ep.done:
             return None
         self.current = None
-        self.episode += 1
-        return EpisodeEnd(self.episode, ep.steps, ep.ret,
+        return EpisodeEnd(self.count.finish(self.robot), ep.steps, ep.ret,
                           'goal' if ep.terminated else 'timeout',
-                          round(time.monotonic() - self._wall0, 6))
+                          round(time.monotonic() - self._wall0, 6), self.robot)
 
     def abort(self):
         """Drop the episode in progress without learning from it."""

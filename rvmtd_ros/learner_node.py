@@ -12,6 +12,11 @@ recent sonar readings show clear for the whole step (``rvmtd_ros.task.blocked_he
 The model is saved atomically every ``checkpoint_every`` episodes and on shutdown, and an
 existing model file is resumed on start (episode count, dictionary, weights, exploration
 state, RNG), so a killed learner loses at most the episode in progress.
+
+With ``robots`` > 1 it drives that many robots (topics and services under ``robot_<k>/``),
+each running its own episodes, every transition going into the one model; results rows
+carry the ``robot``, episodes are numbered in the order they end, and the checkpoint keeps
+each robot's count.
 """
 
 from __future__ import annotations
@@ -37,11 +42,12 @@ from rvmtd_core.kernels import (
     StateActionKernel,
     compass_action_kernel,
 )
+from rvmtd_core.learner import SharedLearner
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_core.presets import METHODS, default_epsilon, make_learner
 from rvmtd_core.results import append_result, read_results_strict, write_results
 from rvmtd_core.rvmtd import RVMTDConfig
-from rvmtd_ros.agent import CompassStepper, NavigationAgent
+from rvmtd_ros.agent import CompassStepper, EpisodeCount, NavigationAgent
 from rvmtd_ros.experiment import NAV_OPTIMISTIC_VALUE, NAV_STATE_VARIANCE, nav_learner_configs
 from rvmtd_ros.scan_check import ScanCheck
 from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
@@ -57,6 +63,7 @@ from sim_bridge.params import (
     positive,
     unit_interval,
 )
+from sim_bridge.robots import robot_prefixes
 from sim_bridge.run_node import run_node
 from sim_bridge.worlds import load_world
 from std_msgs.msg import String
@@ -97,12 +104,51 @@ PARAMS = (
           'the next episode starts where the robot is'),
     Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
           'and the node says what it waits for', positive),
+    Param('robots', 1, 'robots driven, each with its own episodes, all feeding the one model; '
+          'their topics and services under robot_<k>/ (one robot at robot_offset 0: the '
+          'bare names)', count),
+    Param('robot_offset', 0, 'index k of the first robot driven (robot_<k>/...)',
+          lambda v: None if isinstance(v, int) and v >= 0 else 'must be an integer >= 0'),
+    Param('bare_names', True, 'one robot at robot_offset 0 uses the bare names (scan, '
+          'cmd_vel, ...); false: robot_0/... (the first of several processes)'),
 ) + config_params(RVMTDConfig, _RVMTD, only=LEARNER_PARAMS) + config_params(
     GPTDConfig, _GPTD, only=('sigma',)) + config_params(NavigationConfig)
 
 
+class _Link:
+    """One robot the node drives: its agent, topics, sensor state and reset bookkeeping."""
+
+    def __init__(self, index, prefix, agent):
+        self.index = index  # k of robot_<k>
+        self.prefix = prefix
+        self.agent = agent
+        self.say = f'{prefix.rstrip("/")}: ' if prefix else ''  # log lines name the robot
+        self.pose = None
+        self.pose_stamp = None
+        self.scan_check = ScanCheck()
+        self.scan_publishers = 0
+        self.last_scan_wall = None
+        self.stalled = False
+        self.waiting_reset = False
+        self.reset_future = None
+        self.reset_sent_at = None
+        self.idle = False  # no episode left for it to run
+
+    @property
+    def busy(self):
+        """In an episode, or about to start one."""
+        return self.agent.in_episode or self.waiting_reset
+
+
 class LearnerNode(Node):
-    """On-policy navigation learning over ROS topics; the logic lives in the ROS-free parts."""
+    """On-policy navigation learning over ROS topics; the logic lives in the ROS-free parts.
+
+    With ``robots`` > 1 it drives that many robots at once, each with its own
+    :class:`NavigationAgent` (episodes, heading controller, sensor readings, topics) and all
+    of them feeding one learner (:class:`~rvmtd_core.learner.SharedLearner`); episodes are
+    numbered in the order they end, over all robots, and a robot whose sensors go silent is
+    stopped and waited for while the others go on.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('learner', **kwargs)
@@ -121,15 +167,16 @@ class LearnerNode(Node):
             self.task = NavigationTask(tuple(goal), radius, self.nav.max_steps)
         except ValueError as exc:
             raise ValueError(f'parameters goal_x/goal_y/goal_radius: {exc}') from exc
+        prefixes = robot_prefixes(cfg['robots'], cfg['robot_offset'], cfg['bare_names'])
 
         self.rng = np.random.default_rng(cfg['seed'])
         self.learner = None
         self._snapshot = None
         self._snapshot_saved = True
         self._unwritten_rows = []
-        episode = 0
+        count = EpisodeCount()
         if cfg['model_path'] and os.path.exists(cfg['model_path']):
-            episode = self._resume(cfg['model_path'])
+            count = self._resume(cfg['model_path'])
         if self.learner is None:
             if cfg['mode'] == 'evaluate':
                 raise ValueError(f'parameter model_path: evaluate mode needs a saved model, '
@@ -149,38 +196,57 @@ class LearnerNode(Node):
         if math.isnan(eps0):
             eps0 = default_epsilon(self.learner.method)
         self.schedule = EpsilonSchedule(eps0, cfg['epsilon_decay'])
-        stepper = CompassStepper(self.task, action_mask=self.nav.action_mask,
-                                 mask_sonar_window=self.nav.mask_sonar_window)
-        self.agent = NavigationAgent(self.learner, stepper, self.schedule, self.rng,
-                                     learn=cfg['mode'] == 'train', episode=episode)
-
-        self.pose = None
-        self.pose_stamp = None
-        self.scan_check = ScanCheck()
-        self.scan_publishers = 0
-        self.last_scan_wall = None
-        self.stalled = False
-        self.waiting_reset = False
-        self.finished = False
+        self.count = count
+        shared = SharedLearner(self.learner)
+        self.links = []
+        for i, prefix in enumerate(prefixes):
+            stepper = CompassStepper(self.task, action_mask=self.nav.action_mask,
+                                     mask_sonar_window=self.nav.mask_sonar_window)
+            learner = self.learner if len(prefixes) == 1 else shared.view()
+            agent = NavigationAgent(learner, stepper, self.schedule, self.rng,
+                                    learn=cfg['mode'] == 'train', episode=count,
+                                    robot=cfg['robot_offset'] + i)
+            self.links.append(_Link(cfg['robot_offset'] + i, prefix, agent))
+        self.finished = self.episode >= cfg['episodes']
 
         cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
-        self.pub_cmd = self.create_publisher(cmd_type, 'cmd_vel', 10)
         self.pub_stats = self.create_publisher(String, 'episode_stats',
                                                QoSProfile(depth=100))
         self.pub_markers = self.create_publisher(MarkerArray, 'learner_markers',
                                                  QoSProfile(depth=1))
         self.world_extent = occ.extent
-        self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
-        self.create_subscription(Range, 'sonar', self._on_sonar, qos_profile_sensor_data)
-        self.create_subscription(Odometry, cfg['state_source'], self._on_pose,
-                                 qos_profile_sensor_data)
-        self.reset_client = (self.create_client(Trigger, cfg['reset_service'])
-                             if cfg['reset_service'] else None)
+        for link in self.links:
+            p = link.prefix
+            link.pub_cmd = self.create_publisher(cmd_type, p + 'cmd_vel', 10)
+            self.create_subscription(LaserScan, p + 'scan',
+                                     lambda m, k=link: self._on_scan(k, m),
+                                     qos_profile_sensor_data)
+            self.create_subscription(Range, p + 'sonar', lambda m, k=link: self._on_sonar(k, m),
+                                     qos_profile_sensor_data)
+            self.create_subscription(Odometry, p + cfg['state_source'],
+                                     lambda m, k=link: self._on_pose(k, m),
+                                     qos_profile_sensor_data)
+            link.reset_client = (self.create_client(Trigger, p + cfg['reset_service'])
+                                 if cfg['reset_service'] else None)
         self.create_timer(0.5, self._watch_sensors)
+        robots = '' if len(self.links) == 1 else f', {len(self.links)} robots'
         self.get_logger().info(
             f'{self.learner.method} on {cfg["world"]}, goal ({goal[0]:.2f}, {goal[1]:.2f}), '
-            f'episode {self.episode + 1} of {cfg["episodes"]}; waiting for scan and '
+            f'episode {self.episode + 1} of {cfg["episodes"]}{robots}; waiting for scan and '
             f'{cfg["state_source"]}')
+
+    # the first robot's, as a single-robot node has them
+    @property
+    def agent(self):
+        return self.links[0].agent
+
+    @property
+    def scan_check(self):
+        return self.links[0].scan_check
+
+    @property
+    def scan_publishers(self):
+        return self.links[0].scan_publishers
 
     # ------------------------------------------------------------------ persistence
     def _resume(self, path):
@@ -193,15 +259,20 @@ class LearnerNode(Node):
         state = extra.get('rng')
         if state:
             self.rng.bit_generator.state = state
+        per_robot = extra.get('robots') or {}
         self._trim_results(episode)
+        mine = ''
+        if per_robot:
+            mine = ' (' + ', '.join(f'robot_{k}: {v}' for k, v in sorted(
+                per_robot.items(), key=lambda kv: int(kv[0]))) + ')'
         self.get_logger().info(f'resumed {path}: {episode} episodes done, dictionary '
-                               f'{learner.dictionary_size}')
-        return episode
+                               f'{learner.dictionary_size}{mine if len(per_robot) > 1 else ""}')
+        return EpisodeCount(episode, per_robot)
 
     @property
     def episode(self):
-        """Episodes done, those of a resumed model included."""
-        return self.agent.episode
+        """Episodes done (over every robot), those of a resumed model included."""
+        return self.count.done
 
     def _trim_results(self, episode):
         """Drop result rows of episodes the model does not hold (written just before a
@@ -221,9 +292,12 @@ class LearnerNode(Node):
 
     def _snapshot_now(self):
         """Copy the model as it is at an episode end: what a save writes, even if an episode
-        is in progress (or was cut mid-update by Ctrl-C) when the save happens."""
+        is in progress (or was cut mid-update by Ctrl-C) when the save happens. With several
+        robots, the others' episodes in progress are not in it (their dictionary entries
+        are): a resume starts every robot on a new episode."""
         self._snapshot = model_snapshot(self.learner, extra={
-            'episode': self.episode, 'rng': self.rng.bit_generator.state})
+            'episode': self.episode, 'rng': self.rng.bit_generator.state,
+            'robots': self.count.state()['per_robot']})
         self._snapshot_saved = False
 
     def save(self):
@@ -249,75 +323,92 @@ class LearnerNode(Node):
             self._snapshot_saved = True
 
     # ------------------------------------------------------------------ inputs
-    def _on_sonar(self, msg):
+    def _on_sonar(self, link, msg):
         try:
             i = int(msg.header.frame_id.rsplit('_', 1)[1])
         except (IndexError, ValueError):
             return
-        self.agent.record_sonar(i, seconds(msg.header.stamp), msg.range)
+        link.agent.record_sonar(i, seconds(msg.header.stamp), msg.range)
 
-    def _on_pose(self, msg):
+    def _on_pose(self, link, msg):
+        self._reset_answered(link)
         p = msg.pose.pose
         pose = (p.position.x, p.position.y, quaternion_yaw(p.orientation))
         if all(math.isfinite(v) for v in pose):
-            self.pose = pose
-            self.pose_stamp = seconds(msg.header.stamp)
+            link.pose = pose
+            link.pose_stamp = seconds(msg.header.stamp)
         else:
-            self.get_logger().warning(f'ignoring a non-finite pose {pose}',
+            self.get_logger().warning(f'{link.say}ignoring a non-finite pose {pose}',
                                       throttle_duration_sec=5.0)
 
     def _watch_sensors(self):
         now = time.monotonic()
-        n = self.count_publishers('scan')
-        self.scan_publishers = n
+        for link in self.links:
+            self._watch(link, now)
+
+    def _watch(self, link, now):
+        n = self.count_publishers(link.prefix + 'scan')
+        link.scan_publishers = n
         if n > 1:
             self.get_logger().warning(
-                f'{n} publishers on scan: scans that do not fit the stream are dropped, but '
-                f'two sensors or simulators on one topic mix their readings',
+                f'{n} publishers on {link.prefix}scan: scans that do not fit the stream are '
+                f'dropped, but two sensors or simulators on one topic mix their readings',
                 throttle_duration_sec=30.0)
-        if self.waiting_reset:
-            self._try_reset()
-        if self.last_scan_wall is None:
-            self.get_logger().info('waiting for scan and pose ...', throttle_duration_sec=5.0)
+        if link.waiting_reset:
+            self._try_reset(link)
+        if link.last_scan_wall is None:
+            self.get_logger().info(f'{link.say}waiting for scan and pose ...',
+                                   throttle_duration_sec=5.0)
             return
-        if now - self.last_scan_wall > self.cfg['sensor_timeout'] and not self.finished:
-            if not self.stalled:
-                self._command(0.0, 0.0)
+        if now - link.last_scan_wall > self.cfg['sensor_timeout'] and not self.finished:
+            if not link.stalled:
+                self._command(link, 0.0, 0.0)
                 self.get_logger().warning(
-                    f'no scan for {now - self.last_scan_wall:.1f} s: robot stopped, waiting '
-                    f'for scan and {self.cfg["state_source"]}')
-            self.stalled = True
+                    f'{link.say}no scan for {now - link.last_scan_wall:.1f} s: robot stopped, '
+                    f'waiting for scan and {self.cfg["state_source"]}')
+            link.stalled = True
 
-    def _on_scan(self, msg):
+    def _on_scan(self, link, msg):
+        self._reset_answered(link)
         t = seconds(msg.header.stamp)
-        ranges, why = self.scan_check.check(msg.ranges, msg.angle_min, msg.angle_increment,
-                                            msg.range_min, msg.range_max, t, self.pose_stamp)
+        ranges, why = link.scan_check.check(msg.ranges, msg.angle_min, msg.angle_increment,
+                                            msg.range_min, msg.range_max, t, link.pose_stamp)
         if ranges is None:
-            self.get_logger().warning(f'dropped a scan ({self.scan_check.dropped} so far): '
-                                      f'{why}', throttle_duration_sec=5.0)
+            self.get_logger().warning(f'{link.say}dropped a scan ({link.scan_check.dropped} so '
+                                      f'far): {why}', throttle_duration_sec=5.0)
             return
-        self.last_scan_wall = time.monotonic()
-        if self.stalled:
-            self.stalled = False
-            self.get_logger().info('sensors are back; carrying on')
-        if self.finished or self.waiting_reset or self.pose is None:
+        link.last_scan_wall = time.monotonic()
+        if link.stalled:
+            link.stalled = False
+            self.get_logger().info(f'{link.say}sensors are back; carrying on')
+        if self.finished or link.waiting_reset or link.pose is None:
+            return
+        if link.idle or (not link.agent.in_episode and not self._episode_left(link)):
+            link.idle = True
+            self._command(link, 0.0, 0.0)  # keeps a lockstep simulator's other robots going
             return
         angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
-        cmd = self.agent.observe(self.pose, t, ranges, angles)
+        cmd = link.agent.observe(link.pose, t, ranges, angles)
         if cmd is not None:
-            self._command(*cmd)  # one command per observation: lockstep steps on it
-        ended = self.agent.learn()  # after the command: the simulator steps meanwhile
+            self._command(link, *cmd)  # one command per observation: lockstep steps on it
+        ended = link.agent.learn()  # after the command: the simulator steps meanwhile
         if ended is not None:
-            self._end_episode(ended)
+            self._end_episode(link, ended)
 
-    def _end_episode(self, ended):
+    def _episode_left(self, link):
+        """Whether an episode is left for ``link`` to start: those done and those the other
+        robots run fall short of ``episodes``."""
+        others = sum(k.busy for k in self.links if k is not link)
+        return self.episode + others < self.cfg['episodes']
+
+    def _end_episode(self, link, ended):
         stats = {
             'method': self.learner.method, 'env': f'nav-{self.cfg["world"]}',
             'seed': self.cfg['seed'], 'episode': ended.episode, 'steps': ended.steps,
             'return': ended.ret, 'outcome': ended.outcome,
             'dictionary_size': self.learner.dictionary_size,
             'relevance_vectors': self.learner.relevance_vectors,
-            'wall_s': ended.wall_s,
+            'wall_s': ended.wall_s, 'robot': ended.robot,
         }
         self.pub_stats.publish(String(data=json.dumps(stats)))
         # The row first, then the model: on resume, rows past the model's count are dropped,
@@ -325,18 +416,24 @@ class LearnerNode(Node):
         self._append_result(stats)
         self._snapshot_now()
         self.pub_markers.publish(self._markers())
-        self.get_logger().info(f'episode {ended.episode}: {ended.outcome} in {ended.steps} '
-                               f'steps, return {ended.ret:.0f}, dictionary '
+        self.get_logger().info(f'{link.say}episode {ended.episode}: {ended.outcome} in '
+                               f'{ended.steps} steps, return {ended.ret:.0f}, dictionary '
                                f'{stats["dictionary_size"]}')
         if self.episode % self.cfg['checkpoint_every'] == 0:
             self.save()
-        self._command(0.0, 0.0)
+        self._command(link, 0.0, 0.0)
         if self.episode >= self.cfg['episodes']:
             self.finished = True
+            for k in self.links if len(self.links) > 1 else ():
+                k.agent.abort()  # the others' episodes in progress are not needed
+                self._command(k, 0.0, 0.0)
             self.save()
             self.get_logger().info(f'all {self.episode} episodes done')
             return
-        self._request_reset()
+        if not self._episode_left(link):
+            link.idle = True
+            return
+        self._request_reset(link)
 
     def _markers(self, spacing=1.0):
         """RViz markers: the dictionary's states (points) and the greedy action on a grid
@@ -378,45 +475,57 @@ class LearnerNode(Node):
                 f'could not write to {path} ({exc.strerror or exc}); {len(self._unwritten_rows)} '
                 f'row(s) kept to write at the next episode end')
 
-    def _request_reset(self):
-        if self.reset_client is None:
+    def _request_reset(self, link):
+        if link.reset_client is None:
             return
-        self.waiting_reset = True
-        self._reset_sent_at = None
-        self._try_reset()
+        link.waiting_reset = True
+        link.reset_sent_at = None
+        self._try_reset(link)
 
-    def _try_reset(self):
+    def _try_reset(self, link):
         """Call the reset service once it is there; call again if an answer never comes
         (the simulator was restarted mid-call)."""
         now = time.monotonic()
-        if self._reset_sent_at is not None and now - self._reset_sent_at < 10.0:
+        if link.reset_sent_at is not None and now - link.reset_sent_at < 10.0:
             return
-        if not self.reset_client.service_is_ready():
-            self.get_logger().info(f'waiting for the reset service {self.cfg["reset_service"]}',
+        if not link.reset_client.service_is_ready():
+            self.get_logger().info(f'waiting for the reset service '
+                                   f'{link.prefix}{self.cfg["reset_service"]}',
                                    throttle_duration_sec=5.0)
             return
-        self._reset_sent_at = now
-        self.reset_client.call_async(Trigger.Request()).add_done_callback(self._on_reset_done)
+        link.reset_sent_at = now
+        link.reset_future = fut = link.reset_client.call_async(Trigger.Request())
+        fut.add_done_callback(lambda f, k=link: self._on_reset_done(k, f))
 
-    def _on_reset_done(self, fut):
-        if not self.waiting_reset:
+    def _reset_answered(self, link):
+        """Take the reset's answer before a message that came after it: rclpy runs a
+        future's callbacks as a task of their own, which can come after the simulator's
+        first observation from the new pose (published after its answer)."""
+        fut = link.reset_future
+        if link.waiting_reset and fut is not None and fut.done():
+            self._on_reset_done(link, fut)
+
+    def _on_reset_done(self, link, fut):
+        if not link.waiting_reset or fut is not link.reset_future:
             return
-        self.waiting_reset = False
-        self.pose = None  # take the pose published after the reset
+        link.waiting_reset = False
+        link.reset_future = None
+        link.pose = None  # take the pose published after the reset
         res = fut.result()
         if res is None or not res.success:
-            self.get_logger().warning(f'reset failed: {getattr(res, "message", "no answer")}')
+            self.get_logger().warning(f'{link.say}reset failed: '
+                                      f'{getattr(res, "message", "no answer")}')
 
-    def _command(self, v, w):
+    def _command(self, link, v, w):
         twist = Twist()
         twist.linear.x, twist.angular.z = float(v), float(w)
         if self.cfg['use_stamped_cmd_vel']:
             msg = TwistStamped()
             msg.header.stamp = self.get_clock().now().to_msg()
             msg.twist = twist
-            self.pub_cmd.publish(msg)
+            link.pub_cmd.publish(msg)
         else:
-            self.pub_cmd.publish(twist)
+            link.pub_cmd.publish(twist)
 
 
 def main(args=None):

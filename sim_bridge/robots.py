@@ -5,15 +5,17 @@ A simulator process hosts robots ``robot_offset .. robot_offset + robots - 1``; 
 drives the same kind of range. Each robot's topics and services are under its own prefix,
 ``robot_<k>/`` (``robot_0/scan``, ``robot_0/cmd_vel``, ``robot_0/reset_robot``, ...), except
 that a lone robot with offset 0 keeps the bare names (``scan``, ``cmd_vel``, ...), so a
-single-robot setup reads as it always has.
+single-robot setup reads as it always has (``bare_names:=false`` gives it ``robot_0/`` too,
+for the first of several processes).
 """
 
 from __future__ import annotations
 
 
-def robot_prefixes(robots, offset=0):
+def robot_prefixes(robots, offset=0, bare=True):
     """The topic prefixes of robots ``offset .. offset + robots - 1``: ``['']`` for one robot
-    at offset 0, else ``['robot_<k>/', ...]``.
+    at offset 0 when ``bare`` (the single-robot names), else ``['robot_<k>/', ...]`` (for
+    one of several processes: the robot ``robot_0`` of a simulator that hosts only it).
 
     :raises ValueError: for fewer than one robot or a negative offset.
     """
@@ -21,7 +23,7 @@ def robot_prefixes(robots, offset=0):
         raise ValueError(f'robots must be an integer >= 1, got {robots!r}')
     if isinstance(offset, bool) or int(offset) != offset or offset < 0:
         raise ValueError(f'robot_offset must be an integer >= 0, got {offset!r}')
-    if robots == 1 and offset == 0:
+    if robots == 1 and offset == 0 and bare:
         return ['']
     return [f'robot_{offset + i}/' for i in range(int(robots))]
 

@@ -78,6 +78,8 @@ PARAMS = (
     Param('robot_offset', 0, 'index k of the first robot hosted (robot_<k>/...), so that '
           'several simulator processes host disjoint robots',
           lambda v: None if isinstance(v, int) and v >= 0 else 'must be an integer >= 0'),
+    Param('bare_names', True, 'one robot at robot_offset 0 uses the bare names (scan, '
+          'cmd_vel, ...); false: robot_0/... (the first of several processes)'),
     Param('publish_clock', True, 'publish /clock (with several simulator processes, only '
           'one should)'),
     Param('stall_timeout', 5.0, 'lockstep with several robots: wall seconds after a '
@@ -104,7 +106,7 @@ class _Robot:
         self.last_cmd_time = -math.inf
         self.last_obs = None
         self.last_obs_wall = time.monotonic()
-        self.reset_pending = False  # reset; its observation comes with the next period
+        self.reset_pending = False  # reset, its observation not published yet
 
 
 class SimulatorNode(Node):
@@ -132,7 +134,8 @@ class SimulatorNode(Node):
         self.start_mask = self.task.start_mask if self.task else None
         self.robots = []
         caster = None
-        for slot, prefix in enumerate(robot_prefixes(cfg['robots'], cfg['robot_offset'])):
+        prefixes = robot_prefixes(cfg['robots'], cfg['robot_offset'], cfg['bare_names'])
+        for slot, prefix in enumerate(prefixes):
             index = cfg['robot_offset'] + slot
             world = World(
                 self.map,
@@ -153,9 +156,8 @@ class SimulatorNode(Node):
                                         time.monotonic())
                         if cfg['lockstep'] and len(self.robots) > 1 else None)
         self._stalled = []
-        if self.barrier is not None:
-            self._after_reset = self.create_timer(1e-4, self._period_after_reset)
-            self._after_reset.cancel()
+        self._after_reset = self.create_timer(1e-4, self._after_reset_answer)
+        self._after_reset.cancel()
 
         sonar_qos = QoSProfile(depth=16 * 50, reliability=ReliabilityPolicy.RELIABLE)
         cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
@@ -246,7 +248,12 @@ class SimulatorNode(Node):
             return response
         if len(self.robots) == 1:
             robot.world.step(robot.world.physics_dt)  # time moves on, never back
-            self._publish_observation(robot, collided=False)
+            self._observe(robot, collided=False)
+            # published once this answer is out, so that a client that waits for the answer
+            # and then for the new pose does not see the pose go by first (it would wait
+            # for the next repeat); a period stepped meanwhile publishes its own
+            robot.reset_pending = True
+            self._after_reset.reset()
         else:
             # observed at the next period, which steps every world alike: one sim time
             robot.reset_pending = True
@@ -259,9 +266,14 @@ class SimulatorNode(Node):
         response.message = f'robot at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
         return response
 
-    def _period_after_reset(self):
+    def _after_reset_answer(self):
         self._after_reset.cancel()
-        if self.barrier.due(time.monotonic()) and not self.paused:
+        if self.barrier is None:
+            for r in self.robots:
+                if r.reset_pending:
+                    r.reset_pending = False
+                    self._republish_observation(r)
+        elif self.barrier.due(time.monotonic()) and not self.paused:
             self._period()
 
     def _on_pause(self, request, response):
@@ -310,6 +322,11 @@ class SimulatorNode(Node):
             self._publish_observation(r, collided)
 
     def _publish_observation(self, robot, collided):
+        self._observe(robot, collided)
+        self._republish_observation(robot)
+
+    def _observe(self, robot, collided):
+        """Take the robot's observation now (the sonar ring fires) without publishing it."""
         w, msgs = robot.world, robot.msgs
         t = w.time
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
@@ -317,7 +334,6 @@ class SimulatorNode(Node):
             msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),
             msgs.odometry(w.pose, w.vel, t, 'map'), msgs.odometry(w.odom_pose, w.vel, t, 'odom'),
             msgs.laser_scan(w.laser(), t))
-        self._republish_observation(robot)
 
     def _republish_observation(self, robot):
         """Publish the robot's last observation (again: the sonar ring does not fire anew, so

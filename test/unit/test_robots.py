@@ -9,6 +9,7 @@ def test_one_robot_at_offset_0_keeps_the_bare_names_others_are_prefixed():
     assert robot_prefixes(1) == ['']
     assert robot_prefixes(3) == ['robot_0/', 'robot_1/', 'robot_2/']
     assert robot_prefixes(1, 2) == ['robot_2/']
+    assert robot_prefixes(1, 0, bare=False) == ['robot_0/']
     assert robot_prefixes(2, 4) == ['robot_4/', 'robot_5/']
 
 
