@@ -31,7 +31,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan, Range
-from sim_bridge.params import Param, declare, non_negative, one_of
+from sim_bridge.params import Param, count, declare, non_negative, one_of
+from sim_bridge.robots import robot_prefixes
 from sim_bridge.run_node import run_node
 from std_msgs.msg import Bool, String
 
@@ -68,7 +69,15 @@ PARAMS = (
           'free space than this many MB', non_negative),
     Param('reserve_mb', 4.0, 'MB set aside in the bag folder at start-up and freed to close '
           'the bag when a write fails on a full disk', non_negative),
+    Param('robots', 1, "robots recorded: each one's topics under robot_<k>/ (one robot at "
+          "robot_offset 0: the bare names); episode_stats is the learner's, once", count),
+    Param('robot_offset', 0, 'index k of the first robot recorded (robot_<k>/...)',
+          lambda v: None if isinstance(v, int) and v >= 0 else 'must be an integer >= 0'),
+    Param('bare_names', True, 'one robot at robot_offset 0 uses the bare names; false: '
+          'robot_0/...'),
 )
+#: The topics that are the learner's, not a robot's: recorded once, without a prefix.
+SHARED_TOPICS = ('episode_stats',)
 
 
 def free_mb(path):
@@ -136,8 +145,17 @@ class RecorderNode(Node):
 
         typestore = get_typestore(Stores.ROS2_JAZZY)
         self.path = path
-        self.counts = dict.fromkeys(topics, 0)
-        self.seen = dict.fromkeys(topics, 0)
+        prefixes = robot_prefixes(cfg['robots'], cfg['robot_offset'], cfg['bare_names'])
+        names = {}  # the name recorded -> its topic in TOPICS
+        for prefix in prefixes:
+            for t in topics:
+                if t not in SHARED_TOPICS:
+                    names[prefix + t] = t
+        for t in topics:
+            if t in SHARED_TOPICS:
+                names[t] = t
+        self.counts = dict.fromkeys(names, 0)
+        self.seen = dict.fromkeys(names, 0)
         self.stopped = None  # why recording stopped early
         self.receiving = False
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -146,18 +164,20 @@ class RecorderNode(Node):
         self._open_and_probe()
         self._conn_ids = {}
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic in topics:
-            msg_type, type_name = TOPICS[topic]
+        for topic, kind in names.items():
+            msg_type, type_name = TOPICS[kind]
             conn = self.writer.add_connection(self.resolve_topic_name(topic), type_name,
                                               typestore=typestore)
             self._conn_ids[topic] = conn.id
-            self.create_subscription(msg_type, topic,
-                                     lambda data, c=conn, t=topic: self._write(c, t, data),
-                                     qos, raw=True)
+            self.create_subscription(
+                msg_type, topic,
+                lambda data, c=conn, t=topic, s=kind == 'scan': self._write(c, t, data, s),
+                qos, raw=True)
         self.create_timer(1.0, self._check_disk)
         every = f', every {self.scan_every}th scan' if self.scan_every > 1 else ''
+        robots = f' of {len(prefixes)} robots' if len(prefixes) > 1 else ''
         self.get_logger().info(
-            f'recording {", ".join(topics)} to {path} ({cfg["profile"]} profile, '
+            f'recording {", ".join(topics)}{robots} to {path} ({cfg["profile"]} profile, '
             f'{cfg["compression"]} compression{every}); waiting for messages')
 
     def _open_and_probe(self):
@@ -186,11 +206,11 @@ class RecorderNode(Node):
             raise ValueError(f'parameter bag_path: cannot write the bag {self.path!r}: '
                              f'{exc.strerror or exc}') from exc
 
-    def _write(self, conn, topic, data):
+    def _write(self, conn, topic, data, scan=False):
         if self.writer is None:
             return
         self.seen[topic] += 1
-        if topic == 'scan' and (self.seen[topic] - 1) % self.scan_every:
+        if scan and (self.seen[topic] - 1) % self.scan_every:
             return
         good = self.writer.storage.bio.tell()
         try:

@@ -24,6 +24,11 @@ Stopping and resuming:
   rather than numbering episodes from 1 again.
 - A simulator that dies (kill -9, a crash) is restarted and the learner carries on; a
   recorder that dies leaves the run going without a bag.
+
+Many robots: ``--robots N`` trains N robots at once, each running its own episodes, every
+transition going into the one model (results rows carry the ``robot``); ``--simulators K``
+spreads them over K simulator processes (one per core), of which one that dies is
+restarted while the robots of the others go on. A resume may use another ``--robots``.
 """
 
 from __future__ import annotations
@@ -91,8 +96,10 @@ def _die_with_parent(parent_pid):
     return preexec
 
 
-def _node(module, params, log_path, env, keep_fds=()):
+def _node(module, params, log_path, env, keep_fds=(), name=None):
     cmd = [sys.executable, '-m', module, '--ros-args']
+    if name:
+        cmd += ['-r', f'__node:={name}']
     for k, v in params.items():
         cmd += ['-p', f'{k}:={v}']
     log = open(log_path, 'a')
@@ -295,6 +302,17 @@ def prepare_out(out):
 
 
 # ---------------------------------------------------------------------- the command
+def spread(robots, simulators):
+    """``[(robot_offset, robots)]`` of each simulator process: the robots in contiguous runs,
+    as even as they go (5 over 2: robots 0-2 and 3-4)."""
+    out, offset = [], 0
+    for j in range(simulators):
+        n = robots // simulators + (j < robots % simulators)
+        out.append((offset, n))
+        offset += n
+    return out
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog='rvmtd-train', description=__doc__.split('\n')[0])
     p.add_argument('--world', default='s1', help='s1, s2 or a task YAML')
@@ -310,6 +328,12 @@ def build_parser():
     p.add_argument('--bag-profile', default='full', choices=('full', 'light'),
                    help="recorder profile: 'full' records every topic, 'light' every topic "
                         "but sonar, and the scan every 5th control period")
+    p.add_argument('--robots', type=int, default=1,
+                   help='robots trained at once, each with its own episodes, all feeding the '
+                        'one model (topics under robot_<k>/ when more than one)')
+    p.add_argument('--simulators', type=int, default=1,
+                   help='simulator processes the robots are spread over (at most --robots); '
+                        'one that dies is restarted while the others go on')
     p.add_argument('--time-limit', type=float, default=None,
                    help='stop after this many seconds (the episode in progress is dropped, '
                         'every finished one is kept), then summarise')
@@ -332,6 +356,13 @@ def main(argv=None):
         return 2
     if args.max_steps < 1:
         print('rvmtd-train: error: --max-steps must be >= 1', file=sys.stderr)
+        return 2
+    if args.robots < 1:
+        print('rvmtd-train: error: --robots must be >= 1', file=sys.stderr)
+        return 2
+    if not 1 <= args.simulators <= args.robots:
+        print(f'rvmtd-train: error: --simulators must be in 1..--robots ({args.robots}), got '
+              f'{args.simulators}', file=sys.stderr)
         return 2
     stopping = []
 
@@ -391,31 +422,44 @@ def _run(args, fds, stopping, already_stopping):
     signum = None
     t0 = time.monotonic()
 
-    def simulator(restarts):
+    many = args.robots > 1
+    layout = spread(args.robots, args.simulators)
+    robots = {} if not many else {'robots': args.robots, 'bare_names': 'false'}
+
+    def sim_log(j):
+        return os.path.join(logs, 'simulator.log' if len(layout) == 1 else f'simulator_{j}.log')
+
+    def simulator(j, restarts):
         seed = args.seed if args.seed < 0 else args.seed + restarts
-        return _node('sim_bridge.simulator_node',
-                     {'world': args.world, 'lockstep': 'true', 'seed': seed},
-                     os.path.join(logs, 'simulator.log'), env, fds)
+        offset, n = layout[j]
+        params = {'world': args.world, 'lockstep': 'true', 'seed': seed}
+        if many:
+            params.update({'robots': n, 'robot_offset': offset, 'bare_names': 'false',
+                           'publish_clock': 'true' if j == 0 else 'false'})
+        return _node('sim_bridge.simulator_node', params, sim_log(j), env, fds,
+                     name=None if len(layout) == 1 else f'simulator_{j}')
     try:
         recorder = None
         if not args.no_bag:
             recorder = _node('rvmtd_ros.recorder_node',
-                             {'bag_path': bag, 'profile': args.bag_profile},
+                             {'bag_path': bag, 'profile': args.bag_profile, **robots},
                              os.path.join(logs, 'recorder.log'), env, fds)
             procs.append(recorder)
-        sim = simulator(0)
-        procs.append(sim)
+        sims = [simulator(j, 0) for j in range(len(layout))]
+        procs.extend(sims)
         if recorder is not None:
             recorder = _wait_recording(recorder, procs, logs)
         learner = _node('rvmtd_ros.learner_node', {
             'world': args.world, 'method': args.method, 'episodes': args.episodes,
             'max_steps': args.max_steps, 'seed': args.seed, 'model_path': model,
-            'results_path': results}, os.path.join(logs, 'learner.log'), env, fds)
+            'results_path': results, **robots}, os.path.join(logs, 'learner.log'), env, fds)
         procs.append(learner)
-        _say(f'training {args.method} on {args.world} for {args.episodes} episodes '
-             f'(ROS_DOMAIN_ID={domain}); logs in {logs}')
+        where = '' if not many else (f', {args.robots} robots in {len(layout)} simulator '
+                                     f'process{"es" if len(layout) > 1 else ""}')
+        _say(f'training {args.method} on {args.world} for {args.episodes} episodes'
+             f'{where} (ROS_DOMAIN_ID={domain}); logs in {logs}')
         last = -1
-        restarts = 0
+        restarts = [0] * len(layout)
         while learner[0].poll() is None:
             time.sleep(1.0)
             if args.time_limit and time.monotonic() - t0 > args.time_limit:
@@ -429,8 +473,13 @@ def _run(args, fds, stopping, already_stopping):
             if n != last and n > 0:
                 tail = rows[-min(n, 10):]
                 mean = sum(float(r['return']) for r in tail) / len(tail)
+                per = ''
+                if many:
+                    runs = [r.get('robot') for r in rows[done_before:]]
+                    per = '; per robot ' + ' '.join(
+                        str(runs.count(str(k))) for k in range(args.robots))
                 _say(f'  episode {n + done_before}/{args.episodes}: mean return of the last '
-                     f'{len(tail)} {mean:.1f}  ({time.monotonic() - t0:.0f} s)')
+                     f'{len(tail)} {mean:.1f}  ({time.monotonic() - t0:.0f} s{per})')
                 last = n
             if recorder is not None and recorder[0].poll() is not None:
                 _say(f'rvmtd-train: the recorder exited (code {recorder[0].returncode}: '
@@ -439,22 +488,29 @@ def _run(args, fds, stopping, already_stopping):
                 recorder[1].close()
                 procs.remove(recorder)
                 recorder = None
-            if sim[0].poll() is not None:
+            for j, sim in enumerate(sims):
+                if sim[0].poll() is None:
+                    continue
                 code = sim[0].returncode
-                if code == 2 or restarts >= MAX_SIMULATOR_RESTARTS:
-                    raise RuntimeError(f'the simulator exited with code {code} '
-                                       f'({_last_line(os.path.join(logs, "simulator.log"))})')
-                restarts += 1
+                which = 'the simulator' if len(layout) == 1 else f'simulator {j}'
+                if code == 2 or restarts[j] >= MAX_SIMULATOR_RESTARTS:
+                    raise RuntimeError(f'{which} exited with code {code} '
+                                       f'({_last_line(sim_log(j))})')
+                restarts[j] += 1
                 sim[1].close()
                 procs.remove(sim)
-                _say(f'rvmtd-train: the simulator exited (code {code}); restarting it '
-                     f'({restarts} of at most {MAX_SIMULATOR_RESTARTS}); the learner '
-                     f'carries on when it is back', err=True)
-                with open(os.path.join(logs, 'simulator.log'), 'a') as f:
+                offset, n = layout[j]
+                theirs = '' if not many else (
+                    f' (robot_{offset}' + (f'..robot_{offset + n - 1}' if n > 1 else '') +
+                    '; the other robots go on)')
+                _say(f'rvmtd-train: {which} exited (code {code}); restarting it '
+                     f'({restarts[j]} of at most {MAX_SIMULATOR_RESTARTS}){theirs}; the '
+                     f'learner carries on when it is back', err=True)
+                with open(sim_log(j), 'a') as f:
                     f.write(f'--- rvmtd-train: simulator exited with code {code}; '
-                            f'restart {restarts}\n')
-                sim = simulator(restarts)
-                procs.insert(len(procs) - 1, sim)
+                            f'restart {restarts[j]}\n')
+                sims[j] = simulator(j, restarts[j])
+                procs.insert(len(procs) - 1, sims[j])
         if learner[0].poll() is not None and learner[0].returncode != 0:
             raise RuntimeError(f'the learner exited with code {learner[0].returncode} '
                                f'({_last_line(os.path.join(logs, "learner.log"))}); see '
