@@ -133,6 +133,7 @@ class _Link:
         self.reset_future = None
         self.reset_sent_at = None
         self.idle = False  # no episode left for it to run
+        self.learn_due = False  # its last observation's learning is still to do
 
     @property
     def busy(self):
@@ -229,6 +230,11 @@ class LearnerNode(Node):
             link.reset_client = (self.create_client(Trigger, p + cfg['reset_service'])
                                  if cfg['reset_service'] else None)
         self.create_timer(0.5, self._watch_sensors)
+        # the learning an observation made due runs once the messages already in are
+        # answered (a timer's event queues behind them): with several robots their commands
+        # go out first, and the simulator steps the next period while the learner refits
+        self._learn_timer = self.create_timer(1e-4, self._learn_due)
+        self._learn_timer.cancel()
         robots = '' if len(self.links) == 1 else f', {len(self.links)} robots'
         self.get_logger().info(
             f'{self.learner.method} on {cfg["world"]}, goal ({goal[0]:.2f}, {goal[1]:.2f}), '
@@ -370,6 +376,7 @@ class LearnerNode(Node):
 
     def _on_scan(self, link, msg):
         self._reset_answered(link)
+        self._learn(link)  # before its next observation, always
         t = seconds(msg.header.stamp)
         ranges, why = link.scan_check.check(msg.ranges, msg.angle_min, msg.angle_increment,
                                             msg.range_min, msg.range_max, t, link.pose_stamp)
@@ -391,7 +398,26 @@ class LearnerNode(Node):
         cmd = link.agent.observe(link.pose, t, ranges, angles)
         if cmd is not None:
             self._command(link, *cmd)  # one command per observation: lockstep steps on it
-        ended = link.agent.learn()  # after the command: the simulator steps meanwhile
+        if len(self.links) == 1:
+            self._learn_now(link)  # after the command: the simulator steps meanwhile
+        else:
+            link.learn_due = True
+            self._learn_timer.reset()
+
+    def _learn_due(self):
+        self._learn_timer.cancel()
+        for link in self.links:
+            self._learn(link)
+
+    def _learn(self, link):
+        if link.learn_due:
+            link.learn_due = False
+            self._learn_now(link)
+
+    def _learn_now(self, link):
+        if self.finished:
+            return
+        ended = link.agent.learn()
         if ended is not None:
             self._end_episode(link, ended)
 
