@@ -317,7 +317,14 @@ class _Model:
         k, beta = self.k, self.beta
         Sigma = self.Sigma
         Sigma_j = Sigma[pos].copy()  # a row is the column: Sigma is symmetric
-        kappa = 1.0 / (float(Sigma_j[pos]) + 1.0 / change)
+        denom = float(Sigma_j[pos]) + 1.0 / change
+        if denom == 0.0 or not math.isfinite(denom):
+            # Sigma_jj = 1 / alpha_j: the data say nothing of this basis (a warm start from
+            # a fit to other rows, several robots' episodes): no finite alpha is better
+            if k > 1:
+                self.delete(pos)
+            return
+        kappa = 1.0 / denom
         mu_j = float(self.mu[pos])
         _rank_one_update(Sigma, -kappa, Sigma_j)
         blas.daxpy(Sigma_j, self.mu_k, a=-kappa * mu_j)

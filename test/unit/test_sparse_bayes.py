@@ -251,3 +251,29 @@ def test_degenerate_refits_of_a_random_walk_do_not_raise():
             s = s_next
         learner.end_episode()
     assert np.isfinite(learner.q_values_batch(rng.uniform(0, side, (5, 2)))).all()
+
+
+def test_a_reestimate_that_would_divide_by_zero_drops_the_basis_instead():
+    """kappa = 1 / (Sigma_jj + 1 / (alpha_new - alpha_j)) has no finite value when
+    Sigma_jj = 1 / (alpha_j - alpha_new): seen on a warm start from another robot's rows.
+    The basis is dropped (no finite alpha of it is better) rather than the fit failing."""
+    from rvmtd_core import sparse_bayes
+
+    _, Phi, t = _sinc(80, seed=3)
+    rvm = FastRVM(max_iter=200).fit(Phi, t)
+    cols = sparse_bayes._GramColumns(Phi.T @ Phi, Phi.T @ t)
+    active = rvm.relevant_
+    m = sparse_bayes._Model(cols, active, np.ones(active.size), rvm.beta_, cols.scale > 0)
+    k = m.k
+    assert k > 1
+    sjj, a = float(m.Sigma[0, 0]), float(m.alpha[0])
+    new_alpha = a - 1.0 / sjj
+    for _ in range(100):  # the float next to it that makes the denominator exactly 0
+        if sjj + 1.0 / (new_alpha - a) == 0.0:
+            break
+        new_alpha = np.nextafter(new_alpha, np.inf if sjj + 1.0 / (new_alpha - a) > 0
+                                 else -np.inf)
+    assert sjj + 1.0 / (new_alpha - a) == 0.0
+    m.reestimate(0, new_alpha)
+    assert m.k == k - 1
+    assert np.isfinite(m.Sigma).all()

@@ -1,0 +1,108 @@
+"""Learning per episode with several robots on one learner, headless.
+
+The same total episodes, run by 1 robot and by N robots sharing one learner (each robot its
+own episodes on an :class:`~rvmtd_core.learner.EpisodeView`), over the headless navigation
+task. The robots take their compass steps in the order of their sim time, as lockstep over
+ROS orders them (every robot advances one control period per period), so the learner sees
+the transitions in the order the ROS run would give it, without the ROS run's wall time.
+With one robot it is ``rvmtd-experiment --env nav-<world>``'s training, episode for
+episode. Prints, per robot count and seed, the mean return of the last 100 episodes (or of
+the last half, if fewer), the goals reached, and the greedy policy's reach from the 30
+evaluation starts:
+
+    .venv/bin/python bench/bench_robots_learning.py --robots 1 4 --episodes 150 --seeds 0 1 2
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from rvmtd_core.control import Episode
+from rvmtd_core.experiment import default_schedule
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel
+from rvmtd_core.learner import SharedLearner
+from rvmtd_core.presets import make_learner, preset_learner_opts
+from rvmtd_core.threads import limit_blas_threads
+from rvmtd_ros.evaluate import evaluate_greedy
+from rvmtd_ros.experiment import get_preset, greedy_figures
+
+
+def train(world, method, robots, episodes, seed):
+    """Train ``episodes`` episodes in all over ``robots`` robots; return the returns in the
+    order the episodes ended, the goals reached and the greedy figures."""
+    limit_blas_threads()
+    preset = get_preset(f'nav-{world}')
+    envs = [preset.make_env() for _ in range(robots)]
+    kernel = StateActionKernel(GaussianKernel(preset.state_variances),
+                               preset.action_kernel(envs[0]))
+    learner = make_learner(method, kernel, preset.nu, **preset_learner_opts(preset))
+    shared = SharedLearner(learner)
+    views = [learner] if robots == 1 else [shared.view() for _ in range(robots)]
+    schedule = default_schedule(method)
+    rng = np.random.default_rng(seed)
+    started = done = 0
+    running = [None] * robots  # (Episode, action) per robot
+    returns, goals = [], 0
+
+    def begin(i):
+        nonlocal started
+        ep = Episode(views[i], rng, schedule(done), learn=True)
+        s, info = envs[i].reset(seed=seed * 100003 + started)
+        started += 1
+        running[i] = (ep, ep.begin(s, info.get('action_mask')))
+
+    for i in range(robots):
+        begin(i)
+    clock = [e.world.time for e in envs]
+    while done < episodes:
+        i = min((k for k in range(robots) if running[k]), key=lambda k: (clock[k], k))
+        ep, a = running[i]
+        s, r, terminated, truncated, info = envs[i].step(a)
+        clock[i] = envs[i].world.time
+        a = ep.step(r, s, terminated, truncated, info.get('action_mask'))
+        ep.learn()
+        if a is not None:
+            running[i] = (ep, a)
+            continue
+        done += 1
+        returns.append(ep.ret)
+        goals += bool(ep.terminated)
+        running[i] = None
+        if started < episodes:
+            begin(i)
+    figures = greedy_figures(evaluate_greedy(learner, world))
+    return returns, goals, figures
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--world', default='s1')
+    ap.add_argument('--method', default='rvmtd')
+    ap.add_argument('--robots', type=int, nargs='+', default=[1, 4])
+    ap.add_argument('--episodes', type=int, default=150)
+    ap.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    ap.add_argument('--jobs', type=int, default=2)
+    a = ap.parse_args()
+    runs = [(n, s) for n in a.robots for s in a.seeds]
+    with ProcessPoolExecutor(a.jobs) as pool:
+        futs = {r: pool.submit(train, a.world, a.method, r[0], a.episodes, r[1]) for r in runs}
+        got = {r: f.result() for r, f in futs.items()}
+    last = min(100, max(1, a.episodes // 2))
+    print(f'{a.method} on {a.world}, {a.episodes} episodes in all, headless; last-{last} mean '
+          f'return, goals in training, greedy reach from 30 starts')
+    for n in a.robots:
+        means, reach, goals = [], [], []
+        for s in a.seeds:
+            returns, g, fig = got[(n, s)]
+            means.append(float(np.mean(returns[-last:])))
+            reach.append(fig['greedy_reach'])
+            goals.append(g / a.episodes)
+        print(f'robots {n}: last-{last} mean {np.mean(means):7.1f} (seeds '
+              f'{", ".join(f"{m:.0f}" for m in means)}); goals {np.mean(goals):.0%}; greedy '
+              f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)})')
+
+
+if __name__ == '__main__':
+    main()
