@@ -16,7 +16,7 @@ evaluation starts:
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 from rvmtd_core.control import Episode
@@ -86,10 +86,16 @@ def main():
     ap.add_argument('--jobs', type=int, default=2)
     a = ap.parse_args()
     runs = [(n, s) for n in a.robots for s in a.seeds]
-    with ProcessPoolExecutor(a.jobs) as pool:
-        futs = {r: pool.submit(train, a.world, a.method, r[0], a.episodes, r[1]) for r in runs}
-        got = {r: f.result() for r, f in futs.items()}
     last = min(100, max(1, a.episodes // 2))
+    got = {}
+    with ProcessPoolExecutor(a.jobs) as pool:
+        futs = {pool.submit(train, a.world, a.method, r[0], a.episodes, r[1]): r
+                for r in runs}
+        for f in as_completed(futs):  # each run as it ends, so a cut-short bench keeps them
+            r = got[futs[f]] = f.result()
+            print(f'  robots {futs[f][0]} seed {futs[f][1]}: last-{last} mean '
+                  f'{np.mean(r[0][-last:]):.1f}, goals {r[1]}, greedy reach '
+                  f'{r[2]["greedy_reach"]:.0%}', flush=True)
     print(f'{a.method} on {a.world}, {a.episodes} episodes in all, headless; last-{last} mean '
           f'return, goals in training, greedy reach from 30 starts')
     for n in a.robots:

@@ -12,7 +12,9 @@ With ``--robots 1 2 4 8`` it trains over ROS with each robot count in turn (``rv
 --robots N --simulators K``, the same total episodes, no bag), and prints per count:
 compass steps per wall second while every robot has an episode to run
 (``bench/robot_rates.py``), its ratio to the first count's in this same command, the CPU
-use of each process over that time (fraction of one core, from ``/proc``), and the learning
+use of each process over that time (fraction of one core, from ``/proc``; and how much of
+the machine's cores stood idle meanwhile, to tell a run bound by its round trips from one
+bound by the CPU the machine had left), and the learning
 figures at equal total episodes (mean return of the last 100, or of the last half if
 fewer, and the greedy policy's reach from summary.json):
 
@@ -105,7 +107,7 @@ def _sample_run(proc, out, samples, period=0.5):
                 except OSError:
                     continue
                 names[pid] = _proc_name(cmd) if mine else None
-        now = {}
+        now = {'machine idle': robot_rates.machine_idle_seconds()}
         for pid, name in names.items():
             if name is not None:
                 cpu = robot_rates.proc_cpu_seconds(pid)
@@ -167,7 +169,8 @@ def robots_main(a, out):
           '                       last-mean  reach  dict')
     for t in table:
         cpu = '  '.join(f'{k} {v:.2f}' for k, v in sorted(t['cpu'].items())
-                        if k != 'rvmtd-train')
+                        if k not in ('rvmtd-train', 'machine idle'))
+        cpu += f'  (machine idle {t["cpu"].get("machine idle", float("nan")):.2f})'
         reach = '-' if t['reach'] is None else f'{t["reach"]:.2f}'
         print(f'{t["robots"]:6d} {t["seed"]:4d} {t["rate"]:8.1f} {t["rate"] / base:6.2f} '
               f'{t["window_s"]:6.0f}s  {cpu:48s} {t["last_mean"]:8.1f}({t["last"]}) '

@@ -71,6 +71,14 @@ def proc_cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def machine_idle_seconds():
+    """Idle CPU seconds of the whole machine so far, summed over its cores (``/proc/stat``:
+    idle and iowait)."""
+    with open('/proc/stat') as f:
+        fields = f.readline().split()
+    return (int(fields[4]) + int(fields[5])) / os.sysconf('SC_CLK_TCK')
+
+
 def cpu_shares(samples, t0, t1):
     """``{name: fraction of one core}`` over ``[t0, t1]``.
 

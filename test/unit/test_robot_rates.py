@@ -39,3 +39,4 @@ def test_cpu_shares_interpolate_between_samples():
     assert shares['learner'] == pytest.approx(0.5)
     assert shares['simulator'] == pytest.approx(0.4)
     assert robot_rates.proc_cpu_seconds(os.getpid()) > 0
+    assert robot_rates.machine_idle_seconds() > 0
