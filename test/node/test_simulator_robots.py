@@ -146,3 +146,20 @@ def test_an_offset_names_the_robots_and_the_clock_can_be_left_to_another_process
 def test_bad_robot_parameters_are_refused_by_name(ros, params, message):
     with pytest.raises(ValueError, match=message):
         make_sim(ros, **params)
+
+
+def test_free_running_robots_advance_together_and_a_reset_shows_at_the_next_tick(ros):
+    sim = make_sim(ros, robots=2, real_time_factor=5.0)
+    truth = {n: ros.collect(Odometry, f'{n}/ground_truth', 50) for n in ('robot_0', 'robot_1')}
+    assert ros.spin_until(lambda: all(len(v) >= 5 for v in truth.values()))
+    client = ros.probe.create_client(Trigger, 'robot_0/reset_robot')
+    assert client.wait_for_service(timeout_sec=5.0)
+    fut = client.call_async(Trigger.Request())
+    assert ros.spin_until(fut.done) and fut.result().success
+    n = len(truth['robot_0'])
+    assert ros.spin_until(lambda: len(truth['robot_0']) > n + 1)
+    p = truth['robot_0'][-1].pose.pose.position
+    assert np.allclose((p.x, p.y), sim.robots[0].world.pose[:2], atol=1e-6)
+    assert sim.robots[0].world.time == sim.robots[1].world.time  # one sim time still
+    stamps0 = set(_stamps(truth['robot_0']))
+    assert len(stamps0 & set(_stamps(truth['robot_1']))) >= 5
