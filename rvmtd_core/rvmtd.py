@@ -135,10 +135,10 @@ class RVMTDConfig:
         0.35, "'visits': side of the cells, in standard deviations of the state kernel per "
         'dimension (0.35: 0.35 m for the robot kernel of variance 1 m^2)', positive)
     optimistic_cut: bool = option(
-        False, "'joint': end the return of the rows so far at a next state with an allowed "
-        'action the dictionary cannot represent, valued there at the optimistic bound, so '
-        'that the optimism of the frontier propagates back along the episode (as R-max does '
-        'through bootstrapping); needs optimistic_value')
+        False, "'joint': end the return of the rows so far at a next state with a novel "
+        'allowed action (see novelty), valued there at the optimistic bound, so that the '
+        "frontier's optimism propagates back along the episode (as R-max's does through "
+        'bootstrapping); needs optimistic_value')
     td_weight: float = option(
         0.0, "'joint': weight of one-step TD rows Q(x_t) - gamma Q(x_t+1) = r_t (as GPTD's "
         'model has) beside the partial-return rows, so that values propagate where paths '
@@ -163,13 +163,9 @@ class RVMTDConfig:
         if self.targets == 'kbrl' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
                              'of unknown pairs)')
-        if self.td_weight and self.targets != 'joint':
-            raise ValueError(f"RVMTDConfig: td_weight needs targets='joint', not "
-                             f'{self.targets!r}')
-        if self.optimistic_cut and (self.targets != 'joint' or self.optimistic_value is None):
-            raise ValueError("RVMTDConfig: optimistic_cut needs targets='joint' and an "
-                             f'optimistic_value, not targets={self.targets!r} and '
-                             f'optimistic_value={self.optimistic_value!r}')
+        if self.optimistic_cut and self.optimistic_value is None:
+            raise ValueError('RVMTDConfig: optimistic_cut needs an optimistic_value (the '
+                             'value the cut rows end at)')
         if self.prior_mean == 'mean' and self.targets != 'lambda':
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')

@@ -29,11 +29,14 @@ from rvmtd_ros.nav_env import NavigationEnv
 NAV_STATE_VARIANCE = 1.0
 NAV_NU = 0.1
 NAV_OPTIMISTIC_VALUE = 0.0
-#: Learner options of the navigation task over the learners' defaults. A compass step is
-#: slow and a repeated collision costly: refit after every step. Joint targets:
+#: Learner options of the navigation task over the learners' defaults. Joint targets:
 #: bootstrapped lambda-returns left the values shapeless here (docs/DESIGN.md, "Target
-#: kinds"; docs/RESULTS.md section 9).
-NAV_LEARNER_OPTS = {'refit_every': 1, 'targets': 'joint'}
+#: kinds"; docs/RESULTS.md section 9). Exploration by tried pairs in 0.7 m cells, the
+#: rows cut at the frontier: the 1 m kernel's ALD test calls pairs behind a wall known, and
+#: without the cut the optimism does not reach back to the doorway (docs/RESULTS.md
+#: section 17). A refit every 5 steps and at every cut.
+NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
+                    'novelty_cell': 0.7, 'optimistic_cut': True}
 
 
 def nav_learner_configs():

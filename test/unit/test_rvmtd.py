@@ -318,16 +318,16 @@ def test_td_rows_are_added_beside_the_joint_rows(terminal):
     assert rows[w].n - rows[0.0].n == pytest.approx(w * len(y))
     K = L.dictionary.K_
     assert np.allclose(rows[w].G, K @ rows[w].C @ K)
-    with pytest.raises(ValueError, match="td_weight needs targets='joint'"):
-        RVMTD(_chain_kernel(), nu=0.1, targets='lambda', td_weight=1.0)
 
 
-def test_optimistic_cut_needs_joint_targets_and_a_bound():
-    with pytest.raises(ValueError, match='optimistic_cut needs'):
+def test_optimistic_cut_needs_a_bound_and_acts_on_joint_targets_only():
+    with pytest.raises(ValueError, match='optimistic_cut needs an optimistic_value'):
         RVMTD(_chain_kernel(), nu=0.1, targets='joint', optimistic_cut=True)
-    with pytest.raises(ValueError, match='optimistic_cut needs'):
-        RVMTD(_chain_kernel(), nu=0.1, targets='lambda', optimistic_value=0.0,
-              optimistic_cut=True)
+    # like the other options a target kind does not use, kept without effect, so that one
+    # preset serves rvmtd and rvmtd-paper
+    paper = RVMTD(_chain_kernel(), nu=0.1, targets='paper', optimistic_value=0.0,
+                  optimistic_cut=True, td_weight=1.0)
+    assert isinstance(paper.strategy, PaperTargets)
 
 
 def test_joint_targets_are_checked_and_saved(tmp_path):
