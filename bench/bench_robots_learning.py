@@ -6,9 +6,9 @@ task. The robots take their compass steps in the order of their sim time, as loc
 ROS orders them (every robot advances one control period per period), so the learner sees
 the transitions in the order the ROS run would give it, without the ROS run's wall time.
 With one robot it is ``rvmtd-experiment --env nav-<world>``'s training, episode for
-episode. Prints, per robot count and seed, the mean return of the last 100 episodes (or of
-the last half, if fewer), the goals reached, and the greedy policy's reach from the 30
-evaluation starts:
+episode. Prints, per robot count and seed, the mean return of the last 100 episodes (all of
+them, if fewer), that of the last half, the goals reached, and the greedy
+policy's reach from the 30 evaluation starts:
 
     .venv/bin/python bench/bench_robots_learning.py --robots 1 4 --episodes 150 --seeds 0 1 2
 """
@@ -86,7 +86,7 @@ def main():
     ap.add_argument('--jobs', type=int, default=2)
     a = ap.parse_args()
     runs = [(n, s) for n in a.robots for s in a.seeds]
-    last = min(100, max(1, a.episodes // 2))
+    last, half = min(100, a.episodes), max(1, a.episodes // 2)
     got = {}
     with ProcessPoolExecutor(a.jobs) as pool:
         futs = {pool.submit(train, a.world, a.method, r[0], a.episodes, r[1]): r
@@ -94,19 +94,24 @@ def main():
         for f in as_completed(futs):  # each run as it ends, so a cut-short bench keeps them
             r = got[futs[f]] = f.result()
             print(f'  robots {futs[f][0]} seed {futs[f][1]}: last-{last} mean '
-                  f'{np.mean(r[0][-last:]):.1f}, goals {r[1]}, greedy reach '
+                  f'{np.mean(r[0][-last:]):.1f}, last-{half} mean {np.mean(r[0][-half:]):.1f}, '
+                  f'goals {r[1]}, greedy reach '
                   f'{r[2]["greedy_reach"]:.0%}', flush=True)
-    print(f'{a.method} on {a.world}, {a.episodes} episodes in all, headless; last-{last} mean '
-          f'return, goals in training, greedy reach from 30 starts')
+    print(f'{a.method} on {a.world}, {a.episodes} episodes in all, headless; mean return of '
+          f'the last {last} and the last {half}, goals in training, greedy reach from 30 '
+          f'starts')
     for n in a.robots:
-        means, reach, goals = [], [], []
+        means, halves, reach, goals = [], [], [], []
         for s in a.seeds:
             returns, g, fig = got[(n, s)]
             means.append(float(np.mean(returns[-last:])))
+            halves.append(float(np.mean(returns[-half:])))
             reach.append(fig['greedy_reach'])
             goals.append(g / a.episodes)
         print(f'robots {n}: last-{last} mean {np.mean(means):7.1f} (seeds '
-              f'{", ".join(f"{m:.0f}" for m in means)}); goals {np.mean(goals):.0%}; greedy '
+              f'{", ".join(f"{m:.0f}" for m in means)}); last-{half} {np.mean(halves):.1f} '
+              f'(seeds {", ".join(f"{m:.0f}" for m in halves)}); goals {np.mean(goals):.0%}; '
+              f'greedy '
               f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)})')
 
 

@@ -42,6 +42,13 @@ class GPTDConfig:
         coerce_floats(self, ('nu', 'gamma', 'sigma'))
 
 
+class _PrivateEpisode:
+    """An episode of :meth:`GPTD.concurrent_episodes`: its model, recursion and steps."""
+
+    def __init__(self, alpha, C):
+        self.alpha, self.C, self.ep, self.log = alpha, C, None, []
+
+
 class GPTD(Learner):
     """Sparse online GP-SARSA.
 
@@ -62,11 +69,15 @@ class GPTD(Learner):
         self.alpha_ = np.zeros(0)
         self.C_ = np.zeros((0, 0))
         self._ep = None
+        self._concurrent = False  # several robots' episodes at once (concurrent_episodes)
+        self._private = None  # the episode in, in that mode
+        self._shared_model = None  # (alpha, C) of the shared model while a private one is in
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1))[0]
 
     def q_values_batch(self, S, explore=True):
+        self._pad()  # entries another robot's episode added: no data on them yet
         S = np.atleast_2d(np.asarray(S, dtype=float))
         D = self.dictionary
         if len(D) == 0:
@@ -76,6 +87,7 @@ class GPTD(Learner):
 
     def predict(self, S, A, return_std=False):
         """Posterior mean (and std) of ``Q(s, a)``; :param S: ``(m, d)``, :param A: ``(m,)``."""
+        self._pad()
         F = self.dictionary.features(np.atleast_2d(S), np.atleast_1d(A))
         mean = F @ self.alpha_
         if not return_std:
@@ -87,6 +99,39 @@ class GPTD(Learner):
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
         self._ep = None  # filled by the first update, which knows x_0
+        if self._concurrent:
+            if self._private is None:  # a new episode on the shared model as it is now
+                self._shared_model = (self.alpha_, self.C_)
+                self._private = _PrivateEpisode(self.alpha_, self.C_)
+            self._private.log = []
+
+    def concurrent_episodes(self):
+        """Take several robots' episodes at once (:class:`~rvmtd_core.learner.SharedLearner`
+        turns it on for a second robot). The recursion of an episode carries terms of its
+        previous step (``c``, ``d``, ``s``) that other episodes' updates in between would
+        leave stale, and a posterior updated so loses its positive definiteness within tens
+        of episodes. So each episode runs on a private copy of the model as it was at the
+        episode's start (the robot acts on it, learning online from its own steps), and at
+        its end the episode's transitions go through the recursion again on the shared
+        model: the shared model takes each episode as one robot alone would have given it
+        (up to the ALD approximation: an entry the episode added is met as an existing one),
+        in the order episodes end. Other episodes that ended meanwhile are in the shared
+        model only, not in the episodes in progress."""
+        self._concurrent = True
+
+    def swap_episode(self, state):
+        if not self._concurrent:
+            return super().swap_episode(state)
+        old = self._private
+        if old is not None:  # the private model out, the shared one back in
+            old.alpha, old.C, old.ep = self.alpha_, self.C_, self._ep
+            self.alpha_, self.C_ = self._shared_model
+            self._ep = None
+        if state is not None:
+            self._shared_model = (self.alpha_, self.C_)
+            self.alpha_, self.C_, self._ep = state.alpha, state.C, state.ep
+        self._private = state
+        return old
 
     def _pad(self):
         n = len(self.dictionary)
@@ -125,6 +170,14 @@ class GPTD(Learner):
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        if self._private is not None:
+            self._pad()
+            if a_next is None and not terminal:  # resolved once, for the replay too
+                a_next = argmax_random(self.q_values(s_next), np.random.default_rng(0))
+            self._private.log.append((s, a, r, s_next, a_next, terminal))
+        self._update(s, a, r, s_next, a_next, terminal)
+
+    def _update(self, s, a, r, s_next, a_next, terminal):
         if self._ep is None:
             self._start(s, a)
         ep = self._ep
@@ -174,16 +227,28 @@ class GPTD(Learner):
 
     def end_episode(self):
         self._ep = None
+        if self._private is not None:
+            # the shared model takes the episode's transitions, as one robot would give them
+            log, self._private = self._private.log, None
+            self.alpha_, self.C_ = self._shared_model
+            self._pad()
+            for tr in log:
+                self._update(*tr)
+            self._ep = None
         self.episodes_ += 1
 
     def abort_episode(self):
         self._ep = None
+        if self._private is not None:
+            self._private = None
+            self.alpha_, self.C_ = self._shared_model
 
     # ------------------------------------------------------------------ persistence
     def get_config(self):
         return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
     def get_arrays(self):
+        self._pad()
         arrays = dict(self.dictionary.get_state())
         arrays.update({'alpha': self.alpha_, 'C': self.C_,
                        'episodes': np.array([self.episodes_])})

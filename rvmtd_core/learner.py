@@ -137,16 +137,23 @@ class SharedLearner:
 
     def __init__(self, learner):
         self.learner = learner
+        self._views = 0
 
     def view(self):
-        """A new robot's view of the learner (:class:`EpisodeView`)."""
+        """A new robot's view of the learner (:class:`EpisodeView`); create them all before
+        the first episode (a second one puts a learner that needs it, GPTD, into its mode of
+        concurrent episodes)."""
+        self._views += 1
+        if self._views == 2 and hasattr(self.learner, 'concurrent_episodes'):
+            self.learner.concurrent_episodes()
         return EpisodeView(self.learner)
 
 
 class EpisodeView:
-    """A learner as one robot of a :class:`SharedLearner` sees it: values and settings are
-    the shared learner's; ``begin_episode``, ``update``, ``end_episode`` and
-    ``abort_episode`` act on this robot's episode."""
+    """A learner as one robot of a :class:`SharedLearner` sees it: settings are the shared
+    learner's; ``begin_episode``, ``update``, ``end_episode``, ``abort_episode`` and the
+    values the robot acts on (``q_values``, ``q_values_batch``) are this robot's episode's
+    (the shared model's, or for GPTD its episode's private copy)."""
 
     def __init__(self, learner):
         self._learner = learner
@@ -170,6 +177,12 @@ class EpisodeView:
 
     def end_episode(self):
         return self._run(self._learner.end_episode)
+
+    def q_values(self, *args, **kwargs):
+        return self._run(self._learner.q_values, *args, **kwargs)
+
+    def q_values_batch(self, *args, **kwargs):
+        return self._run(self._learner.q_values_batch, *args, **kwargs)
 
     def abort_episode(self):
         abort = getattr(self._learner, 'abort_episode', None)

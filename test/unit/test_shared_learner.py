@@ -131,8 +131,52 @@ def test_a_gptd_episode_extends_its_kernel_vector_by_the_entries_added_meanwhile
     a.update(*ea[1][:6])
     s_next, a_next = ea[1][3], ea[1][4]
     want = learner.dictionary.features(s_next[None, :], np.array([a_next]))[0]
-    np.testing.assert_allclose(a._state['k_prev'], want, atol=1e-12)
-    assert a._state['c'].size == learner.dictionary_size
+    np.testing.assert_allclose(a._state.ep['k_prev'], want, atol=1e-12)
+    assert a._state.ep['c'].size == learner.dictionary_size
+
+
+def test_gptd_takes_interleaved_episodes_as_the_same_episodes_run_one_after_the_other():
+    """GPTD's recursion carries terms of an episode's previous step; run interleaved on
+    one model they go stale. Each episode runs on a private copy and goes through the
+    shared model at its end: over a dictionary that no longer grows, exactly the
+    sequential result, in the order the episodes ended."""
+    base = GPTD(_kernel(), nu=0.3, max_dictionary=15)
+    _run(base, _episode(9, 60, (0.0, 0.0)))
+    assert base.dictionary.full
+    eps = [_episode(1, 17, (0.5, 0.5)), _episode(2, 11, (-1.0, 2.0), terminal=False)]
+    seq, inter = copy.deepcopy(base), copy.deepcopy(base)
+    for e in eps[::-1]:  # the shorter one ends first
+        _run(seq, e)
+    _interleave(SharedLearner(inter), eps)
+    np.testing.assert_allclose(inter.alpha_, seq.alpha_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(inter.C_, seq.C_, rtol=1e-9, atol=1e-12)
+    assert inter.episodes_ == seq.episodes_
+
+
+def test_a_gptd_robot_acts_on_its_own_steps_and_the_others_see_them_at_its_end():
+    learner = GPTD(_kernel(), nu=0.3)
+    shared = SharedLearner(learner)
+    a, b, c = shared.view(), shared.view(), shared.view()
+    x = np.array([0.5, 0.0])
+    for v in (a, b, c):
+        v.begin_episode()
+    for tr in _episode(11, 8, (0.0, 0.0)):
+        a.update(*tr[:6])
+    before = learner.q_values(x)
+    assert not np.allclose(a.q_values(x), before)  # a learned from its own steps at once
+    np.testing.assert_array_equal(b.q_values(x), before)  # the others not yet
+    c.abort_episode()
+    mine = a.q_values(x)
+    a.end_episode()
+    after = learner.q_values(x)
+    # the shared model took a's episode: what a had learned, up to the ALD approximation
+    # (an entry a's steps added is met as one already there)
+    np.testing.assert_allclose(after, mine, rtol=1e-6, atol=1e-6)
+    assert not np.allclose(after, before)
+    np.testing.assert_array_equal(b.q_values(x), before)  # b still on its start's model
+    b.abort_episode()
+    np.testing.assert_array_equal(learner.q_values(x), after)  # an aborted episode: nothing
+    assert learner.episodes_ == 1 and learner.alpha_.size == learner.dictionary_size
 
 
 def test_an_aborted_view_drops_only_its_own_episode():
