@@ -312,6 +312,15 @@ class EpisodeSums:
         self.phi = K @ self.c
         self.r = float(r)
 
+    def follow(self, K):
+        """Grow to the dictionary of Gram matrix ``K`` without a new step (entries another
+        episode added): the latest step, too, has no component along them in ALD
+        coordinates, and its features along them are ``K[new, :m] c_L``."""
+        self._grow(K)
+        if self.c is not None and self.c.size < K.shape[0]:
+            self.c = np.concatenate([self.c, np.zeros(K.shape[0] - self.c.size)])
+            self.phi = K @ self.c
+
     def _fold(self):
         """Fold the latest step into the sums over the steps before it."""
         g, c, phi, r = self.gamma, self.c, self.phi, self.r
@@ -700,16 +709,44 @@ class JointTargets(RowTargets):
         return ep.sums is not None and ep.sums.size == len(model.dictionary)
 
     def _fit(self, model, ep, commit):
-        """Fit the committed statistics plus this episode's rows; keep them when ``commit``."""
+        """Fit the committed statistics plus this episode's rows (and those of the other
+        episodes in progress, other robots' on the same learner); keep this episode's when
+        ``commit``."""
         stats = self.statistics(model.dictionary.K_)
+        others = self._open_statistics(model, model.other_episodes(ep))
         if commit:
             stats.commit(self.episode_statistics(model, ep), ep.steps, self.forget)
-            stats.fit(model.rvm)
+            if others is None:
+                stats.fit(model.rvm)
+            else:
+                stats.fit(model.rvm, extra=others)
+        elif others is not None:
+            extra = self.episode_statistics(model, ep)
+            extra.commit(others, 0, 1.0)
+            stats.fit(model.rvm, extra=extra)
         elif self._has_sums(model, ep):
             model.rvm.fit_gram(*ep.sums.fit_terms(ep.terminal, stats), warm_start=True)
         else:
             stats.fit(model.rvm, extra=self.episode_statistics(model, ep))
         model._publish_model()
+
+    def _open_statistics(self, model, episodes):
+        """The rows of the episodes in progress ``episodes`` (anchored at each one's latest
+        pair, as within an episode), summed over the dictionary; ``None`` for none with
+        rows."""
+        total = None
+        K = model.dictionary.K_
+        for e in episodes:
+            if not e.rewards:
+                continue
+            if e.sums is not None:
+                e.sums.follow(K)  # entries added since its last step
+            st = self.episode_statistics(model, e)
+            if total is None:
+                total = st
+            else:
+                total.commit(st, 0, 1.0)
+        return total
 
 
 class PaperTargets(Targets):
@@ -890,6 +927,9 @@ class RVMTD(Learner):
         self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
                            noise_var=config.noise_var)
         self._episode = None
+        #: every episode in progress (several robots share the learner: see
+        #: :meth:`~rvmtd_core.learner.Learner.swap_episode`), in the order they began
+        self.open_episodes_ = []
 
     # ------------------------------------------------------------------ values
     @property
@@ -977,7 +1017,17 @@ class RVMTD(Learner):
 
     # ------------------------------------------------------------------ learning
     def begin_episode(self):
+        self._close(self._episode)
         self._episode = self.strategy.begin()
+        self.open_episodes_.append(self._episode)
+
+    def _close(self, ep):
+        if ep is not None:
+            self.open_episodes_ = [e for e in self.open_episodes_ if e is not ep]
+
+    def other_episodes(self, ep):
+        """The episodes in progress besides ``ep`` (other robots')."""
+        return [e for e in self.open_episodes_ if e is not ep]
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         """Observe one transition.
@@ -1000,12 +1050,14 @@ class RVMTD(Learner):
         ep = self._episode
         if ep is None:
             raise RuntimeError('end_episode() called outside an episode')
+        self._close(ep)  # its rows are committed now, not another robot's open ones
         self.strategy.end(self, ep)
         self._episode = None
         self.episodes_ += 1
 
     def abort_episode(self):
         """Drop the episode in progress without learning from it."""
+        self._close(self._episode)
         self._episode = None
 
     def _publish_model(self, offset=0.0):

@@ -80,3 +80,14 @@ def test_a_robot_whose_simulator_goes_away_is_waited_for_while_the_other_goes_on
     assert ros.spin_until(lambda: by_robot()[1] >= n1 + 2, 60)  # and robot_1 is back
     episodes = [int(r['episode']) for r in _rows(results)]
     assert episodes == list(range(1, len(episodes) + 1))
+
+
+def test_gptd_with_two_robots_checkpoints_a_model_that_loads(ros, tmp_path):
+    model = str(tmp_path / 'model.npz')
+    _node(SimulatorNode, ros, lockstep=True, seed=5, robots=2)
+    learner = _node(LearnerNode, ros, method='gptd', episodes=4, max_steps=3, seed=6,
+                    robots=2, model_path=model)
+    assert ros.spin_until(lambda: learner.finished, 120)
+    saved, extra = load_model(model)
+    assert saved.method == 'gptd' and extra['episode'] == saved.episodes_ == 4
+    assert saved.alpha_.shape == (saved.dictionary_size,)  # every entry, others' included

@@ -221,3 +221,42 @@ def test_results_files_from_before_the_robot_column_stay_readable_and_aligned(tm
                              'steps': 5, 'return': -4.0, 'dictionary_size': 4,
                              'wall_s': 0.2, 'robot': 3})
     assert read_results(str(new))[0]['robot'] == '3'
+
+
+def test_a_joint_refit_within_an_episode_takes_every_robots_rows_so_far():
+    """Joint targets refit within an episode on the committed rows and the episode's own;
+    with several robots, on every episode's in progress (anchored at each one's latest
+    pair), so a robot acts on what all of them have seen, not on the last refitter's."""
+    from rvmtd_core.rvmtd import RowStatistics
+
+    learner = RVMTD(_kernel(), nu=0.2, targets='joint', refit_every=1)
+    shared = SharedLearner(learner)
+    a, b = shared.view(), shared.view()
+    _run(a, _episode(20, 6, (0.0, 0.0)))  # some committed rows
+    ea, eb = _episode(21, 7, (1.0, 0.0), terminal=False), _episode(22, 5, (8.0, 8.0))
+    a.begin_episode()
+    b.begin_episode()
+    for tr in eb:
+        b.update(*tr[:6])  # b's rows, its dictionary entries far from a's
+    for tr in ea[:-1]:
+        a.update(*tr[:6])  # a adds entries after b's last step: b's rows must follow
+    seen = {}
+    fit = learner.rvm.fit_gram
+
+    def capture(G, bb, yy, n, ysum, warm_start=False):
+        seen.update(G=G.copy(), b=bb.copy(), yy=yy, n=n)
+        return fit(G, bb, yy, n, ysum, warm_start=warm_start)
+    learner.rvm.fit_gram = capture
+    a.update(*ea[-1][:6])  # the refit
+    K = learner.dictionary.K_
+    M = K.shape[0]
+    st = learner.strategy
+    want = copy.deepcopy(st.stats_)
+    want.grow(K)
+    for ep in (a._state, b._state):
+        want.commit(RowStatistics.from_rows(*st.rows(ep, M), K), 0, 1.0)
+    np.testing.assert_allclose(seen['G'], want.G, atol=1e-8)
+    np.testing.assert_allclose(seen['b'], want.b, atol=1e-8)
+    assert seen['n'] == pytest.approx(want.n) and seen['yy'] == pytest.approx(want.yy)
+    # committed 6; a: 7 steps anchored at its last (6 rows); b: 5, its last terminal (5)
+    assert want.n == 6 + 6 + 5
