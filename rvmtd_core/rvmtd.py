@@ -836,8 +836,9 @@ class JointTargets(RowTargets):
                     stats.commit(extra, 0, self.forget)
                     extra = None
             if others is not None:
-                extra = others if extra is None else extra
-                if extra is not others:
+                if extra is None:
+                    extra = others
+                else:
                     extra.commit(others, 0, 1.0)
             stats.fit(model.rvm, extra=extra)
         elif commit:
