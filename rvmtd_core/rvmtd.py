@@ -139,6 +139,10 @@ class RVMTDConfig:
         'allowed action (see novelty), valued there at the optimistic bound, so that the '
         "frontier's optimism propagates back along the episode (as R-max's does through "
         'bootstrapping); needs optimistic_value')
+    cut_refit: bool = option(
+        False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
+        'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
+        'refit per cut, which is most steps while much is novel)')
     td_weight: float = option(
         0.0, "'joint': weight of one-step TD rows Q(x_t) - gamma Q(x_t+1) = r_t (as GPTD's "
         'model has) beside the partial-return rows, so that values propagate where paths '
@@ -522,6 +526,10 @@ class JointEpisode(RowEpisode):
     sums: EpisodeSums | None = None
     td: RowStatistics | None = None
     td_prev: np.ndarray | None = None
+    #: steps since the last refit within the episode (a cut does not reset it)
+    since_refit: int = 0
+    #: the latest step cut the rows
+    cut_now: bool = False
 
 
 @dataclass
@@ -610,7 +618,7 @@ class RowTargets(Targets):
         ep.coefs.append(coef)
         ep.allowed.append(ep.last_allowed)
         self._observe(model, ep, coef, r)
-        if self.refit_every and not ep.terminal and self._refit_due(ep.steps):
+        if self.refit_every and not ep.terminal and self._refit_due(ep):
             self._refit_within(model, ep)
 
     def _observe(self, model, ep, coef, r):
@@ -646,8 +654,8 @@ class LambdaTargets(RowTargets):
         self.lam = lam
         self.prior_mean = prior_mean
 
-    def _refit_due(self, steps):
-        return steps >= self.refit_every
+    def _refit_due(self, ep):
+        return ep.steps >= self.refit_every
 
     def _refit_within(self, model, ep):
         self._commit(model, ep)
@@ -719,10 +727,12 @@ class JointTargets(RowTargets):
     #: rebuilds them at every refit (``O(T M^2)``), the reference the sums are tested against
     incremental = True
 
-    def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0):
+    def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
+                 cut_refit=False):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
         self.td_weight = td_weight
+        self.cut_refit = cut_refit
 
     def begin(self):
         return JointEpisode(sums=self._new_sums(),
@@ -750,8 +760,9 @@ class JointTargets(RowTargets):
             ep.sums.push(coef, r, model.dictionary.K_)
         if ep.td is not None:
             self._observe_td(model, ep, coef, r)
-        if (self.cut_value is not None and not ep.terminal
-                and model.novel(ep.last_state[None])[0][ep.last_allowed].any()):
+        ep.cut_now = (self.cut_value is not None and not ep.terminal
+                      and bool(model.novel(ep.last_state[None])[0][ep.last_allowed].any()))
+        if ep.cut_now:
             self._cut(model, ep)
 
     def _cut(self, model, ep):
@@ -781,13 +792,16 @@ class JointTargets(RowTargets):
         return out
 
     def end(self, model, ep):
-        if ep.rewards or (ep.td is not None and ep.td.n):
+        # since_refit: rows a cut committed since the last fit
+        if ep.rewards or ep.since_refit or (ep.td is not None and ep.td.n):
             self._refit_at_end(model, ep)
 
-    def _refit_due(self, steps):
-        return steps % self.refit_every == 0
+    def _refit_due(self, ep):
+        ep.since_refit += 1
+        return ep.since_refit >= self.refit_every or (self.cut_refit and ep.cut_now)
 
     def _refit_within(self, model, ep):
+        ep.since_refit = 0
         self._fit(model, ep, commit=False)
 
     def _refit_at_end(self, model, ep):
@@ -1026,7 +1040,7 @@ def make_targets(config):
     if config.targets == 'joint':
         return JointTargets(config.gamma, config.forget, config.refit_every,
                             config.optimistic_value if config.optimistic_cut else None,
-                            config.td_weight)
+                            config.td_weight, config.cut_refit)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 

@@ -294,6 +294,25 @@ def test_optimistic_cut_ends_the_rows_at_each_novel_next_state(incremental):
     assert np.allclose(L.strategy.stats_.d[:4] - d1, A.T @ y)
 
 
+@pytest.mark.parametrize('cut_refit', [False, True])
+def test_a_cut_refits_at_once_only_with_cut_refit(cut_refit):
+    # every next state new, so every step cuts; refit_every=3 within a 7-step episode
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', optimistic_value=0.0,
+              optimistic_cut=True, refit_every=3, cut_refit=cut_refit)
+    fits = []
+    fit_gram = L.rvm.fit_gram
+    L.rvm.fit_gram = lambda *a, **k: (fits.append(len(L.dictionary)), fit_gram(*a, **k))[1]
+    L.begin_episode()
+    for t in range(7):
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
+    within = len(fits)
+    L.end_episode()
+    # the schedule counts steps since the last refit, whatever the cuts: steps 3 and 6
+    assert within == (7 if cut_refit else 2)
+    # the episode's end fits what the cut after the last refit committed
+    assert len(fits) == within + (0 if cut_refit else 1)
+
+
 @pytest.mark.parametrize('terminal', [True, False])
 def test_td_rows_are_added_beside_the_joint_rows(terminal):
     gamma, w = 0.9, 2.0
