@@ -9,6 +9,7 @@ compass steps per second. For comparing learner options (``--targets``) on the s
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -17,13 +18,47 @@ import numpy as np
 from bench_nav import ALL_WORLDS, train_headless, world_path
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kbrl import KBRLPolicy
+from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
-def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None):
+def refit_variants(learner, world, starts, variants):
+    """Greedy reach of other regressions on ``learner``'s own committed rows (RVMTD row
+    targets): the same data, another fit. ``variants``: ``'rvm'`` (a cold fast-RVM fit,
+    noise re-estimated), ``'rvm:V'`` (noise variance fixed at V), ``'gp:V'`` (no
+    sparsity: the GP posterior mean over the dictionary with noise variance V, weights
+    ``(Phi^T Phi + V K)^{-1} Phi^T y``, as GPTD's model). Returns ``{variant: figures}``."""
+    st = learner.strategy.stats_
+    K = learner.dictionary.K_
+    out = {}
+    for v in variants:
+        kind, _, val = v.partition(':')
+        model = copy.deepcopy(learner)
+        if kind == 'rvm':
+            rvm = FastRVM(max_iter=1000, fit_noise=not val,
+                          noise_var=float(val) if val else None)
+            rvm.fit_gram(st.G, st.b, st.yy, st.n, st.ysum)
+            model.rvm = rvm
+        elif kind == 'gp':
+            w = np.linalg.solve(st.G + float(val) * K, st.b)
+            model.rvm.relevant_ = np.arange(K.shape[0])
+            model.rvm.weights_ = w
+        else:
+            raise ValueError(f'refit variant {v!r}: rvm, rvm:V or gp:V')
+        model._publish_model(model.offset)
+        ev = evaluate_greedy(model, world_path(world), starts)
+        out[v] = {'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
+                  'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
+                  'relevance_vectors': model.relevance_vectors}
+    return out
+
+
+def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
+        variants=()):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
-    initial exploration rate, default the method's); return a dict of the figures."""
+    initial exploration rate, default the method's; ``variants``: see
+    :func:`refit_variants`); return a dict of the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
@@ -38,6 +73,9 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
                              world_path(world), starts)
         extra = {'kbrl_q_greedy_reach': kb.reached_fraction,
                  'kbrl_q_within_10pct': kb.within_10pct}
+    if variants:
+        extra['refits'] = refit_variants(learner, world, starts, variants)
+        extra['noise_var'] = (1.0 / learner.rvm.beta_) if learner.rvm.beta_ else None
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
     return {'world': world, 'method': method, 'targets': targets or 'default',
@@ -64,6 +102,9 @@ def main():
     ap.add_argument('--epsilon', type=float, default=None,
                     help="initial exploration rate (default the method's)")
     ap.add_argument('--jobs', type=int, default=1, help='runs at a time')
+    ap.add_argument('--refits', nargs='*', default=[], metavar='VARIANT',
+                    help="after training, greedy reach of other fits of RVMTD's own rows: "
+                    "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR'")
     a = ap.parse_args()
     options = {}
     for item in a.set:
@@ -72,7 +113,8 @@ def main():
             options[name] = json.loads(value)
         except json.JSONDecodeError:
             options[name] = value
-    jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon)
+    jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
+             tuple(a.refits) if m.startswith('rvmtd') else ())
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
