@@ -34,9 +34,10 @@ NAV_OPTIMISTIC_VALUE = 0.0
 #: kinds"; docs/RESULTS.md section 9). Exploration by tried pairs in 0.7 m cells, the
 #: rows cut at the frontier: the 1 m kernel's ALD test calls pairs behind a wall known, and
 #: without the cut the optimism does not reach back to the doorway (docs/RESULTS.md
-#: section 17). A refit every 5 steps and at every cut.
+#: section 17). A refit every 5 steps and at every cut (without the refit at a cut, 2-5x
+#: faster but lower greedy reach on S1 and gen2: docs/NOTES.md, 2026-12-17).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
-                    'novelty_cell': 0.7, 'optimistic_cut': True}
+                    'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True}
 
 
 def nav_learner_configs():
