@@ -13,10 +13,10 @@ import types
 
 import pytest
 from rvmtd_ros.learner_node import PARAMS as LEARNER_PARAMS
+from rvmtd_ros.recorder_node import PARAMS as RECORDER_PARAMS
 from sim_bridge.simulator_node import PARAMS as SIMULATOR_PARAMS
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-RECORDER_PARAMS = {'bag_path', 'topics'}
 
 
 class _Recorded:
@@ -77,7 +77,8 @@ def test_the_launch_file_starts_the_three_nodes_with_parameters_they_declare(des
     nodes = [a for a in description if isinstance(a, Node)]
     declared = {a.args[0] for a in description if isinstance(a, DeclareLaunchArgument)}
     known = {'simulator': {p.name for p in SIMULATOR_PARAMS},
-             'learner': {p.name for p in LEARNER_PARAMS}, 'recorder': RECORDER_PARAMS}
+             'learner': {p.name for p in LEARNER_PARAMS},
+             'recorder': {p.name for p in RECORDER_PARAMS}}
     assert sorted(n.kwargs['executable'] for n in nodes) == ['learner', 'recorder',
                                                              'simulator']
     used = set()
@@ -93,3 +94,7 @@ def test_the_launch_file_starts_the_three_nodes_with_parameters_they_declare(des
     # the simulator runs in lockstep, as rvmtd-train starts it
     sim = next(n for n in nodes if n.kwargs['executable'] == 'simulator')
     assert sim.kwargs['parameters'][0]['lockstep'] is True
+    # one robot count for all three, so that their topic names agree
+    robots = {n.kwargs['executable']: n.kwargs['parameters'][0]['robots'].args[0]
+              for n in nodes}
+    assert robots == dict.fromkeys(('simulator', 'learner', 'recorder'), 'robots')
