@@ -1,4 +1,8 @@
-"""Range sensors by ray marching on the occupancy grid: an LMS200-like laser, the sonar ring."""
+"""Range sensors by ray marching on the occupancy grid: an LMS200-like laser, the sonar ring.
+
+Other robots in a shared world are discs, met by an exact ray-disc intersection
+(:func:`ray_disc_distances`) and read where they are nearer than the map's walls.
+"""
 
 from __future__ import annotations
 
@@ -142,13 +146,15 @@ class RayCaster:
         dist[dist > max_range] = np.inf
         return dist
 
-    def laser(self, pose, spec, rng=None, max_range=None, beams=None):
+    def laser(self, pose, spec, rng=None, max_range=None, beams=None, discs=None):
         """An LMS200-like scan from ``pose = (x, y, theta)``: ``(beams,)`` ranges, REP 117.
 
         :param max_range: cast only this far: readings beyond it read ``+inf``, those within
             it are the full scan's (a ray's result does not depend on how far it is cast).
         :param beams: indices of the beams to cast (their readings, in that order), or
             ``None`` for all. With noise, part scans draw other noise than the full one.
+        :param discs: ``(centres (m, 2), radii (m,))`` of obstacles besides the map's (other
+            robots), or ``None``: a beam reads the nearer of the wall and the discs.
         """
         x, y, th = pose
         origin = np.array([x + spec.offset * np.cos(th), y + spec.offset * np.sin(th)])
@@ -160,14 +166,18 @@ class RayCaster:
             angles = angles[beams]
         reach = spec.range_max if max_range is None else min(spec.range_max, max_range)
         r = self.cast(np.repeat(origin[None, :], angles.size, axis=0), angles, reach)
+        if discs is not None:
+            r = _nearer(r, ray_disc_distances(origin[None, :], angles, *discs), reach)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
 
-    def sonar(self, pose, spec, rng=None, only=None, max_range=None):
+    def sonar(self, pose, spec, rng=None, only=None, max_range=None, discs=None):
         """Ranges of the 16 sonar cones, ``(16,)``: the nearest return across each cone;
         with ``only`` (transducer indices), those cones' alone, in that order.
 
         :param max_range: cast only this far: readings beyond it read ``+inf``, those within
             it are the full cast's. With noise, it draws other noise than the full one.
+        :param discs: ``(centres (m, 2), radii (m,))`` of other obstacles, as for
+            :meth:`laser`.
         """
         x, y, th = pose
         geometry = self._sonar_geometry.get(spec)
@@ -185,9 +195,49 @@ class RayCaster:
         origins[:, 1] = y + spec.ring_radius * np.sin(mounts)
         angles = (mounts[:, None] + spread[None, :]).ravel()
         reach = spec.range_max if max_range is None else min(spec.range_max, max_range)
-        r = self.cast(np.repeat(origins, spec.rays_per_cone, axis=0), angles, reach)
+        origins = np.repeat(origins, spec.rays_per_cone, axis=0)
+        r = self.cast(origins, angles, reach)
+        if discs is not None:
+            r = _nearer(r, ray_disc_distances(origins, angles, *discs), reach)
         r = r.reshape(len(bearings), spec.rays_per_cone).min(axis=1)
         return _finish(r, spec.range_min, spec.range_max, spec.noise_std, rng)
+
+
+def ray_disc_distances(origins, angles, centres, radii):
+    """Distance along each ray to the nearest disc it meets ahead, exactly.
+
+    A ray ``o + t u`` (``u`` the unit vector of its angle, ``t >= 0``) meets the disc of
+    centre ``c`` and radius ``r`` where ``|o + t u - c| = r``: with ``f = o - c``,
+    ``t = -f.u - sqrt((f.u)^2 - (|f|^2 - r^2))``, the nearer root, when the root is real and
+    ``t >= 0``. An origin inside a disc (``|f| <= r``) reads 0.
+
+    :param origins: ``(n, 2)`` ray origins, or ``(1, 2)`` for one shared by every ray.
+    :param angles: ``(n,)`` world headings.
+    :param centres: ``(m, 2)`` disc centres. :param radii: ``(m,)`` or one radius for all.
+    :return: ``(n,)`` distances, ``inf`` for a ray that meets none (or for ``m = 0``).
+    """
+    angles = np.asarray(angles, dtype=float)
+    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+    if centres.shape[0] == 0:
+        return np.full(angles.shape, np.inf)
+    origins = np.asarray(origins, dtype=float).reshape(-1, 2)
+    r2 = np.broadcast_to(np.asarray(radii, dtype=float) ** 2, centres.shape[:1])
+    ux, uy = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    fx = origins[:, 0, None] - centres[None, :, 0]  # (n or 1, m)
+    fy = origins[:, 1, None] - centres[None, :, 1]
+    b = fx * ux + fy * uy  # f.u, (n, m)
+    q = fx * fx + fy * fy - r2  # |f|^2 - r^2: <= 0 inside the disc
+    disc = b * b - q
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    d = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+    d = np.where(q <= 0.0, 0.0, d)
+    return d.min(axis=1)
+
+
+def _nearer(r, d, reach):
+    """The nearer of the grid's ranges ``r`` and the discs' ``d``, within ``reach``."""
+    d = np.where(d <= reach, d, np.inf)
+    return np.minimum(r, d)
 
 
 def _finish(r, range_min, range_max, noise_std, rng):
