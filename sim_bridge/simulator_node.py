@@ -19,6 +19,9 @@ single-robot task; they do not see each other), with the topics and services abo
 ``robot_offset`` numbers them on from another process's, and ``publish_clock:=false``
 leaves ``/clock`` to another process. In lockstep a period advances every robot once all
 have commanded; one silent for ``stall_timeout`` wall seconds no longer holds the others.
+With ``shared_world`` the process's robots share one world instead, where they are
+obstacles to each other (in contact, to the laser and sonar, and at resets); a period then
+steps the one world once.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from sim_bridge.params import Param, count, declare, non_negative, positive
 from sim_bridge.robots import LockstepBarrier, robot_prefixes, robot_seed
 from sim_bridge.run_node import run_node
 from sim_bridge.sensors import SONAR_PER_PERIOD, LaserSpec, SonarSpec
-from sim_bridge.world import START_CLEARANCE, OdometryNoise, World
+from sim_bridge.world import START_CLEARANCE, OdometryNoise, SharedWorld, World
 from sim_bridge.worlds import load_world
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -73,8 +76,9 @@ PARAMS = (
           positive),
     Param('idle_republish', 1.0, 'lockstep: wall seconds between repeats of the last '
           'observation while no command arrives, for subscribers that join late', positive),
-    Param('robots', 1, 'robots hosted, each with its own world and topics under robot_<k>/ '
-          '(one robot at robot_offset 0: the bare names)', count),
+    Param('robots', 1, 'robots hosted, each with its own topics under robot_<k>/ (one robot '
+          'at robot_offset 0: the bare names) and a world of its own unless shared_world',
+          count),
     Param('robot_offset', 0, 'index k of the first robot hosted (robot_<k>/...), so that '
           'several simulator processes host disjoint robots',
           lambda v: None if isinstance(v, int) and v >= 0 else 'must be an integer >= 0'),
@@ -85,6 +89,9 @@ PARAMS = (
     Param('stall_timeout', 5.0, 'lockstep with several robots: wall seconds after a '
           "robot's last command for which the others wait for it; then it is stepped with "
           'them, its watchdog stopping it, until it commands again', positive),
+    Param('shared_world', False, "all this process's robots in one world, where they are "
+          'obstacles to each other: discs of their circumscribed radius in contact (a '
+          'collision for each robot in it), to the laser and sonar, and at resets'),
 )
 
 SENSOR_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -113,8 +120,9 @@ class SimulatorNode(Node):
     """The simulator as a ROS 2 node; all wiring here, the physics in :class:`World`.
 
     With ``robots`` > 1 each robot has a world of its own (the single-robot task, seeded
-    per robot) and its own topics and services under ``robot_<k>/``; ``map``, ``landmark``,
-    ``pause`` and ``/clock`` are the process's. In lockstep a control period advances every
+    per robot), or with ``shared_world`` a place in one :class:`SharedWorld`, and its own
+    topics and services under ``robot_<k>/``; ``map``, ``landmark``, ``pause`` and
+    ``/clock`` are the process's. In lockstep a control period advances every
     robot once each has commanded (:class:`~sim_bridge.robots.LockstepBarrier`), each
     robot's observation published as soon as it is stepped, and a reset takes effect at once
     but is observed at the next period, so that every robot's world keeps one sim time.
@@ -135,20 +143,32 @@ class SimulatorNode(Node):
         self.robots = []
         caster = None
         prefixes = robot_prefixes(cfg['robots'], cfg['robot_offset'], cfg['bare_names'])
+        indices = [cfg['robot_offset'] + slot for slot in range(len(prefixes))]
+        world_kwargs = dict(
+            laser=LaserSpec(range_max=cfg['laser_range_max'], noise_std=cfg['laser_noise_std']),
+            sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
+            physics_dt=1.0 / cfg['physics_rate'],
+            odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']))
+        # one world the robots share (they are obstacles to each other), or one world each
+        self.shared = SharedWorld(
+            self.map, len(prefixes), seeds=[robot_seed(seed, k) for k in indices],
+            **world_kwargs) if cfg['shared_world'] else None
         for slot, prefix in enumerate(prefixes):
-            index = cfg['robot_offset'] + slot
-            world = World(
-                self.map,
-                laser=LaserSpec(range_max=cfg['laser_range_max'],
-                                noise_std=cfg['laser_noise_std']),
-                sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
-                physics_dt=1.0 / cfg['physics_rate'],
-                odometry_noise=OdometryNoise(cfg['odom_noise_distance'],
-                                             cfg['odom_noise_angle']),
-                seed=robot_seed(seed, index), caster=caster)
-            caster = world.caster
-            world.reset(region=self.region, clearance=cfg['reset_clearance'],
-                        within=self.start_mask)
+            index = indices[slot]
+            if self.shared is not None:
+                world = self.shared.worlds[slot]
+            else:
+                world = World(self.map, seed=robot_seed(seed, index), caster=caster,
+                              **world_kwargs)
+                caster = world.caster
+            try:
+                world.reset(region=self.region, clearance=cfg['reset_clearance'],
+                            within=self.start_mask)
+            except ValueError as exc:
+                if self.shared is None:
+                    raise
+                raise ValueError(f'shared_world: no start pose for {prefix.rstrip("/")} '
+                                 f'beside the others: {exc}') from exc
             self.robots.append(_Robot(slot, index, prefix, world))
         self.world = self.robots[0].world
         self.paused = False
@@ -183,8 +203,7 @@ class SimulatorNode(Node):
         self.create_service(SetBool, 'pause', self._on_pause)
 
         # Sim time starts one control period in, so /clock never reads 0.
-        for r in self.robots:
-            r.world.step(cfg['control_period'])
+        self._step_all(cfg['control_period'])
         self.pub_map.publish(conv.occupancy_grid(self.map, self.world.time))
         if self.task:
             self.pub_marker.publish(conv.landmark_marker(self.task, self.world.time))
@@ -203,7 +222,9 @@ class SimulatorNode(Node):
             where = f'robot at ({x:.2f}, {y:.2f})'
         else:
             where = (f'{len(self.robots)} robots ({self.robots[0].name} .. '
-                     f'{self.robots[-1].name}), each in a world of its own')
+                     f'{self.robots[-1].name}), '
+                     + ('in one shared world' if self.shared is not None
+                        else 'each in a world of its own'))
         self.get_logger().info(
             f'world {cfg["world"]} ({self.map.width}x{self.map.height} cells), {mode}, '
             f'{where}; waiting for cmd_vel')
@@ -313,13 +334,32 @@ class SimulatorNode(Node):
         self._advance(self.cfg['control_period'])
 
     def _advance(self, duration):
+        if self.shared is not None:  # one world: stepped once, then every observation
+            for r in self.robots:
+                self._watchdog(r)
+            for r, collided in zip(self.robots, self.shared.step(duration)):
+                r.reset_pending = False
+                self._publish_observation(r, collided)
+            return
         for r in self.robots:  # each observation out as soon as it is there
-            w = r.world
-            if w.time - r.last_cmd_time > self.cfg['watchdog_timeout']:
-                w.command(0.0, 0.0)  # the cmd_vel watchdog
-            collided = w.step(duration)
+            self._watchdog(r)
+            collided = r.world.step(duration)
             r.reset_pending = False
             self._publish_observation(r, collided)
+
+    def _watchdog(self, robot):
+        """Stop a robot whose commands stopped for the cmd_vel watchdog's timeout."""
+        w = robot.world
+        if w.time - robot.last_cmd_time > self.cfg['watchdog_timeout']:
+            w.command(0.0, 0.0)
+
+    def _step_all(self, duration):
+        """Step every robot's world (the shared one once) without publishing."""
+        if self.shared is not None:
+            self.shared.step(duration)
+        else:
+            for r in self.robots:
+                r.world.step(duration)
 
     def _publish_observation(self, robot, collided):
         self._observe(robot, collided)

@@ -1,14 +1,18 @@
-"""The simulator node hosting several robots: names, the lockstep barrier, resets."""
+"""The simulator node hosting several robots: names, the lockstep barrier, resets, one shared
+world."""
+
+import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from sim_bridge.messages import seconds
 from sim_bridge.simulator_node import SimulatorNode
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 
@@ -163,3 +167,76 @@ def test_free_running_robots_advance_together_and_a_reset_shows_at_the_next_tick
     assert sim.robots[0].world.time == sim.robots[1].world.time  # one sim time still
     stamps0 = set(_stamps(truth['robot_0']))
     assert len(stamps0 & set(_stamps(truth['robot_1']))) >= 5
+
+
+def _open_line(sim, length):
+    """A pose ``(x, y)`` in the map with the segment to ``(x + length, y)`` well clear of
+    walls (the robots' discs and the beam between them fit) and of the robots now."""
+    w = sim.robots[0].world
+    now = np.array([r.world.pose[:2] for r in sim.robots])
+    ys, xs = np.mgrid[0:w.map.height:4, 0:w.map.width:4]
+    ts = np.linspace(0.0, length, 7)
+    for r, c in zip(ys.ravel(), xs.ravel()):
+        x, y = (float(v) for v in w.map.cell_to_world(r, c))
+        if all(w.pose_is_free(x + t, y, margin=0.5) for t in ts) and (
+                np.hypot(now[:, 0, None] - (x + ts), now[:, 1, None] - y) > 1.0).all():
+            return x, y
+    raise AssertionError('no open line in the map')
+
+
+def _set_pose(ros, sim, slot, pub, x, y, yaw):
+    msg = PoseWithCovarianceStamped()
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    pub.publish(msg)
+    assert ros.spin_until(lambda: np.allclose(sim.robots[slot].world.pose[:2], (x, y)))
+
+
+def test_robots_of_a_shared_world_see_and_meet_each_other(ros):
+    sim, names, truth, cmd = _setup(ros, shared_world=True)
+    assert sim.shared is not None and [r.world for r in sim.robots] == sim.shared.worlds
+    scans = ros.collect(LaserScan, 'robot_0/scan', 50)
+    hits = {n: ros.collect(Bool, f'{n}/collision', 50) for n in names}
+    poses = {n: ros.probe.create_publisher(PoseWithCovarianceStamped, f'{n}/initialpose', 10)
+             for n in names}
+    assert ros.spin_until(lambda: all(p.get_subscription_count() > 0 for p in poses.values()))
+    gap = 1.5  # robot_1 1.5 m ahead of robot_0, across its line of sight
+    x, y = _open_line(sim, gap)
+    _set_pose(ros, sim, 1, poses['robot_1'], x + gap, y, math.pi / 2)
+    _set_pose(ros, sim, 0, poses['robot_0'], x, y, 0.0)
+    radius = sim.robots[1].world.robot.radius
+    offset = sim.robots[0].world.laser_spec.offset
+
+    def period(v0, first=False):
+        """One lockstep period, robot_0 commanding ``v0`` m/s and robot_1 standing; wait
+        until every robot's observation of it is in."""
+        t, n = sim.shared.time, {k: len(v) for k, v in hits.items()}
+        go = Twist()
+        go.linear.x = v0
+        cmd['robot_0'].publish(go)
+        if first:  # the one world waits for every robot's command
+            ros.spin_for(0.3)
+            assert sim.shared.time == t
+        cmd['robot_1'].publish(Twist())
+        assert ros.spin_until(lambda: sim.shared.time > t)
+        assert sim.shared.time == pytest.approx(t + 0.1)  # stepped once for the period
+        now = sim.shared.time
+        assert ros.spin_until(lambda: scans and all(
+            v and seconds(v[-1].header.stamp) == pytest.approx(now)
+            for v in (*truth.values(), scans)) and all(
+            len(v) > n[k] for k, v in hits.items()))
+
+    period(0.0, first=True)  # at rest
+    ahead = scans[-1].ranges[len(scans[-1].ranges) // 2]  # the beam straight ahead
+    assert ahead == pytest.approx(gap - offset - radius, abs=1e-5)  # robot_1's disc
+    p = truth['robot_1'][-1].pose.pose.position
+    assert (p.x, p.y) == pytest.approx((x + gap, y))
+    # robot_0 drives into robot_1, which stands: a collision for both, no overlap
+    for _ in range(40):
+        period(0.5)
+        if hits['robot_0'][-1].data:
+            break
+    assert hits['robot_0'][-1].data and hits['robot_1'][-1].data  # both, the same period
+    assert not any(m.data for m in hits['robot_1'][:-1])  # not before
+    a, b = (sim.robots[k].world.pose[:2] for k in (0, 1))
+    assert np.hypot(*(a - b)) > 2 * radius - 0.01
