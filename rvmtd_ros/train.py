@@ -29,6 +29,8 @@ Many robots: ``--robots N`` trains N robots at once, each running its own episod
 transition going into the one model (results rows carry the ``robot``); ``--simulators K``
 spreads them over K simulator processes (one per core), of which one that dies is
 restarted while the robots of the others go on. A resume may use another ``--robots``.
+``--shared-world`` puts the robots in one world, where they are obstacles to each other (one
+simulator process only).
 """
 
 from __future__ import annotations
@@ -313,6 +315,20 @@ def spread(robots, simulators):
     return out
 
 
+def simulator_params(args, layout, j, restarts):
+    """The parameters of simulator process ``j`` of ``layout`` (:func:`spread`), started for
+    the ``restarts``-th time (each start draws other resets)."""
+    seed = args.seed if args.seed < 0 else args.seed + restarts
+    offset, n = layout[j]
+    params = {'world': args.world, 'lockstep': 'true', 'seed': seed}
+    if args.robots > 1:
+        params.update({'robots': n, 'robot_offset': offset, 'bare_names': 'false',
+                       'publish_clock': 'true' if j == 0 else 'false'})
+    if args.shared_world:
+        params['shared_world'] = 'true'
+    return params
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog='rvmtd-train', description=__doc__.split('\n')[0])
     p.add_argument('--world', default='s1', help='s1, s2 or a task YAML')
@@ -334,6 +350,9 @@ def build_parser():
     p.add_argument('--simulators', type=int, default=1,
                    help='simulator processes the robots are spread over (at most --robots); '
                         'one that dies is restarted while the others go on')
+    p.add_argument('--shared-world', action='store_true',
+                   help='the robots in one world, where they are obstacles to each other '
+                        '(the shared_world simulator parameter; needs --simulators 1)')
     p.add_argument('--time-limit', type=float, default=None,
                    help='stop after this many seconds (the episode in progress is dropped, '
                         'every finished one is kept), then summarise')
@@ -363,6 +382,10 @@ def main(argv=None):
     if not 1 <= args.simulators <= args.robots:
         print(f'rvmtd-train: error: --simulators must be in 1..--robots ({args.robots}), got '
               f'{args.simulators}', file=sys.stderr)
+        return 2
+    if args.shared_world and args.simulators != 1:
+        print(f'rvmtd-train: error: --shared-world needs --simulators 1 (one world is one '
+              f'simulator process), got --simulators {args.simulators}', file=sys.stderr)
         return 2
     stopping = []
 
@@ -430,14 +453,8 @@ def _run(args, fds, stopping, already_stopping):
         return os.path.join(logs, 'simulator.log' if len(layout) == 1 else f'simulator_{j}.log')
 
     def simulator(j, restarts):
-        seed = args.seed if args.seed < 0 else args.seed + restarts
-        offset, n = layout[j]
-        params = {'world': args.world, 'lockstep': 'true', 'seed': seed}
-        if many:
-            params.update({'robots': n, 'robot_offset': offset, 'bare_names': 'false',
-                           'publish_clock': 'true' if j == 0 else 'false'})
-        return _node('sim_bridge.simulator_node', params, sim_log(j), env, fds,
-                     name=None if len(layout) == 1 else f'simulator_{j}')
+        return _node('sim_bridge.simulator_node', simulator_params(args, layout, j, restarts),
+                     sim_log(j), env, fds, name=None if len(layout) == 1 else f'simulator_{j}')
     try:
         recorder = None
         if not args.no_bag:
@@ -455,7 +472,8 @@ def _run(args, fds, stopping, already_stopping):
             'results_path': results, **robots}, os.path.join(logs, 'learner.log'), env, fds)
         procs.append(learner)
         where = '' if not many else (f', {args.robots} robots in {len(layout)} simulator '
-                                     f'process{"es" if len(layout) > 1 else ""}')
+                                     f'process{"es" if len(layout) > 1 else ""}'
+                                     + (', one shared world' if args.shared_world else ''))
         _say(f'training {args.method} on {args.world} for {args.episodes} episodes'
              f'{where} (ROS_DOMAIN_ID={domain}); logs in {logs}')
         last = -1
