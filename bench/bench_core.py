@@ -12,6 +12,7 @@ RVMTD / GPTD of each figure. Run from the repo root:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from multiprocessing import Pool
@@ -24,14 +25,15 @@ from rvmtd_core.threads import limit_blas_threads
 
 
 def _job(args):
-    env, method, seed, episodes = args
+    env, method, seed, episodes, options = args
     preset = PRESETS[env]
     eps0 = 0.0 if method == 'rvmtd' else 0.1
     t0 = time.perf_counter()
     rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99, nu=preset.nu,
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
-                       learner_opts=dict(optimistic_value=preset.optimistic_value))
+                       learner_opts=dict(optimistic_value=preset.optimistic_value,
+                                         **(options if method.startswith('rvmtd') else {})))
     return rows, time.perf_counter() - t0
 
 
@@ -44,13 +46,22 @@ def main():
     p.add_argument('--methods', nargs='+', default=list(METHODS))
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1)
     p.add_argument('--out', default='runs/bench_core')
+    p.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
+                   help='RVMTD options to change, VALUE as JSON or a plain string')
     p.add_argument('--from-csv', default=None,
                    help="only print the tables for an earlier run's results.csv")
     a = p.parse_args()
     if a.from_csv:
         report(summarise(read_results(a.from_csv)), a.envs)
         return
-    jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes)
+    options = {}
+    for item in a.set:
+        name, _, value = item.partition('=')
+        try:
+            options[name] = json.loads(value)
+        except json.JSONDecodeError:
+            options[name] = value
+    jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes, options)
             for env in a.envs for m in a.methods for s in range(a.seeds)]
     os.makedirs(a.out, exist_ok=True)
     rows = []
