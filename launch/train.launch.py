@@ -1,7 +1,8 @@
 """Train over ROS 2 with a full ROS install: ``ros2 launch rvmtd_ros train.launch.py``.
 
 Arguments: world (s1), method (rvmtd), episodes (100), seed (0), out (runs/launch), robots
-(1: robots in one simulator, all learning into one model). The same three nodes as
+(1: robots in one simulator, all learning into one model), shared_world (false: each
+robot in a world of its own; true: one world, the robots obstacles to each other). The same three nodes as
 ``rvmtd-train``: simulator in lockstep, learner, recorder.
 """
 
@@ -24,9 +25,11 @@ def generate_launch_description():
         DeclareLaunchArgument('seed', default_value='0'),
         DeclareLaunchArgument('out', default_value='runs/launch'),
         DeclareLaunchArgument('robots', default_value='1'),
+        DeclareLaunchArgument('shared_world', default_value='false'),
         Node(package='rvmtd_ros', executable='simulator', output='screen',
              parameters=[{'world': world, 'lockstep': True, 'seed': seed,
-                          'robots': robots}]),
+                          'robots': robots,
+                          'shared_world': LaunchConfiguration('shared_world')}]),
         Node(package='rvmtd_ros', executable='learner', output='screen', parameters=[{
             'world': world, 'method': LaunchConfiguration('method'),
             'episodes': LaunchConfiguration('episodes'), 'seed': seed, 'robots': robots,
