@@ -2,8 +2,8 @@
 
 Arguments: world (s1), method (rvmtd), episodes (100), seed (0), out (runs/launch), robots
 (1: robots in one simulator, all learning into one model), shared_world (false: each
-robot in a world of its own; true: one world, the robots obstacles to each other). The same three nodes as
-``rvmtd-train``: simulator in lockstep, learner, recorder.
+robot in a world of its own; true: one world, the robots obstacles to each other). The
+same three nodes as ``rvmtd-train``: simulator in lockstep, learner, recorder.
 """
 
 from launch.actions import DeclareLaunchArgument
