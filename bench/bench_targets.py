@@ -28,18 +28,13 @@ def refit_variants(learner, world, starts, variants):
     targets): the same data, another fit. ``variants``: ``'rvm'`` (a cold fast-RVM fit,
     noise re-estimated), ``'rvm:V'`` (noise variance fixed at V), ``'gp:V'`` (no
     sparsity: the GP posterior mean over the dictionary with noise variance V, weights
-    ``(Phi^T Phi + V K)^{-1} Phi^T y``, as GPTD's model), ``'cut'`` (the training model
-    itself, cuts included, when ``greedy_uncut`` evaluates another); prefixed ``uncut-``,
-    fitted to the rows without cuts (``greedy_uncut``). Returns ``{variant: figures}``."""
+    ``(Phi^T Phi + V K)^{-1} Phi^T y``, as GPTD's model). Returns ``{variant: figures}``."""
+    st = learner.strategy.stats_
     K = learner.dictionary.K_
     out = {}
     for v in variants:
-        uncut = v.startswith('uncut-')
-        kind, _, val = v.removeprefix('uncut-').partition(':')
-        st = learner.strategy.plain_stats_ if uncut else learner.strategy.stats_
-        st.grow(K)
+        kind, _, val = v.partition(':')
         model = copy.deepcopy(learner)
-        model.strategy.uncut = False  # the variant's fit is what the greedy policy uses
         if kind == 'rvm':
             rvm = FastRVM(max_iter=1000, fit_noise=not val,
                           noise_var=float(val) if val else None)
@@ -49,11 +44,9 @@ def refit_variants(learner, world, starts, variants):
             w = np.linalg.solve(st.G + float(val) * K, st.b)
             model.rvm.relevant_ = np.arange(K.shape[0])
             model.rvm.weights_ = w
-        elif kind != 'cut':
-            raise ValueError(f'refit variant {v!r}: rvm, rvm:V, gp:V or cut, optionally '
-                             'prefixed uncut-')
-        if kind != 'cut':
-            model._publish_model(model.offset)
+        else:
+            raise ValueError(f'refit variant {v!r}: rvm, rvm:V or gp:V')
+        model._publish_model(model.offset)
         ev = evaluate_greedy(model, world_path(world), starts)
         out[v] = {'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
                   'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
@@ -111,8 +104,7 @@ def main():
     ap.add_argument('--jobs', type=int, default=1, help='runs at a time')
     ap.add_argument('--refits', nargs='*', default=[], metavar='VARIANT',
                     help="after training, greedy reach of other fits of RVMTD's own rows: "
-                    "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR', 'cut', each optionally "
-                    "prefixed 'uncut-'")
+                    "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR'")
     a = ap.parse_args()
     options = {}
     for item in a.set:

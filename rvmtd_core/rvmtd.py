@@ -143,11 +143,6 @@ class RVMTDConfig:
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
         'refit per cut, which is most steps while much is novel)')
-    greedy_uncut: bool = option(
-        False, "'joint' with optimistic_cut: the greedy policy (``explore=False``: "
-        'evaluation, the policy arrows) from a second fit, to the same episodes without the '
-        "cuts (the rows anchored at each episode's last pair, as without optimistic_cut), so "
-        "that the frontier's optimism drives the exploring but is not the values reported")
     td_weight: float = option(
         0.0, "'joint': weight of one-step TD rows Q(x_t) - gamma Q(x_t+1) = r_t (as GPTD's "
         'model has) beside the partial-return rows, so that values propagate where paths '
@@ -535,8 +530,6 @@ class JointEpisode(RowEpisode):
     since_refit: int = 0
     #: the latest step cut the rows
     cut_now: bool = False
-    #: the running sums of the whole episode's rows without cuts (``greedy_uncut``)
-    plain: EpisodeSums | None = None
 
 
 @dataclass
@@ -735,39 +728,15 @@ class JointTargets(RowTargets):
     incremental = True
 
     def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
-                 cut_refit=False, uncut=False):
+                 cut_refit=False):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
         self.td_weight = td_weight
         self.cut_refit = cut_refit
-        #: keep the rows without cuts as well (:attr:`plain_stats_`)
-        self.uncut = bool(uncut and cut_value is not None)
-        #: committed episodes in :attr:`plain_stats_` (a new fit is due when it changes)
-        self.plain_version_ = 0
 
     def begin(self):
         return JointEpisode(sums=self._new_sums(),
-                            td=RowStatistics.empty() if self.td_weight else None,
-                            plain=EpisodeSums(self.gamma) if self.uncut else None)
-
-    def plain_statistics(self, K):
-        """The committed statistics of the episodes' rows without cuts, grown to ``K``."""
-        if not hasattr(self, 'plain_stats_'):
-            self.plain_stats_ = RowStatistics.empty()
-        self.plain_stats_.grow(K)
-        return self.plain_stats_
-
-    def get_arrays(self):
-        arrays = super().get_arrays()
-        if hasattr(self, 'plain_stats_'):
-            arrays.update(self.plain_stats_.to_arrays('plain_rows_'))
-        return arrays
-
-    def set_arrays(self, arrays, size):
-        super().set_arrays(arrays, size)
-        if 'plain_rows_d' in arrays:
-            self.plain_stats_ = RowStatistics.from_arrays(arrays, 'plain_rows_', size)
-            self.plain_version_ += 1
+                            td=RowStatistics.empty() if self.td_weight else None)
 
     def _observe_td(self, model, ep, coef, r):
         """The TD row of the previous step, ``c_{t-1} - gamma c_t`` with its reward, and,
@@ -789,8 +758,6 @@ class JointTargets(RowTargets):
     def _observe(self, model, ep, coef, r):
         if ep.sums is not None:
             ep.sums.push(coef, r, model.dictionary.K_)
-        if ep.plain is not None:
-            ep.plain.push(coef, r, model.dictionary.K_)
         if ep.td is not None:
             self._observe_td(model, ep, coef, r)
         ep.cut_now = (self.cut_value is not None and not ep.terminal
@@ -828,12 +795,6 @@ class JointTargets(RowTargets):
         # since_refit: rows a cut committed since the last fit
         if ep.rewards or ep.since_refit or (ep.td is not None and ep.td.n):
             self._refit_at_end(model, ep)
-        if ep.plain is not None and ep.plain.c is not None:
-            K = model.dictionary.K_
-            ep.plain.follow(K)
-            self.plain_statistics(K).commit(ep.plain.statistics(ep.terminal), ep.plain.n + 1,
-                                            self.forget)
-            self.plain_version_ += 1
 
     def _refit_due(self, ep):
         ep.since_refit += 1
@@ -1079,7 +1040,7 @@ def make_targets(config):
     if config.targets == 'joint':
         return JointTargets(config.gamma, config.forget, config.refit_every,
                             config.optimistic_value if config.optimistic_cut else None,
-                            config.td_weight, config.cut_refit, config.greedy_uncut)
+                            config.td_weight, config.cut_refit)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 
@@ -1138,44 +1099,21 @@ class RVMTD(Learner):
 
         :param S: states ``(m, d)``.
         :param explore: value pairs the dictionary cannot represent at the optimistic bound
-            (when one is set); ``False`` gives the RVM's posterior mean alone (with
-            ``greedy_uncut``, that of the fit to the rows without cuts).
+            (when one is set); ``False`` gives the RVM's posterior mean alone.
         :return: ``Q`` of shape ``(m, n_actions)``.
         """
         S = np.atleast_2d(np.asarray(S, dtype=float))
         table = self.kernel.action_kernel.table
-        exploit = None if explore else self._exploit_model()
-        if exploit is not None:
-            states, actions, weights = exploit
-            Q = (self.kernel.state_kernel(S, states) * weights) @ table[actions, :]
-        elif self.relevance_vectors:
+        if self.relevance_vectors:
             ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
-            Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :] + self.offset
+            Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
         else:
-            Q = np.zeros((S.shape[0], self.n_actions)) + self.offset
+            Q = np.zeros((S.shape[0], self.n_actions))
+        Q = Q + self.offset
         bound = self.config.optimistic_value
         if explore and bound is not None and self.strategy.optimistic:
             Q = np.where(self.novel(S), bound, Q)
         return Q
-
-    def _exploit_model(self):
-        """``(states, actions, weights)`` of the fit to the rows without cuts
-        (``greedy_uncut``), refitted when episodes were committed since; ``None`` without
-        one (before the first episode ends, or with the option off)."""
-        st = getattr(self.strategy, 'plain_stats_', None)
-        if st is None or not getattr(self.strategy, 'uncut', False) or st.n <= 0:
-            return None
-        if getattr(self, '_exploit_version', None) != self.strategy.plain_version_:
-            if not hasattr(self, 'exploit_rvm_'):
-                self.exploit_rvm_ = FastRVM(max_iter=1000, fit_noise=self.config.noise_var is None,
-                                            noise_var=self.config.noise_var)
-            st.grow(self.dictionary.K_)
-            st.fit(self.exploit_rvm_)
-            r = self.exploit_rvm_.relevant_
-            self._exploit = (self.dictionary.states_[r], self.dictionary.actions_[r],
-                             self.exploit_rvm_.weights_.copy())
-            self._exploit_version = self.strategy.plain_version_
-        return self._exploit
 
     def _cells(self, S):
         """The novelty cells of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""

@@ -3,7 +3,6 @@ import pytest
 from rvmtd_core.control import run_episode
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
 from rvmtd_core.rvmtd import RVMTD, JointTargets, LambdaTargets, PaperTargets
-from rvmtd_core.sparse_bayes import FastRVM
 
 
 class ChainEnv:
@@ -312,42 +311,6 @@ def test_a_cut_refits_at_once_only_with_cut_refit(cut_refit):
     assert within == (7 if cut_refit else 2)
     # the episode's end fits what the cut after the last refit committed
     assert len(fits) == within + (0 if cut_refit else 1)
-
-
-def test_greedy_uncut_fits_the_greedy_policy_to_the_rows_without_cuts(tmp_path):
-    from rvmtd_core.persistence import load_model, save_model
-    gamma, forget = 0.9, 0.99
-    cut = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=forget,
-                optimistic_value=0.0, optimistic_cut=True, greedy_uncut=True, refit_every=2)
-    plain = RVMTD(_chain_kernel(), nu=1e-3, gamma=gamma, targets='joint', forget=forget,
-                  refit_every=2)
-    episodes = [([-1.0, -2.0, -1.0, -3.0], False), ([-1.0, -1.0, -1.0], True),
-                ([-2.0, -1.0, -1.0, -1.0, -1.0, -1.0], False)]
-    for R, terminal in episodes:
-        for L in (cut, plain):
-            _joint_episode(L, R, terminal)
-            L.end_episode()
-    # every step of the first and last episodes reached a new state: the cut model's own
-    # rows differ, its rows without cuts are the plain model's
-    assert not np.allclose(cut.strategy.stats_.d, plain.strategy.stats_.d)
-    for name in ('C', 'd', 'G', 'b', 'e'):
-        assert np.allclose(getattr(cut.strategy.plain_stats_, name),
-                           getattr(plain.strategy.stats_, name)), name
-    assert cut.strategy.plain_stats_.n == pytest.approx(plain.strategy.stats_.n)
-    # the greedy values are a full fit to those rows; the exploring values are not
-    S = np.arange(7.0)[:, None]
-    ref = FastRVM(max_iter=1000)
-    st = plain.strategy.stats_
-    ref.fit_gram(st.G, st.b, st.yy, st.n, st.ysum)
-    K = cut.kernel.state_kernel(S, cut.dictionary.states_)
-    expected = K[:, ref.relevant_] @ ref.weights_
-    assert np.allclose(cut.q_values_batch(S, explore=False)[:, 0], expected, atol=1e-8)
-    assert not np.allclose(cut.q_values_batch(S, explore=True)[:, 0], expected, atol=1e-3)
-    # kept in the model file
-    path = str(tmp_path / 'm.npz')
-    save_model(path, cut)
-    back, _ = load_model(path)
-    assert np.allclose(back.q_values_batch(S, explore=False), cut.q_values_batch(S, explore=False))
 
 
 @pytest.mark.parametrize('terminal', [True, False])
