@@ -1,0 +1,110 @@
+"""The data or the learner? Train one learner headless, record every transition it saw, and
+replay them in order into other RVMTD learners, which learn from that data without
+choosing it; then each one's greedy reach from the 30 evaluation starts. One JSON line per
+(world, seed). Where RVMTD fitted to GPTD's episodes reaches as many starts as GPTD, the
+difference between the two was the data their exploration collected, not the fit.
+
+    .venv/bin/python bench/bench_replay.py --worlds s1 gen3 --seeds 0 1 --episodes 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import rvmtd_core.experiment as core_experiment
+from bench_nav import train_headless, world_path
+from bench_targets import refit_variants
+from rvmtd_core.presets import make_learner
+from rvmtd_core.threads import limit_blas_threads
+from rvmtd_ros.evaluate import evaluate_greedy
+from rvmtd_ros.experiment import NAV_LEARNER_OPTS, NAV_NU, NAV_OPTIMISTIC_VALUE
+
+
+class Recording:
+    """A learner that passes every call on and keeps the episodes' transitions."""
+
+    def __init__(self, learner):
+        self._learner = learner
+        self.episodes = []
+
+    def begin_episode(self):
+        self.episodes.append([])
+        return self._learner.begin_episode()
+
+    def update(self, *transition, **kw):
+        self.episodes[-1].append((transition, kw))
+        return self._learner.update(*transition, **kw)
+
+    def abort_episode(self):
+        self.episodes.pop()
+        return self._learner.abort_episode()
+
+    def __getattr__(self, name):
+        return getattr(self._learner, name)
+
+
+def replay(episodes, kernel, options):
+    """An RVMTD learner (navigation settings, ``options`` over them) fed ``episodes``."""
+    learner = make_learner('rvmtd', kernel, NAV_NU, None,
+                           **{'optimistic_value': NAV_OPTIMISTIC_VALUE, **options})
+    for ep in episodes:
+        learner.begin_episode()
+        for transition, kw in ep:
+            learner.update(*transition, **kw)
+        learner.end_episode()
+    return learner
+
+
+def run(world, source, seed, episodes, starts=30):
+    made = []
+    original = core_experiment.make_learner
+
+    def recording(*args, **kw):
+        made.append(Recording(original(*args, **kw)))
+        return made[-1]
+
+    core_experiment.make_learner = recording
+    try:
+        rows, learner, wall = train_headless(world, source, seed, episodes)
+    finally:
+        core_experiment.make_learner = original
+    data = made[-1].episodes
+    out = {'world': world, 'source': source, 'seed': seed, 'episodes': episodes,
+           'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
+           'source_greedy_reach': evaluate_greedy(learner, world_path(world),
+                                                  starts).reached_fraction}
+    variants = {'rvmtd joint': {**NAV_LEARNER_OPTS, 'optimistic_cut': False,
+                                'novelty': 'ald'},
+                'rvmtd preset': dict(NAV_LEARNER_OPTS)}
+    for name, options in variants.items():
+        fitted = replay(data, learner.kernel, options)
+        ev = evaluate_greedy(fitted, world_path(world), starts)
+        out[name] = {'greedy_reach': ev.reached_fraction,
+                     'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
+                     'relevance_vectors': fitted.relevance_vectors,
+                     'dense fit': refit_variants(fitted, world, starts, ['gp:1'])['gp:1']}
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--worlds', nargs='+', default=['s1', 'gen3'])
+    ap.add_argument('--source', default='gptd', help='the learner whose data is replayed')
+    ap.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
+    ap.add_argument('--episodes', type=int, default=100)
+    ap.add_argument('--jobs', type=int, default=1)
+    a = ap.parse_args()
+    jobs = [(w, a.source, s, a.episodes) for w in a.worlds for s in a.seeds]
+    with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
+        for out in pool.map(run, *zip(*jobs)):
+            print(json.dumps(out, default=float), flush=True)
+
+
+if __name__ == '__main__':
+    limit_blas_threads()
+    np.seterr(all='ignore')
+    main()
