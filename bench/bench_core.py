@@ -12,11 +12,11 @@ RVMTD / GPTD of each figure. Run from the repo root:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from multiprocessing import Pool
 
+from bench_nav import parse_set
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.experiment import run_seed
 from rvmtd_core.presets import METHODS, PRESETS
@@ -54,13 +54,7 @@ def main():
     if a.from_csv:
         report(summarise(read_results(a.from_csv)), a.envs)
         return
-    options = {}
-    for item in a.set:
-        name, _, value = item.partition('=')
-        try:
-            options[name] = json.loads(value)
-        except json.JSONDecodeError:
-            options[name] = value
+    options = parse_set(a.set)
     jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes, options)
             for env in a.envs for m in a.methods for s in range(a.seeds)]
     os.makedirs(a.out, exist_ok=True)

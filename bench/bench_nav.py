@@ -83,6 +83,18 @@ def _train_tabular(preset, env_name, seed, episodes, schedule=None):
     return rows, learner
 
 
+def parse_set(items):
+    """Learner options from ``--set NAME=VALUE ...``, each VALUE as JSON or a plain string."""
+    options = {}
+    for item in items:
+        name, _, value = item.partition('=')
+        try:
+            options[name] = json.loads(value)
+        except json.JSONDecodeError:
+            options[name] = value
+    return options
+
+
 def train_headless(world, method, seed, episodes, overrides=None, on_episode=None,
                    schedule=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings

@@ -15,7 +15,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from bench_nav import ALL_WORLDS, train_headless, world_path
+from bench_nav import ALL_WORLDS, parse_set, train_headless, world_path
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kbrl import KBRLPolicy
 from rvmtd_core.sparse_bayes import FastRVM
@@ -106,13 +106,7 @@ def main():
                     help="after training, greedy reach of other fits of RVMTD's own rows: "
                     "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR'")
     a = ap.parse_args()
-    options = {}
-    for item in a.set:
-        name, _, value = item.partition('=')
-        try:
-            options[name] = json.loads(value)
-        except json.JSONDecodeError:
-            options[name] = value
+    options = parse_set(a.set)
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else ())
             for w in a.worlds for m in a.methods for s in a.seeds]
