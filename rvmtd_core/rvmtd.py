@@ -756,6 +756,7 @@ class JointTargets(RowTargets):
         return EpisodeSums(self.gamma) if self.incremental else None
 
     def _observe(self, model, ep, coef, r):
+        ep.since_refit += 1
         if ep.sums is not None:
             ep.sums.push(coef, r, model.dictionary.K_)
         if ep.td is not None:
@@ -797,7 +798,6 @@ class JointTargets(RowTargets):
             self._refit_at_end(model, ep)
 
     def _refit_due(self, ep):
-        ep.since_refit += 1
         return ep.since_refit >= self.refit_every or (self.cut_refit and ep.cut_now)
 
     def _refit_within(self, model, ep):
