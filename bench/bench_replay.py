@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import rvmtd_core.experiment as core_experiment
-from bench_nav import train_headless, world_path
+from bench_nav import parse_set, train_headless, world_path
 from bench_targets import refit_variants
 from rvmtd_core.presets import make_learner
 from rvmtd_core.threads import limit_blas_threads
@@ -59,7 +59,7 @@ def replay(episodes, kernel, options):
     return learner
 
 
-def run(world, source, seed, episodes, starts=30):
+def run(world, source, seed, episodes, extra=(), starts=30):
     made = []
     original = core_experiment.make_learner
 
@@ -80,6 +80,9 @@ def run(world, source, seed, episodes, starts=30):
     variants = {'rvmtd joint': {**NAV_LEARNER_OPTS, 'optimistic_cut': False,
                                 'novelty': 'ald'},
                 'rvmtd preset': dict(NAV_LEARNER_OPTS)}
+    for spec in extra:
+        variants[f'rvmtd joint {spec}'] = {**variants['rvmtd joint'],
+                                           **parse_set(spec.split(','))}
     for name, options in variants.items():
         fitted = replay(data, learner.kernel, options)
         ev = evaluate_greedy(fitted, world_path(world), starts)
@@ -97,8 +100,12 @@ def main():
     ap.add_argument('--seeds', nargs='+', type=int, default=[0, 1])
     ap.add_argument('--episodes', type=int, default=100)
     ap.add_argument('--jobs', type=int, default=1)
+    ap.add_argument('--variants', nargs='*', default=[], metavar='NAME=VALUE,...',
+                    help="more 'rvmtd joint' variants, each a comma-separated list of "
+                         "options over it, e.g. forget=1.0")
     a = ap.parse_args()
-    jobs = [(w, a.source, s, a.episodes) for w in a.worlds for s in a.seeds]
+    jobs = [(w, a.source, s, a.episodes, tuple(a.variants))
+            for w in a.worlds for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
             print(json.dumps(out, default=float), flush=True)

@@ -143,6 +143,13 @@ class RVMTDConfig:
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
         'refit per cut, which is most steps while much is novel)')
+    anchored_noise: str = option(
+        'white', "'joint': the noise of the rows of an episode not ended in a terminal "
+        "state (anchored at its last pair): 'white', independent per row; 'gptd', GPTD's "
+        "model (noise sigma^2 H H^T on the rewards, white on the values, so the rows share "
+        "the anchor's noise), and such an episode closed at its next pair as GPTD closes "
+        "it: with it, the dense GP fit of the rows is GPTD's posterior mean",
+        choices=('white', 'gptd'))
     td_weight: float = option(
         0.0, "'joint': weight of one-step TD rows Q(x_t) - gamma Q(x_t+1) = r_t (as GPTD's "
         'model has) beside the partial-return rows, so that values propagate where paths '
@@ -422,9 +429,10 @@ class EpisodeSums:
                     self.ysum + r * (self.q + 1.0))
         return self.yy, self.n, self.ysum
 
-    def statistics(self, terminal):
+    def statistics(self, terminal, gptd_noise=False):
         """The :class:`RowStatistics` of the episode's rows: ``c_t`` with the discounted
-        returns when ``terminal``, else anchored at the latest step."""
+        returns when ``terminal``, else anchored at the latest step (whitened for GPTD's
+        noise with ``gptd_noise``, see :func:`whiten`)."""
         c, phi, r = self.c, self.phi, self.r
         if c is None:
             return RowStatistics.empty()
@@ -435,9 +443,18 @@ class EpisodeSums:
         else:
             d, b, e = self.u - self.w * c, self.v - self.w * phi, self.h - self.q * c
         yy, n, ysum = self._moments(terminal)
+        if gptd_noise and not terminal and self.s2 > 0:
+            # rows A with A^T g = s1 - s2 c_L, targets with g^T y = w (see whiten)
+            zc, zf = self.s1 - self.s2 * c, self.f1 - self.s2 * phi
+            rho, kappa = 1.0 / (1.0 + self.s2), _whitening_kappa(self.s2)
+            C = _add_outer(C, -rho, zc, zc)
+            G = _add_outer(G, -rho, zf, zf)
+            d, b = d - (rho * self.w) * zc, b - (rho * self.w) * zf
+            e = e - (kappa * self.q) * zc
+            yy, ysum = yy - rho * self.w ** 2, ysum - kappa * self.q * self.w
         return RowStatistics(C, d, G, b, yy, n, ysum, e)
 
-    def fit_terms(self, terminal, base):
+    def fit_terms(self, terminal, base, gptd_noise=False):
         """What :meth:`FastRVM.fit_gram` takes, ``(G, b, yy, n, ysum)``, for the rows of
         ``base`` (:class:`RowStatistics` over the same entries) plus the episode's rows;
         ``O(M^2)``, without the ALD-coordinate statistics a commit needs."""
@@ -450,7 +467,32 @@ class EpisodeSums:
         else:
             b = base.b + self.v - self.w * phi
         yy, n, ysum = self._moments(terminal)
+        if gptd_noise and not terminal and self.s2 > 0:
+            zf = self.f1 - self.s2 * phi
+            rho = 1.0 / (1.0 + self.s2)
+            G = _add_outer(G, -rho, zf, zf)
+            b = b - (rho * self.w) * zf
+            yy, ysum = yy - rho * self.w ** 2, ysum - _whitening_kappa(self.s2) * self.q * self.w
         return G, b, base.yy + yy, base.n + n, base.ysum + ysum
+
+
+def _whitening_kappa(s2):
+    """``kappa`` with ``(I - kappa g g^T)^2 = (I + g g^T)^{-1}`` for ``|g|^2 = s2 > 0``."""
+    return (1.0 - 1.0 / np.sqrt(1.0 + s2)) / s2
+
+
+def whiten(A, y, g):
+    """Rows ``A`` and targets ``y`` of an episode anchored at its last pair, whitened for
+    GPTD's noise model: the values carry white noise ``eps_t``, so row ``t``'s residual is
+    ``eps_t - g_t eps_L`` with ``g_t = gamma^{L-t}``, of covariance ``I + g g^T`` (times
+    the noise variance). Returns ``(W A, W y)`` with ``W = I - kappa g g^T``,
+    ``W^T W = (I + g g^T)^{-1}`` (Sherman-Morrison), so that white noise on the whitened
+    rows is that model."""
+    s2 = float(g @ g)
+    if s2 == 0.0:
+        return A, y
+    kappa = _whitening_kappa(s2)
+    return A - kappa * np.outer(g, g @ A), y - kappa * g * (g @ y)
 
 
 def _add_outer(A, alpha, x, y):
@@ -476,10 +518,13 @@ class Episode:
     :ivar last_allowed: its action mask (1 = allowed).
     :ivar terminal: the latest transition ended in a terminal state.
     :ivar last_action: the latest transition's action.
+    :ivar next_action: the action chosen at ``last_state`` (``None``: none, the episode
+        was cut off there).
     """
 
     last_state: np.ndarray | None = None
     last_action: int | None = None
+    next_action: int | None = None
     last_allowed: np.ndarray | None = None
     terminal: bool = False
 
@@ -728,11 +773,13 @@ class JointTargets(RowTargets):
     incremental = True
 
     def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
-                 cut_refit=False):
+                 cut_refit=False, anchored_noise='white'):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
         self.td_weight = td_weight
         self.cut_refit = cut_refit
+        #: the anchored rows with GPTD's correlated noise (whitened), see :func:`whiten`
+        self.gptd_noise = anchored_noise == 'gptd'
 
     def begin(self):
         return JointEpisode(sums=self._new_sums(),
@@ -793,12 +840,33 @@ class JointTargets(RowTargets):
         return out
 
     def end(self, model, ep):
+        if self.gptd_noise and not ep.terminal and ep.rewards and ep.last_state is not None:
+            self._close_at_next_pair(model, ep)
         # since_refit: rows a cut committed since the last fit
         if ep.rewards or ep.since_refit or (ep.td is not None and ep.td.n):
             self._refit_at_end(model, ep)
 
     def _refit_due(self, ep):
         return ep.since_refit >= self.refit_every or (self.cut_refit and ep.cut_now)
+
+    def _close_at_next_pair(self, model, ep):
+        """Anchor a cut-off episode's rows at its next pair, as GPTD closes its last reward:
+        the state it was cut off in with the action chosen there, or the greedy allowed one,
+        a step whose own reward no row uses."""
+        a = ep.next_action
+        if a is None:
+            q = np.where(ep.last_allowed, model.q_values(ep.last_state, explore=False), -np.inf)
+            a = int(np.argmax(q))
+        added, idx, _, coef, _ = model.dictionary.observe(ep.last_state, a)
+        if added:
+            coef = np.zeros(len(model.dictionary))
+            coef[idx] = 1.0
+        ep.states.append(ep.last_state)
+        ep.rewards.append(0.0)
+        ep.coefs.append(coef)
+        ep.allowed.append(ep.last_allowed)
+        if ep.sums is not None:
+            ep.sums.push(coef, 0.0, model.dictionary.K_)
 
     def _refit_within(self, model, ep):
         ep.since_refit = 0
@@ -821,14 +889,15 @@ class JointTargets(RowTargets):
         if ep.terminal or tail is not None:
             return coef, G
         disc = self.gamma ** np.arange(T - 1, 0, -1)  # gamma^{L-t}, t = 0 .. L-1
-        return coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+        A, y = coef[:-1] - disc[:, None] * coef[-1], G[:-1] - disc * G[-1]
+        return whiten(A, y, disc) if self.gptd_noise else (A, y)
 
     def episode_statistics(self, model, ep):
         """The statistics of the episode's rows over the model's dictionary: from the
         episode's running sums, or rebuilt from its rows when it has none over the
         dictionary (:attr:`incremental` off)."""
         if self._has_sums(model, ep):
-            return ep.sums.statistics(ep.terminal)
+            return ep.sums.statistics(ep.terminal, self.gptd_noise)
         K = model.dictionary.K_
         return RowStatistics.from_rows(*self.rows(ep, K.shape[0]), K)
 
@@ -864,7 +933,8 @@ class JointTargets(RowTargets):
             extra.commit(others, 0, 1.0)
             stats.fit(model.rvm, extra=extra)
         elif self._has_sums(model, ep) and ep.td is None:
-            model.rvm.fit_gram(*ep.sums.fit_terms(ep.terminal, stats), warm_start=True)
+            model.rvm.fit_gram(*ep.sums.fit_terms(ep.terminal, stats, self.gptd_noise),
+                               warm_start=True)
         else:
             stats.fit(model.rvm, extra=self._with_td(model, ep, self.episode_statistics(
                 model, ep), keep=True))
@@ -1040,7 +1110,7 @@ def make_targets(config):
     if config.targets == 'joint':
         return JointTargets(config.gamma, config.forget, config.refit_every,
                             config.optimistic_value if config.optimistic_cut else None,
-                            config.td_weight, config.cut_refit)
+                            config.td_weight, config.cut_refit, config.anchored_noise)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 
@@ -1197,6 +1267,7 @@ class RVMTD(Learner):
             self.visited_.add((tuple(self._cells(s)[0].tolist()), a))
         ep.last_state = s_next
         ep.last_action = a
+        ep.next_action = None if a_next is None else int(a_next)
         ep.terminal = bool(terminal)
         self.strategy.step(self, ep, s, r, added, idx, coef)
 

@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
+from rvmtd_core.gptd import GPTD
 from rvmtd_core.kernels import (
     GaussianKernel,
     StateActionKernel,
     TableActionKernel,
     discrete_action_kernel,
 )
-from rvmtd_core.rvmtd import RVMTD, RowStatistics
+from rvmtd_core.rvmtd import RVMTD, RowStatistics, whiten
 
 FIELDS = ('C', 'd', 'G', 'b', 'e', 'yy', 'n', 'ysum')
 
@@ -138,3 +139,89 @@ def test_learning_with_the_sums_equals_learning_with_rebuilt_rows():
     assert new.relevance_vectors == old.relevance_vectors > 0
     _assert_same(new.strategy.stats_, old.strategy.stats_)
     assert np.abs(new_q - old_q).max() <= 1e-10 * np.abs(old_q).max()
+
+
+def test_whiten_gives_gptds_noise_covariance():
+    """``W^T W = (I + g g^T)^{-1}`` for the anchored rows' discounts ``g``."""
+    g = 0.9 ** np.arange(6, 0, -1)
+    A, y = np.eye(6), np.zeros(6)
+    W, _ = whiten(A, y, g)
+    np.testing.assert_allclose(W.T @ W, np.linalg.inv(np.eye(6) + np.outer(g, g)), atol=1e-12)
+
+
+def test_whitened_running_sums_equal_the_whitened_rebuilt_rows():
+    """With GPTD's noise the anchored rows' statistics from the sums are those of the
+    rebuilt rows whitened, alone and added to the committed rows'."""
+    rng = np.random.default_rng(3)
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=0, forget=0.99,
+              anchored_noise='gptd')
+    checked = 0
+    for _episode in range(4):
+        T = int(rng.integers(3, 30))
+        s = rng.normal(size=2)
+        L.begin_episode()
+        for t in range(T):
+            s_next = s + 0.4 * rng.normal(size=2)
+            L.update(s, int(rng.integers(3)), float(rng.normal()), s_next, None, False)
+            ep = L._episode
+            K = L.dictionary.K_
+            if ep.steps > 1:
+                plain = _rebuilt(L, ep, False)
+                coef = ep.coef_matrix(K.shape[0])
+                gam = L.config.gamma
+                disc = gam ** np.arange(ep.steps - 1, 0, -1)
+                R = np.asarray(ep.rewards)
+                y = np.array([sum(gam ** (j - t) * R[j] for j in range(t, ep.steps - 1))
+                              for t in range(ep.steps - 1)])
+                A = coef[:-1] - disc[:, None] * coef[-1]
+                want = RowStatistics.from_rows(*whiten(A, y, disc), K)
+                assert abs(want.yy - plain.yy) > 1e-9  # the whitening changes the rows
+                _assert_same(ep.sums.statistics(False, gptd_noise=True), want)
+                _assert_same(L.strategy.episode_statistics(L, ep), want)
+                base = L.strategy.statistics(K)
+                G, b, yy, n, ysum = ep.sums.fit_terms(False, base, gptd_noise=True)
+                np.testing.assert_allclose(G, base.G + want.G, rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose(b, base.b + want.b, rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose([yy, n, ysum], [base.yy + want.yy,
+                                           base.n + want.n, base.ysum + want.ysum], atol=1e-9)
+                checked += 1
+            s = s_next
+        L.end_episode()
+    assert checked > 20
+
+
+@pytest.mark.parametrize('noise, close', [('gptd', True), ('white', False)])
+def test_dense_fit_of_the_rows_with_gptds_noise_is_gptds_posterior_mean(noise, close):
+    """GPTD (Monte-Carlo noise ``sigma^2 H H^T``) and the GP posterior mean over the joint
+    rows of the same episodes, terminal and cut off, with the same dictionary threshold:
+    the same values with ``anchored_noise='gptd'``; with white noise on the anchored
+    rows (and the last reward of a cut-off episode unused) they differ."""
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), discrete_action_kernel(4))
+    gptd = GPTD(kernel, nu=0.1, gamma=0.95, sigma=1.0)
+    joint = RVMTD(kernel, nu=0.1, gamma=0.95, targets='joint', forget=1.0, refit_every=0,
+                  anchored_noise=noise)
+    rng = np.random.default_rng(0)
+    for episode in range(20):
+        s, a = rng.uniform(0, 4, 2), int(rng.integers(4))
+        T = int(rng.integers(5, 25))
+        for learner in (gptd, joint):
+            learner.begin_episode()
+        for t in range(T):
+            s2, a2 = np.clip(s + rng.normal(0, 0.4, 2), 0, 4), int(rng.integers(4))
+            terminal = t == T - 1 and episode % 2 == 0
+            for learner in (gptd, joint):
+                learner.update(s, a, -1.0, s2, None if terminal else a2, terminal)
+            s, a = s2, a2
+        for learner in (gptd, joint):
+            learner.end_episode()
+    st, K = joint.strategy.stats_, joint.dictionary.K_
+    joint.rvm.relevant_ = np.arange(K.shape[0])
+    joint.rvm.weights_ = np.linalg.solve(st.G + K, st.b)  # noise variance sigma^2 = 1
+    joint._publish_model()
+    S, A = rng.uniform(0, 4, (200, 2)), rng.integers(0, 4, 200)
+    gap = np.abs(gptd.predict(S, A) - joint.predict(S, A)).max()
+    if close:
+        assert len(joint.dictionary) == len(gptd.dictionary)
+        assert gap < 1e-8
+    else:
+        assert gap > 0.05
