@@ -139,6 +139,10 @@ class RVMTDConfig:
         'allowed action (see novelty), valued there at the optimistic bound, so that the '
         "frontier's optimism propagates back along the episode (as R-max's does through "
         'bootstrapping); needs optimistic_value')
+    cut_forget: float | None = option(
+        None, "'joint' with optimistic_cut: weight kept per step by the cut rows, whose "
+        'optimistic ends go stale as the frontier moves, apart from the rows of whole '
+        'episodes (kept by forget); None: forget for every row', optional(open_unit_interval))
     cut_refit: bool = option(
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
@@ -180,7 +184,10 @@ class RVMTDConfig:
         if self.prior_mean == 'mean' and self.targets != 'lambda':
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
-        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'optimistic_value',
+        if self.cut_forget is not None and not self.optimistic_cut:
+            raise ValueError('RVMTDConfig: cut_forget needs optimistic_cut (it is the '
+                             'forgetting of the cut rows)')
+        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'optimistic_value',
                              'noise_var', 'kbrl_variance', 'kbrl_min_mass', 'novelty_cell',
                              'td_weight'))
 
@@ -283,6 +290,19 @@ class RowStatistics:
         self.yy += weight * y * y
         self.n += weight
         self.ysum += weight * y
+
+    def scaled_add(self, scale, other, weight):
+        """``scale`` times these statistics plus ``weight`` times ``other``'s (over the same
+        entries), in place."""
+        for name in ('C', 'G'):
+            A = getattr(self, name)
+            A *= scale
+            A += weight * getattr(other, name)
+        for name in ('d', 'b', 'e'):
+            setattr(self, name, scale * getattr(self, name) + weight * getattr(other, name))
+        self.yy = scale * self.yy + weight * other.yy
+        self.n = scale * self.n + weight * other.n
+        self.ysum = scale * self.ysum + weight * other.ysum
 
     def plus(self, other):
         """The statistics of both sets of rows (over the same entries)."""
@@ -773,9 +793,10 @@ class JointTargets(RowTargets):
     incremental = True
 
     def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
-                 cut_refit=False, anchored_noise='white'):
+                 cut_refit=False, anchored_noise='white', cut_forget=None):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
+        self.cut_forget = cut_forget
         self.td_weight = td_weight
         self.cut_refit = cut_refit
         #: the anchored rows with GPTD's correlated noise (whitened), see :func:`whiten`
@@ -822,8 +843,7 @@ class JointTargets(RowTargets):
         else:
             K = model.dictionary.K_
             rows = RowStatistics.from_rows(*self.rows(ep, K.shape[0], tail=tail), K)
-        self.statistics(model.dictionary.K_).commit(self._with_td(model, ep, rows), ep.steps,
-                                                    self.forget)
+        self._commit(model.dictionary.K_, self._with_td(model, ep, rows), ep.steps, cut=True)
         ep.clear_rows()
         ep.sums = self._new_sums()
 
@@ -848,6 +868,39 @@ class JointTargets(RowTargets):
 
     def _refit_due(self, ep):
         return ep.since_refit >= self.refit_every or (self.cut_refit and ep.cut_now)
+
+    def _commit(self, K, rows, steps, cut=False):
+        """Commit ``rows`` after ``steps`` steps (a cut's when ``cut``): the committed rows
+        age by ``forget`` per step, the cut rows among them by ``cut_forget``."""
+        stats = self.statistics(K)
+        if self.cut_forget is None:
+            stats.commit(rows, steps, self.forget)
+            return
+        cuts = self.cut_statistics(K)
+        rows.grow(K)
+        f_all, f_cut = self.forget ** steps, self.cut_forget ** steps
+        stats.scaled_add(f_all, cuts, f_cut - f_all)
+        stats.scaled_add(1.0, rows, 1.0)
+        cuts.scaled_add(f_cut, rows, 1.0 if cut else 0.0)
+
+    def cut_statistics(self, K):
+        """The cut rows' share of the committed statistics (``cut_forget`` only), grown to
+        the dictionary ``K``."""
+        if not hasattr(self, 'cut_stats_'):
+            self.cut_stats_ = RowStatistics.empty()
+        self.cut_stats_.grow(K)
+        return self.cut_stats_
+
+    def get_arrays(self):
+        out = super().get_arrays()
+        if hasattr(self, 'cut_stats_'):
+            out.update(self.cut_stats_.to_arrays('cutrows_'))
+        return out
+
+    def set_arrays(self, arrays, size):
+        super().set_arrays(arrays, size)
+        if 'cutrows_d' in arrays:
+            self.cut_stats_ = RowStatistics.from_arrays(arrays, 'cutrows_', size)
 
     def _close_at_next_pair(self, model, ep):
         """Anchor a cut-off episode's rows at its next pair, as GPTD closes its last reward:
@@ -916,7 +969,7 @@ class JointTargets(RowTargets):
             if ep.td is not None and ep.td.n:
                 extra = self._with_td(model, ep, RowStatistics.empty(), keep=not commit)
                 if commit:
-                    stats.commit(extra, 0, self.forget)
+                    self._commit(model.dictionary.K_, extra, 0)
                     extra = None
             if others is not None:
                 if extra is None:
@@ -925,8 +978,8 @@ class JointTargets(RowTargets):
                     extra.commit(others, 0, 1.0)
             stats.fit(model.rvm, extra=extra)
         elif commit:
-            stats.commit(self._with_td(model, ep, self.episode_statistics(model, ep)),
-                         ep.steps, self.forget)
+            self._commit(model.dictionary.K_, self._with_td(
+                model, ep, self.episode_statistics(model, ep)), ep.steps)
             stats.fit(model.rvm, extra=others)
         elif others is not None:
             extra = self._with_td(model, ep, self.episode_statistics(model, ep), keep=True)
@@ -1110,7 +1163,8 @@ def make_targets(config):
     if config.targets == 'joint':
         return JointTargets(config.gamma, config.forget, config.refit_every,
                             config.optimistic_value if config.optimistic_cut else None,
-                            config.td_weight, config.cut_refit, config.anchored_noise)
+                            config.td_weight, config.cut_refit, config.anchored_noise,
+                            config.cut_forget)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 

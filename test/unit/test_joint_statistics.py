@@ -10,6 +10,7 @@ from rvmtd_core.kernels import (
     TableActionKernel,
     discrete_action_kernel,
 )
+from rvmtd_core.persistence import load_model, save_model
 from rvmtd_core.rvmtd import RVMTD, RowStatistics, whiten
 
 FIELDS = ('C', 'd', 'G', 'b', 'e', 'yy', 'n', 'ysum')
@@ -225,3 +226,65 @@ def test_dense_fit_of_the_rows_with_gptds_noise_is_gptds_posterior_mean(noise, c
         assert gap < 1e-8
     else:
         assert gap > 0.05
+
+
+def _feed_cut_episodes(**options):
+    """A fixed stream of random-walk episodes, some terminal, with cuts at novel pairs."""
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=3,
+              optimistic_value=0.0, optimistic_cut=True, novelty='visits', **options)
+    rng = np.random.default_rng(11)
+    for episode in range(8):
+        s = rng.normal(size=2)
+        L.begin_episode()
+        T = int(rng.integers(5, 30))
+        for t in range(T):
+            s_next = s + 0.3 * rng.normal(size=2)
+            L.update(s, int(rng.integers(3)), -1.0, s_next, None, t == T - 1 and episode % 3 == 0)
+            s = s_next
+        L.end_episode()
+    return L
+
+
+def test_cut_rows_age_by_their_own_forgetting():
+    """With ``cut_forget`` the committed rows are the whole episodes' rows, aged by
+    ``forget``, plus the cut rows, aged by ``cut_forget``: the non-cut share is the same
+    whatever the cut rows' forgetting, and ``cut_forget=forget`` is the single memory."""
+    kept = _feed_cut_episodes(forget=1.0, cut_forget=1.0)
+    aged = _feed_cut_episodes(forget=1.0, cut_forget=0.9)
+    K = kept.dictionary.K_
+    np.testing.assert_allclose(aged.dictionary.K_, K)
+    cuts_kept, cuts_aged = kept.strategy.cut_statistics(K), aged.strategy.cut_statistics(K)
+    assert cuts_kept.n > cuts_aged.n > 0  # some cut rows, aged in one of the two
+    for name in ('C', 'G', 'b', 'd', 'e', 'yy', 'n', 'ysum'):
+        np.testing.assert_allclose(
+            getattr(aged.strategy.stats_, name) - getattr(cuts_aged, name),
+            getattr(kept.strategy.stats_, name) - getattr(cuts_kept, name),
+            rtol=1e-9, atol=1e-9, err_msg=name)
+    single, split = _feed_cut_episodes(forget=0.97), _feed_cut_episodes(forget=0.97,
+                                                                          cut_forget=0.97)
+    _assert_same(split.strategy.stats_, single.strategy.stats_)
+    np.testing.assert_allclose(split.predict(np.zeros((1, 2)), [0]),
+                               single.predict(np.zeros((1, 2)), [0]), rtol=1e-9)
+
+
+def test_cut_rows_persist(tmp_path):
+    """A model file keeps the cut rows' share: a learner loaded from it commits the next
+    episode as the original does."""
+    L = _feed_cut_episodes(forget=1.0, cut_forget=0.9)
+    path = tmp_path / 'model.npz'
+    save_model(path, L)
+    M, _ = load_model(path)
+    _assert_same(M.strategy.cut_stats_, L.strategy.cut_stats_)
+    for learner in (L, M):
+        learner.begin_episode()
+        for t in range(12):
+            learner.update(np.array([0.1 * t, 0.0]), t % 3, -1.0, np.array([0.1 * t + 0.1, 0.0]),
+                           None, False)
+        learner.end_episode()
+    _assert_same(M.strategy.stats_, L.strategy.stats_)
+    _assert_same(M.strategy.cut_stats_, L.strategy.cut_stats_)
+
+
+def test_cut_forget_needs_the_cut():
+    with pytest.raises(ValueError, match='cut_forget needs optimistic_cut'):
+        RVMTD(_kernel(), targets='joint', cut_forget=0.9)
