@@ -7,4 +7,4 @@ source scripts/env.sh
 echo "== ruff"
 ruff check .
 echo "== pytest"
-python -m pytest -q "$@"
+python -m pytest -q --durations=20 "$@"
