@@ -17,11 +17,15 @@ With ``robots`` > 1 it hosts that many robots, each in a world of its own (the
 single-robot task; they do not see each other), with the topics and services above under
 ``robot_<k>/`` (``robot_0/scan``, ``robot_0/cmd_vel``, ``robot_0/reset_robot``, ...);
 ``robot_offset`` numbers them on from another process's, and ``publish_clock:=false``
-leaves ``/clock`` to another process. In lockstep a period advances every robot once all
-have commanded; one silent for ``stall_timeout`` wall seconds no longer holds the others.
-With ``shared_world`` the process's robots share one world instead, where they are
-obstacles to each other (in contact, to the laser and sonar, and at resets); a period then
-steps the one world once.
+leaves ``/clock`` to another process. In lockstep each robot's world advances one period
+per command of that robot, whatever the others do (per-robot lockstep: no robot waits for
+another's learner round trip), so the robots' sim times drift apart: each robot's messages
+are stamped with its own world's time, and ``/clock`` is the newest time any robot has
+reached (monotonic; every message is stamped at or before it, as data that took time to
+arrive). With ``shared_world`` the process's robots share one world instead, where they
+are obstacles to each other (in contact, to the laser and sonar, and at resets); in
+lockstep a period then steps the one world once all its robots have commanded, and one
+silent for ``stall_timeout`` wall seconds no longer holds the others.
 """
 
 from __future__ import annotations
@@ -86,9 +90,10 @@ PARAMS = (
           'cmd_vel, ...); false: robot_0/... (the first of several processes)'),
     Param('publish_clock', True, 'publish /clock (with several simulator processes, only '
           'one should)'),
-    Param('stall_timeout', 5.0, 'lockstep with several robots: wall seconds after a '
+    Param('stall_timeout', 5.0, 'lockstep in a shared world: wall seconds after a '
           "robot's last command for which the others wait for it; then it is stepped with "
-          'them, its watchdog stopping it, until it commands again', positive),
+          'them, its watchdog stopping it, until it commands again (robots in worlds of '
+          'their own never wait for each other)', positive),
     Param('shared_world', False, "all this process's robots in one world, where they are "
           'obstacles to each other: discs of their circumscribed radius in contact (a '
           'collision for each robot in it), to the laser and sonar, and at resets'),
@@ -112,6 +117,7 @@ class _Robot:
         self.msgs = conv.ObservationMessages(world.laser_spec, world.sonar_spec)
         self.last_cmd_time = -math.inf
         self.last_obs = None
+        self.last_obs_time = None  # its sim time
         self.last_obs_wall = time.monotonic()
         self.reset_pending = False  # reset, its observation not published yet
 
@@ -122,10 +128,21 @@ class SimulatorNode(Node):
     With ``robots`` > 1 each robot has a world of its own (the single-robot task, seeded
     per robot), or with ``shared_world`` a place in one :class:`SharedWorld`, and its own
     topics and services under ``robot_<k>/``; ``map``, ``landmark``, ``pause`` and
-    ``/clock`` are the process's. In lockstep a control period advances every
-    robot once each has commanded (:class:`~sim_bridge.robots.LockstepBarrier`), each
-    robot's observation published as soon as it is stepped, and a reset takes effect at once
-    but is observed at the next period, so that every robot's world keeps one sim time.
+    ``/clock`` are the process's.
+
+    In lockstep, robots in worlds of their own are each stepped as a lone robot is: a
+    command advances its robot's world one control period and publishes that robot's
+    observation, and a reset steps it 10 ms and is published once the service has answered.
+    Their sim times drift apart (one robot's learner round trip, or resets, do not hold the
+    others), so each robot's messages carry its own world's time and ``/clock`` carries the
+    newest of them: it never goes back, a silent robot does not stop it, and no message is
+    stamped after it. A learner reads each robot's time from that robot's messages.
+
+    In a shared world a control period advances every robot once each has commanded
+    (:class:`~sim_bridge.robots.LockstepBarrier`), each robot's observation published as
+    soon as it is stepped, and a reset takes effect at once but is observed at the next
+    period, so that the one world keeps one sim time. Free-running, every robot advances
+    at each tick: one sim time for all.
     """
 
     def __init__(self, **kwargs):
@@ -172,9 +189,13 @@ class SimulatorNode(Node):
             self.robots.append(_Robot(slot, index, prefix, world))
         self.world = self.robots[0].world
         self.paused = False
+        # lockstep in worlds of their own: each robot's period its own (no barrier)
+        self.per_robot = bool(cfg['lockstep']) and self.shared is None
         self.barrier = (LockstepBarrier(len(self.robots), cfg['stall_timeout'],
                                         time.monotonic())
-                        if cfg['lockstep'] and len(self.robots) > 1 else None)
+                        if cfg['lockstep'] and len(self.robots) > 1 and not self.per_robot
+                        else None)
+        self._clock_time = -math.inf  # the sim time /clock last carried
         self._stalled = []
         self._after_reset = self.create_timer(1e-4, self._after_reset_answer)
         self._after_reset.cancel()
@@ -244,7 +265,9 @@ class SimulatorNode(Node):
         robot.last_cmd_time = robot.world.time
         if not self.cfg['lockstep'] or self.paused:
             return
-        if self.barrier is None:
+        if self.per_robot:
+            self._advance_robot(robot, self.cfg['control_period'])
+        elif self.barrier is None:
             self._advance(self.cfg['control_period'])
         elif self.barrier.command(robot.slot, time.monotonic()):
             self._period()
@@ -267,7 +290,7 @@ class SimulatorNode(Node):
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response
-        if len(self.robots) == 1:
+        if len(self.robots) == 1 or self.per_robot:
             robot.world.step(robot.world.physics_dt)  # time moves on, never back
             self._observe(robot, collided=False)
             # published once this answer is out, so that a client that waits for the answer
@@ -342,10 +365,14 @@ class SimulatorNode(Node):
                 self._publish_observation(r, collided)
             return
         for r in self.robots:  # each observation out as soon as it is there
-            self._watchdog(r)
-            collided = r.world.step(duration)
-            r.reset_pending = False
-            self._publish_observation(r, collided)
+            self._advance_robot(r, duration)
+
+    def _advance_robot(self, robot, duration):
+        """A lockstep period of one robot in a world of its own."""
+        self._watchdog(robot)
+        collided = robot.world.step(duration)
+        robot.reset_pending = False
+        self._publish_observation(robot, collided)
 
     def _watchdog(self, robot):
         """Stop a robot whose commands stopped for the cmd_vel watchdog's timeout."""
@@ -363,24 +390,29 @@ class SimulatorNode(Node):
 
     def _publish_observation(self, robot, collided):
         self._observe(robot, collided)
-        self._republish_observation(robot)
+        self._republish_observation(robot, repeat=False)
 
     def _observe(self, robot, collided):
         """Take the robot's observation now (the sonar ring fires) without publishing it."""
         w, msgs = robot.world, robot.msgs
         t = w.time
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
+        robot.last_obs_time = t
         robot.last_obs = (
             msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),
             msgs.odometry(w.pose, w.vel, t, 'map'), msgs.odometry(w.odom_pose, w.vel, t, 'odom'),
             msgs.laser_scan(w.laser(), t))
 
-    def _republish_observation(self, robot):
+    def _republish_observation(self, robot, repeat=True):
         """Publish the robot's last observation (again: the sonar ring does not fire anew, so
         a subscriber that joins late or missed it sees the same ring order as one that did
-        not); the first robot's carries the clock."""
+        not). The first observation at a sim time newer than ``/clock``'s carries the clock
+        (robots in step: the first robot's), and so does a repeat of one at that time."""
         clock, sonar, collided, truth, odom, scan = robot.last_obs
-        if self.pub_clock is not None and robot.slot == 0:
+        t = robot.last_obs_time
+        if self.pub_clock is not None and (t > self._clock_time
+                                           or repeat and t == self._clock_time):
+            self._clock_time = t
             self.pub_clock.publish(clock)
         for m in sonar:
             robot.pub_sonar.publish(m)

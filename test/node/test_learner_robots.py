@@ -38,7 +38,9 @@ def test_two_robots_one_model_episodes_numbered_once_and_resumed(ros, tmp_path):
     assert extra['episode'] == saved.episodes_ == 5  # every episode in the one model
     assert {int(k): v for k, v in extra['robots'].items()} == {
         k: robots.count(k) for k in (0, 1)}
-    assert sim.robots[0].world.time == sim.robots[1].world.time > 1.0
+    # each robot's world went on at its own pace (per-robot lockstep), both well past the
+    # start
+    assert min(r.world.time for r in sim.robots) > 1.0
     # a new learner on the same files resumes the count over both robots
     learner2 = _node(LearnerNode, ros, episodes=7, max_steps=4, model_path=model,
                      results_path=results, seed=2, robots=2)

@@ -1,7 +1,8 @@
-"""The simulator node hosting several robots: names, the lockstep barrier, resets, one shared
-world."""
+"""The simulator node hosting several robots: names, per-robot lockstep in worlds of their
+own, the lockstep barrier of a shared world, resets, one shared world."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -69,8 +70,59 @@ def test_each_robot_has_its_own_topics_and_a_world_seeded_of_its_own(ros):
     assert sim.robots[0].world.caster is sim.robots[2].world.caster  # one ray caster
 
 
-def test_a_period_advances_every_robot_once_all_have_commanded(ros):
-    sim, names, truth, cmd = _setup(ros)
+def test_robots_of_worlds_of_their_own_advance_on_their_own_commands_without_waiting(ros):
+    # a stall timeout far longer than the test: robot_0 must not wait for robot_1 at all
+    sim, names, truth, cmd = _setup(ros, stall_timeout=60.0)
+    clock = ros.collect(Clock, '/clock', 100)
+    t0, t1 = (sim.robots[k].world.time for k in (0, 1))
+    x0, y0, _ = sim.robots[0].world.pose
+    n0, n1 = len(truth['robot_0']), len(truth['robot_1'])
+    start = time.monotonic()
+    for k in range(1, 6):  # robot_1 never commands
+        before = len(truth['robot_0'])
+        _command(ros, cmd, ['robot_0'])
+        assert ros.spin_until(lambda b=before: len(truth['robot_0']) > b, 2.0), k
+    assert time.monotonic() - start < 5.0
+    ros.spin_for(0.1)
+    stamps = _stamps(truth['robot_0'][n0:])
+    assert np.allclose(stamps, t0 + 0.1 * np.arange(1, 6), atol=1e-6)  # a period a command
+    p = truth['robot_0'][-1].pose.pose.position
+    assert math.hypot(p.x - x0, p.y - y0) > 0.05  # it drove
+    ros.spin_for(0.2)
+    assert len(truth['robot_1']) == n1 and sim.robots[1].world.time == t1  # stood still
+    # /clock: the newest robot's time, never back
+    assert ros.spin_until(lambda: clock and seconds(clock[-1].clock) == pytest.approx(
+        stamps[-1]))
+    ticks = [seconds(c.clock) for c in clock]
+    assert ticks == sorted(ticks)
+    # robot_1's first command steps it one period from its own time, behind robot_0's
+    _command(ros, cmd, ['robot_1'])
+    assert ros.spin_until(lambda: len(truth['robot_1']) > n1)
+    assert _stamps(truth['robot_1'][-1:])[0] == pytest.approx(t1 + 0.1)
+    assert _stamps(truth['robot_1'][-1:])[0] < stamps[-1] - 0.3
+    ros.spin_for(0.2)
+    ticks = [seconds(c.clock) for c in clock]
+    assert ticks == sorted(ticks) and ticks[-1] == pytest.approx(stamps[-1])
+
+
+def test_a_reset_of_a_robot_in_its_own_world_is_observed_at_once(ros):
+    sim, names, truth, cmd = _setup(ros, stall_timeout=60.0)
+    client = ros.probe.create_client(Trigger, 'robot_1/reset_robot')
+    assert client.wait_for_service(timeout_sec=5.0)
+    t0, t1 = (sim.robots[k].world.time for k in (0, 1))
+    n0, n1 = len(truth['robot_0']), len(truth['robot_1'])
+    fut = client.call_async(Trigger.Request())
+    assert ros.spin_until(fut.done)
+    assert fut.result().success
+    assert ros.spin_until(lambda: len(truth['robot_1']) > n1, 2.0)  # no period needed
+    p = truth['robot_1'][-1].pose.pose.position
+    assert np.allclose((p.x, p.y), sim.robots[1].world.pose[:2])  # the reset pose
+    assert _stamps(truth['robot_1'][-1:])[0] == pytest.approx(t1 + 0.01)  # a 10 ms step
+    assert len(truth['robot_0']) == n0 and sim.robots[0].world.time == t0
+
+
+def test_a_period_of_a_shared_world_advances_every_robot_once_all_have_commanded(ros):
+    sim, names, truth, cmd = _setup(ros, shared_world=True)
     n0 = {n: len(truth[n]) for n in names}
     _command(ros, cmd, ['robot_0'])
     ros.spin_for(0.5)
@@ -87,7 +139,8 @@ def test_a_period_advances_every_robot_once_all_have_commanded(ros):
 
 
 def test_a_robot_that_stops_commanding_holds_the_others_only_for_the_stall_timeout(ros):
-    sim, names, truth, cmd = _setup(ros, stall_timeout=0.5, watchdog_timeout=0.25)
+    sim, names, truth, cmd = _setup(ros, stall_timeout=0.5, watchdog_timeout=0.25,
+                                    shared_world=True)
     for _ in range(2):  # both drive
         n = len(truth['robot_0'])
         _command(ros, cmd, names)
@@ -112,8 +165,8 @@ def test_a_robot_that_stops_commanding_holds_the_others_only_for_the_stall_timeo
     assert ros.spin_until(lambda: len(truth['robot_0']) > before, 0.4)
 
 
-def test_a_reset_is_observed_at_the_next_period_with_one_sim_time(ros):
-    sim, names, truth, cmd = _setup(ros)
+def test_a_reset_in_a_shared_world_is_observed_at_the_next_period_with_one_sim_time(ros):
+    sim, names, truth, cmd = _setup(ros, shared_world=True)
     client = ros.probe.create_client(Trigger, 'robot_1/reset_robot')
     assert client.wait_for_service(timeout_sec=5.0)
     before = len(truth['robot_1'])
