@@ -12,8 +12,9 @@ With ``--robots 1 2 4 8`` it trains over ROS with each robot count in turn (``rv
 --robots N --simulators K``, the same total episodes, no bag), and prints per count:
 compass steps per wall second while every robot has an episode to run
 (``bench/robot_rates.py``), its ratio to the first count's in this same command, the CPU
-use of each process over that time (fraction of one core, from ``/proc``; and how much of
-the machine's cores stood idle meanwhile, to tell a run bound by its round trips from one
+use of each process over that time (fraction of one core, from ``/proc``; in brackets the
+time its threads waited for a core, as a fraction of the window; and how much of the
+machine's cores stood idle meanwhile, to tell a run bound by its round trips from one
 bound by the CPU the machine had left), and the learning
 figures at equal total episodes (mean return of the last 100, or of the last half if
 fewer, and the greedy policy's reach from summary.json):
@@ -113,6 +114,9 @@ def _sample_run(proc, out, samples, period=0.5):
                 cpu = robot_rates.proc_cpu_seconds(pid)
                 if cpu is not None:
                     now[name] = cpu
+                wait = robot_rates.proc_runqueue_seconds(pid)
+                if wait is not None:
+                    now[name + ' runq'] = wait
         samples.append((time.time(), now))
         time.sleep(period)
 
@@ -165,15 +169,17 @@ def robots_main(a, out):
     base = np.mean([t['rate'] for t in table if t['robots'] == a.robots[0]])
     print(f'{a.method} on {a.world}, {a.episodes} episodes per run, over ROS in lockstep '
           f'({a.simulators} simulator process(es) at most); files in {out}')
-    print('robots seed  steps/s  ratio  window  CPU (fraction of one core)'
-          '                       last-mean  reach  dict')
+    print('robots seed  steps/s  ratio  window  CPU (fraction of one core; waiting for a '
+          'core)         last-mean  reach  dict')
     for t in table:
-        cpu = '  '.join(f'{k} {v:.2f}' for k, v in sorted(t['cpu'].items())
-                        if k not in ('rvmtd-train', 'machine idle'))
-        cpu += f'  (machine idle {t["cpu"].get("machine idle", float("nan")):.2f})'
+        shares = t['cpu']
+        cpu = '  '.join(f'{k} {v:.2f} ({shares.get(k + " runq", float("nan")):.2f})'
+                        for k, v in sorted(shares.items())
+                        if k not in ('rvmtd-train', 'machine idle') and not k.endswith(' runq'))
+        cpu += f'  (machine idle {shares.get("machine idle", float("nan")):.2f})'
         reach = '-' if t['reach'] is None else f'{t["reach"]:.2f}'
         print(f'{t["robots"]:6d} {t["seed"]:4d} {t["rate"]:8.1f} {t["rate"] / base:6.2f} '
-              f'{t["window_s"]:6.0f}s  {cpu:48s} {t["last_mean"]:8.1f}({t["last"]}) '
+              f'{t["window_s"]:6.0f}s  {cpu:62s} {t["last_mean"]:8.1f}({t["last"]}) '
               f'{reach:>5s} {t["dictionary"]:5.0f}')
 
 

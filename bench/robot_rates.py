@@ -8,7 +8,10 @@
   robots start going idle (no episode left for them). Steps are spread evenly over each
   episode's span, so a window cuts an episode by the share of its time inside.
 - :func:`cpu_shares`: each process's CPU use (fraction of one core) over that window, from
-  samples of ``/proc/<pid>/stat`` taken while the run went on.
+  samples of ``/proc/<pid>/stat`` taken while the run went on; and, from
+  ``/proc/<pid>/task/*/schedstat`` (:func:`proc_runqueue_seconds`), how long its threads
+  were ready to run but waited for a core: on a loaded machine that is the time the other
+  jobs took, beside the time the process waited for messages (asleep).
 """
 
 from __future__ import annotations
@@ -69,6 +72,24 @@ def proc_cpu_seconds(pid):
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def proc_runqueue_seconds(pid):
+    """Seconds the threads of process ``pid`` have so far spent ready to run but waiting for
+    a core, summed over its threads (``None`` if it is gone or the kernel keeps no
+    schedstat). Threads that ended are not counted."""
+    total = 0.0
+    try:
+        tasks = os.listdir(f'/proc/{pid}/task')
+        for tid in tasks:
+            try:
+                with open(f'/proc/{pid}/task/{tid}/schedstat') as f:
+                    total += int(f.read().split()[1]) * 1e-9  # on cpu, waiting, slices (ns)
+            except FileNotFoundError:
+                continue  # a thread that ended meanwhile
+    except OSError:
+        return None
+    return total
 
 
 def machine_idle_seconds():

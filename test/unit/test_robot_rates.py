@@ -40,3 +40,23 @@ def test_cpu_shares_interpolate_between_samples():
     assert shares['simulator'] == pytest.approx(0.4)
     assert robot_rates.proc_cpu_seconds(os.getpid()) > 0
     assert robot_rates.machine_idle_seconds() > 0
+
+
+
+def test_runqueue_seconds_count_the_wait_for_a_core_in_seconds():
+    import subprocess
+    import time
+
+    # twice as many busy processes as cores for 0.6 s: each waits for a core about half of
+    # the time (more on a loaded machine), which is tenths of a second, not ns or us
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(2 * os.cpu_count())]
+    try:
+        time.sleep(0.6)
+        waited = robot_rates.proc_runqueue_seconds(busy[0].pid)
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    assert 0.05 < waited < 1.0
+    assert robot_rates.proc_runqueue_seconds(busy[0].pid) is None  # gone
