@@ -2,9 +2,12 @@
 
 The same total episodes, run by 1 robot and by N robots sharing one learner (each robot its
 own episodes on an :class:`~rvmtd_core.learner.EpisodeView`), over the headless navigation
-task. The robots take their compass steps in the order of their sim time, as lockstep over
-ROS orders them (every robot advances one control period per period), so the learner sees
-the transitions in the order the ROS run would give it, without the ROS run's wall time.
+task. The robots take their compass steps in the order of their sim time, about as
+lockstep over ROS orders them, so the learner sees the transitions in about the order the
+ROS run would give it, without the ROS run's wall time (in a shared world every robot
+advances one control period per period; in worlds of their own each robot advances on its
+own round trips, which the one learner answers in turn, so their sim times stay close but
+not equal).
 With one robot it is ``rvmtd-experiment --env nav-<world>``'s training, episode for
 episode. Prints, per robot count and seed, the mean return of the last 100 episodes (all of
 them, if fewer), that of the last half, the goals reached, and the greedy
