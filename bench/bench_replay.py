@@ -59,7 +59,7 @@ def replay(episodes, kernel, options):
     return learner
 
 
-def run(world, source, seed, episodes, extra=(), starts=30):
+def run(world, source, seed, episodes, extra=(), defaults=True, starts=30):
     made = []
     original = core_experiment.make_learner
 
@@ -77,12 +77,11 @@ def run(world, source, seed, episodes, extra=(), starts=30):
            'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
            'source_greedy_reach': evaluate_greedy(learner, world_path(world),
                                                   starts).reached_fraction}
-    variants = {'rvmtd joint': {**NAV_LEARNER_OPTS, 'optimistic_cut': False,
-                                'novelty': 'ald'},
-                'rvmtd preset': dict(NAV_LEARNER_OPTS)}
+    joint = {**NAV_LEARNER_OPTS, 'optimistic_cut': False, 'cut_refit': False,
+             'novelty': 'ald'}
+    variants = {'rvmtd joint': joint, 'rvmtd preset': dict(NAV_LEARNER_OPTS)} if defaults else {}
     for spec in extra:
-        variants[f'rvmtd joint {spec}'] = {**variants['rvmtd joint'],
-                                           **parse_set(spec.split(','))}
+        variants[f'rvmtd joint {spec}'] = {**joint, **parse_set(spec.split(','))}
     for name, options in variants.items():
         fitted = replay(data, learner.kernel, options)
         ev = evaluate_greedy(fitted, world_path(world), starts)
@@ -103,8 +102,10 @@ def main():
     ap.add_argument('--variants', nargs='*', default=[], metavar='NAME=VALUE,...',
                     help="more 'rvmtd joint' variants, each a comma-separated list of "
                          "options over it, e.g. forget=1.0")
+    ap.add_argument('--no-defaults', action='store_true',
+                    help="replay into the --variants only, not 'rvmtd joint' and the preset")
     a = ap.parse_args()
-    jobs = [(w, a.source, s, a.episodes, tuple(a.variants))
+    jobs = [(w, a.source, s, a.episodes, tuple(a.variants), not a.no_defaults)
             for w in a.worlds for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
