@@ -172,7 +172,8 @@ def run_experiment(args, presets=PRESETS):
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)
     task_opts = preset_learner_opts(preset)
-    opts = dict(optimistic_value=optimistic, lam=args.lam,
+    # the task's own options (the navigation preset's exploration, say), the flags over them
+    opts = dict(task_opts, optimistic_value=optimistic, lam=args.lam,
                 forget=task_opts['forget'] if args.forget is None else args.forget,
                 sigma=args.sigma,
                 refit_every=task_opts['refit_every'] if args.refit_every is None

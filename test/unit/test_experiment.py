@@ -60,6 +60,33 @@ def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
         assert seen[-1] == want
 
 
+def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tmp_path,
+                                                                             monkeypatch):
+    """``rvmtd-experiment --env nav-s1`` trains with the navigation preset's options (its
+    exploration: visits, cells, cuts), as the learner node and the benches do; a flag
+    changes only what it names."""
+    import pytest
+    from rvmtd_core import experiment as core
+    from rvmtd_ros.experiment import NAV_LEARNER_OPTS, PRESETS
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_seed(*args, learner_opts, **kwargs):
+        seen.append(learner_opts)
+        raise Stop
+
+    monkeypatch.setattr(core, 'run_seed', fake_run_seed)
+    for argv in (['--env', 'nav-s1'], ['--env', 'nav-s1', '--forget', '0.99']):
+        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
+        with pytest.raises(Stop):
+            core.run_experiment(args, PRESETS)
+    assert {k: seen[0][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
+    assert seen[0]['forget'] == 0.999 and seen[1]['forget'] == 0.99
+    assert {k: seen[1][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
+
+
 def test_any_task_file_is_an_experiment_env_and_the_core_presets_are_read_only():
     import os
 
