@@ -266,15 +266,7 @@ class RowStatistics:
     def commit(self, rows, steps, forget):
         """Add the statistics ``rows``, the old ones down-weighted by ``forget`` per step
         observed (``steps``: per step, so the refit schedule does not change it)."""
-        f = forget ** steps
-        self.C = f * self.C + rows.C
-        self.d = f * self.d + rows.d
-        self.G = f * self.G + rows.G
-        self.b = f * self.b + rows.b
-        self.yy = f * self.yy + rows.yy
-        self.n = f * self.n + rows.n
-        self.ysum = f * self.ysum + rows.ysum
-        self.e = f * self.e + rows.e
+        self.scaled_add(forget ** steps, rows, 1.0)
 
     def add_row(self, a, y, K, weight=1.0):
         """Add one row ``a`` (ALD coordinates over ``K``'s entries, grown to them) with
@@ -293,12 +285,8 @@ class RowStatistics:
 
     def scaled_add(self, scale, other, weight):
         """``scale`` times these statistics plus ``weight`` times ``other``'s (over the same
-        entries), in place."""
-        for name in ('C', 'G'):
-            A = getattr(self, name)
-            A *= scale
-            A += weight * getattr(other, name)
-        for name in ('d', 'b', 'e'):
+        entries)."""
+        for name in ('C', 'd', 'G', 'b', 'e'):
             setattr(self, name, scale * getattr(self, name) + weight * getattr(other, name))
         self.yy = scale * self.yy + weight * other.yy
         self.n = scale * self.n + weight * other.n
