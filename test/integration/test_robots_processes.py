@@ -27,20 +27,23 @@ def test_two_simulator_processes_and_one_learner_train_four_robots(tmp_path):
         procs.append(start('sim_bridge.simulator_node', '-r', '__node:=simulator_b',
                            '-p', 'lockstep:=true', '-p', 'robots:=2', '-p', 'robot_offset:=2',
                            '-p', 'publish_clock:=false', '-p', 'seed:=2'))
-        learner = start('rvmtd_ros.learner_node', '-p', 'robots:=4', '-p', 'episodes:=12',
+        # enough episodes that the robots of the simulator discovered last get some: each
+        # robot advances on its own (per-robot lockstep), and the learner does not wait for
+        # a robot it has not seen yet while others can train
+        learner = start('rvmtd_ros.learner_node', '-p', 'robots:=4', '-p', 'episodes:=40',
                         '-p', 'max_steps:=3', '-p', f'model_path:={model}',
                         '-p', f'results_path:={results}')
         procs.append(learner)
         assert wait_for(lambda: learner.poll() is not None, 120)
         code, out = stop(learner)
         assert code == 0, out
-        assert 'all 12 episodes done' in out
+        assert 'all 40 episodes done' in out
     finally:
         outs = [stop(p) for p in procs]
     rows = _rows(results)
-    assert [int(r['episode']) for r in rows] == list(range(1, 13))
+    assert [int(r['episode']) for r in rows] == list(range(1, 41))
     assert {r['robot'] for r in rows} == {'0', '1', '2', '3'}  # every robot, both hosts
     extra = load_model(model)[1]
-    assert extra['episode'] == 12 and sum(extra['robots'].values()) == 12
+    assert extra['episode'] == 40 and sum(extra['robots'].values()) == 40
     assert '2 robots (robot_0 .. robot_1)' in outs[0][1]  # each hosts only its own
     assert '2 robots (robot_2 .. robot_3)' in outs[1][1]
