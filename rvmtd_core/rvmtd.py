@@ -143,6 +143,11 @@ class RVMTDConfig:
         None, "'joint' with optimistic_cut: weight kept per step by the cut rows, whose "
         'optimistic ends go stale as the frontier moves, apart from the rows of whole '
         'episodes (kept by forget); None: forget for every row', optional(open_unit_interval))
+    explore_goals: int | None = option(
+        None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
+        'once this many training episodes have reached a terminal state (the goal), so that '
+        'the robot then drives the paths it found; None: it never stops',
+        optional(count))
     cut_refit: bool = option(
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
@@ -817,7 +822,7 @@ class JointTargets(RowTargets):
             ep.sums.push(coef, r, model.dictionary.K_)
         if ep.td is not None:
             self._observe_td(model, ep, coef, r)
-        ep.cut_now = (self.cut_value is not None and not ep.terminal
+        ep.cut_now = (self.cut_value is not None and not ep.terminal and model.exploring
                       and bool(model.novel(ep.last_state[None])[0][ep.last_allowed].any()))
         if ep.cut_now:
             self._cut(model, ep)
@@ -1181,6 +1186,8 @@ class RVMTD(Learner):
         self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
                            noise_var=config.noise_var)
         self._episode = None
+        #: training episodes ended in a terminal state (``explore_goals``)
+        self.goals_ = 0
         #: the (cell, action) pairs tried (``novelty='visits'``)
         self.visited_ = set()
         #: every episode in progress (several robots share the learner: see
@@ -1223,9 +1230,17 @@ class RVMTD(Learner):
             Q = np.zeros((S.shape[0], self.n_actions))
         Q = Q + self.offset
         bound = self.config.optimistic_value
-        if explore and bound is not None and self.strategy.optimistic:
+        if explore and self.exploring:
             Q = np.where(self.novel(S), bound, Q)
         return Q
+
+    @property
+    def exploring(self):
+        """Whether the optimism holds: an optimistic bound, targets that use it, and fewer
+        terminal episodes so far than ``explore_goals``."""
+        c = self.config
+        return (c.optimistic_value is not None and self.strategy.optimistic
+                and (c.explore_goals is None or self.goals_ < c.explore_goals))
 
     def _cells(self, S):
         """The novelty cells of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
@@ -1322,6 +1337,7 @@ class RVMTD(Learner):
         self.strategy.end(self, ep)
         self._episode = None
         self.episodes_ += 1
+        self.goals_ += int(ep.terminal)
 
     def abort_episode(self):
         """Drop the episode in progress without learning from it."""
@@ -1344,6 +1360,7 @@ class RVMTD(Learner):
         arrays = dict(self.dictionary.get_state())
         arrays.update(self.rvm.get_state())
         arrays['episodes'] = np.array([self.episodes_])
+        arrays['goals'] = np.array([self.goals_])
         if self.fitted:
             arrays['offset'] = np.array([self.offset_])
         arrays.update(self.strategy.get_arrays())
@@ -1357,6 +1374,7 @@ class RVMTD(Learner):
         self.rvm.set_state(arrays)
         self.strategy.set_arrays(arrays, len(self.dictionary))
         self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
+        self.goals_ = int(np.asarray(arrays.get('goals', [0])).reshape(-1)[0])
         visited = np.asarray(arrays.get('visited', np.zeros((0, self.n_dims + 1))))
         if visited.ndim != 2 or visited.shape[1] != self.n_dims + 1:
             raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '

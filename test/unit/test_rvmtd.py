@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from rvmtd_core.control import run_episode
 from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+from rvmtd_core.persistence import load_model, save_model
 from rvmtd_core.rvmtd import RVMTD, JointTargets, LambdaTargets, PaperTargets
 
 
@@ -311,6 +312,36 @@ def test_a_cut_refits_at_once_only_with_cut_refit(cut_refit):
     assert within == (7 if cut_refit else 2)
     # the episode's end fits what the cut after the last refit committed
     assert len(fits) == within + (0 if cut_refit else 1)
+
+
+def test_the_optimism_stops_after_explore_goals_terminal_episodes(tmp_path):
+    bound = 0.0
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', forget=1.0,
+              optimistic_value=bound, optimistic_cut=True, explore_goals=2)
+    probe = np.array([[2.5]])  # never in the dictionary, near enough for a value
+    assert L.exploring and L.q_values_batch(probe)[0, 0] == bound
+    _joint_episode(L, [-1.0, -1.0, -1.0], terminal=False)  # cut at each new next state
+    L.end_episode()
+    assert L.strategy.stats_.n == 3 and L.goals_ == 0
+    for goals in (1, 2):
+        assert L.exploring and L.q_values_batch(probe)[0, 0] == bound
+        _joint_episode(L, [-1.0, -1.0, -1.0], terminal=True)
+        L.end_episode()
+        assert L.goals_ == goals
+    assert not L.exploring
+    mean = L.q_values_batch(probe, explore=False)[0, 0]
+    assert L.q_values_batch(probe)[0, 0] == mean < bound - 1e-3
+    # no cut any more: the new next states 4..6 end nothing, the rows anchor at the last pair
+    n = L.strategy.stats_.n
+    L.begin_episode()
+    for t in range(6):
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
+    L.end_episode()
+    assert L.strategy.stats_.n == n + 5
+    path = tmp_path / 'm.npz'
+    save_model(path, L)
+    loaded = load_model(path)[0]
+    assert loaded.goals_ == 2 and not loaded.exploring
 
 
 @pytest.mark.parametrize('terminal', [True, False])
