@@ -129,8 +129,11 @@ class RVMTDConfig:
         'ald', "which pairs are valued at the optimistic bound: 'ald', those the dictionary "
         "cannot represent (ALD residual above nu); 'visits', those not yet tried: no "
         'visited pair with the same action in the same cell of side novelty_cell state-kernel '
-        'standard deviations (the kernel reaches through walls, the cells far less)',
-        choices=('ald', 'visits'))
+        'standard deviations (the kernel reaches through walls, the cells far less); '
+        "'soft', every pair drawn towards the bound by its ALD residual delta (in [0, 1]: "
+        'the noise-free GP variance of the pair given the dictionary), Q + delta (bound - Q), '
+        "as a GP's mean falls back to its prior away from the data ('ald' for the cuts)",
+        choices=('ald', 'visits', 'soft'))
     novelty_cell: float = option(
         0.35, "'visits': side of the cells, in standard deviations of the state kernel per "
         'dimension (0.35: 0.35 m for the robot kernel of variance 1 m^2)', positive)
@@ -183,6 +186,9 @@ class RVMTDConfig:
         if self.targets == 'kbrl' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
                              'of unknown pairs)')
+        if self.novelty == 'soft' and self.optimistic_value is None:
+            raise ValueError("RVMTDConfig: novelty='soft' needs an optimistic_value (the "
+                             'value the unknown pairs are drawn towards)')
         if self.optimistic_cut and self.optimistic_value is None:
             raise ValueError('RVMTDConfig: optimistic_cut needs an optimistic_value (the '
                              'value the cut rows end at)')
@@ -1231,6 +1237,8 @@ class RVMTD(Learner):
         Q = Q + self.offset
         bound = self.config.optimistic_value
         if explore and self.exploring:
+            if self.config.novelty == 'soft':
+                return Q + self.residuals(S) * (bound - Q)
             Q = np.where(self.novel(S), bound, Q)
         return Q
 
@@ -1253,16 +1261,25 @@ class RVMTD(Learner):
         if self.config.novelty == 'visits':
             return np.array([[(key, a) not in self.visited_ for a in range(self.n_actions)]
                              for key in map(tuple, self._cells(S).tolist())], dtype=bool)
+        diag = self.kernel.action_kernel.table.diagonal()
+        return self.residuals(S) * diag > self.config.nu
+
+    def residuals(self, S):
+        """ALD residual of every (state, action), shape ``(m, n_actions)``, relative to the
+        pair's own kernel value: 0 for a pair the dictionary spans, 1 for one unlike every
+        entry (with ``k(x, x) = 1``, the noise-free GP posterior variance given the
+        dictionary)."""
         m, na = S.shape[0], self.n_actions
         D = self.dictionary
         if len(D) == 0:
-            return np.ones((m, na), dtype=bool)
+            return np.ones((m, na))
         table = self.kernel.action_kernel.table
         ks = self.kernel.state_kernel(S, D.states_)  # (m, n)
         F = ks[:, None, :] * table[:, D.actions_][None, :, :]  # (m, na, n)
         F = F.reshape(m * na, -1)
-        resid = np.tile(table.diagonal(), m) - np.einsum('ij,ij->i', F @ D.K_inv_, F)
-        return (resid > self.config.nu).reshape(m, na)
+        diag = np.tile(table.diagonal(), m)
+        resid = diag - np.einsum('ij,ij->i', F @ D.K_inv_, F)
+        return np.clip(resid / diag, 0.0, 1.0).reshape(m, na)
 
     def predict(self, S, A, return_std=False):
         """Predictive mean (and std, Eq. 23: ``1/beta + phi^T Sigma phi``) of ``Q(s, a)``.

@@ -314,6 +314,27 @@ def test_a_cut_refits_at_once_only_with_cut_refit(cut_refit):
     assert len(fits) == within + (0 if cut_refit else 1)
 
 
+def test_soft_novelty_draws_each_pair_to_the_bound_by_its_gp_variance():
+    bound = -0.5
+    L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', forget=1.0,
+              optimistic_value=bound, novelty='soft')
+    assert np.allclose(L.q_values_batch(np.array([[0.0]])), bound)  # nothing known yet
+    _joint_episode(L, [-1.0, -2.0, -1.0, -3.0], terminal=True)
+    L.end_episode()
+    D = L.dictionary
+    K = D.features(D.states_, D.actions_)
+    for x in (0.0, 2.5, 1.7, 9.0):
+        k = D.features(np.array([[x]]), np.array([0]))[0]
+        delta = 1.0 - k @ np.linalg.solve(K, k)  # the GP's variance of Q(x) given D, prior 1
+        mean = L.q_values_batch(np.array([[x]]), explore=False)[0, 0]
+        q = L.q_values_batch(np.array([[x]]))[0, 0]
+        assert q == pytest.approx(mean + delta * (bound - mean), abs=1e-9)
+    assert 0.05 < 1.0 - (lambda k: k @ np.linalg.solve(K, k))(
+        D.features(np.array([[2.5]]), np.array([0]))[0]) < 0.95  # a pair in between
+    with pytest.raises(ValueError, match="novelty='soft' needs an optimistic_value"):
+        RVMTD(_chain_kernel(), targets='joint', novelty='soft')
+
+
 def test_the_optimism_stops_after_explore_goals_terminal_episodes(tmp_path):
     bound = 0.0
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', forget=1.0,

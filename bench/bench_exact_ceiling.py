@@ -1,0 +1,157 @@
+"""The ceiling of a state kernel on the navigation task: the exact optimum fitted, no learning.
+
+For each world and each state-kernel variance it samples free positions over the whole
+map (where the goal can be reached), takes the exact ``Q*`` of the task's own step model
+(:mod:`rvmtd_ros.optimum`) of the headings the action mask allows there, fits the RVM to
+those values on an ALD dictionary of the sampled pairs, and rolls the fitted greedy policy
+out headless from the 30 evaluation starts. The figures are those every learning bench
+reports (greedy reach, mean steps / optimum over the starts reached, share within 10%):
+what a learner with that kernel gets at best if it learned ``Q*`` exactly where it drove.
+A kernel whose fitted optimum misses the goals caps every learner that uses it.
+
+The robot's yaw and the sonar ring's phase are part of the step model's state but not of
+the learner's: each sampled position takes a random compass yaw and phase 0, so the fit
+sees the spread those leave in ``Q*``, as a learner does. A heading whose step leads where
+the goal is out of reach is valued as an episode that times out (``max_steps`` steps), the
+lowest return a learner observes without collisions, not at the lattice's floor of
+``-max|r| / (1 - gamma)``.
+
+    .venv/bin/python bench/bench_exact_ceiling.py --worlds s1 s2 gen1 gen2 gen3 \
+        --variances 1.0 0.25
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from bench_nav import world_path
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+from rvmtd_core.rvmtd import RVMTD
+from rvmtd_core.sparse_bayes import FastRVM
+from rvmtd_core.threads import limit_blas_threads
+from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
+from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.optimum import optimum_for
+from scipy.linalg import solve_triangular
+from sim_bridge.planning import clearance
+
+
+def sample_optimum(env, opt, n, rng, oversample=8):
+    """``n`` free positions with a reachable goal, each with a random compass yaw: their
+    states ``(n, 2)``, the exact ``Q*`` ``(n, 8)`` (floored at a timed-out episode's return)
+    and the lattice's action mask."""
+    occ = env.occ_map
+    free = clearance(occ) > env.world.robot.radius + occ.resolution
+    H, W = free.shape
+    x0, y0 = occ.cell_to_world(0, 0)
+    x1, y1 = occ.cell_to_world(H - 1, W - 1)
+    lo, hi = np.minimum([x0, y0], [x1, y1]), np.maximum([x0, y0], [x1, y1])
+    P = rng.uniform(lo, hi, size=(oversample * n, 2))
+    r, c = occ.world_to_cell(P[:, 0], P[:, 1])
+    P = P[free[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]]
+    S, Q, M = [], [], []
+    st = opt.model.s
+    floor = -(1 - st.gamma ** st.max_steps) / (1 - st.gamma) * abs(st.step_reward)
+    for x, y in P:
+        pose = (float(x), float(y), float(rng.integers(8)) * np.pi / 4)
+        if opt.steps(pose, 0) is None:
+            continue  # the goal is out of reach within the step limit
+        S.append((x, y))
+        Q.append(np.maximum(opt.q_values(pose), floor))
+        M.append(opt.allowed(opt.lattice(pose, 0)))
+        if len(S) == n:
+            break
+    return np.array(S), np.array(Q), np.array(M)
+
+
+def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
+    """A model of the masked ``Q*`` values on an ALD dictionary of the pairs, in one batch.
+
+    :param fit: ``'rvm'``, the fast RVM with its noise estimated (RVMTD's fit);
+        ``'rvm:V'``, with the noise variance fixed at ``V``; ``'sor:V'``, the dense
+        subset-of-regressors GP posterior mean on the same dictionary with noise variance
+        ``V`` (every entry a basis, the prior ``w ~ N(0, K^-1)``: GPTD's kind of fit);
+        ``'wrvm'`` / ``'wrvm:V'``, the fast RVM on the dictionary's whitened basis
+        ``Phi L^-T`` (``K = L L^T``): the relevance determination acts on the coordinates
+        of the dictionary's span in an orthonormal basis of the kernel's feature space, so
+        that with every coordinate kept it is the dense fit's prior.
+    """
+    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
+    learner = RVMTD(kernel, nu=nu)
+    Sa = np.repeat(S, 8, axis=0)[M.reshape(-1)]
+    A = np.tile(np.arange(8), len(S))[M.reshape(-1)]
+    y = Q.reshape(-1)[M.reshape(-1)]
+    D = learner.dictionary
+    for s, a in zip(Sa, A):
+        D.observe(s, a)
+    Phi = D.features(Sa, A)
+    kind, _, noise = fit.partition(':')
+    if kind == 'sor':
+        K = D.features(D.states_, D.actions_)
+        w = np.linalg.solve(Phi.T @ Phi + float(noise) * K + 1e-9 * np.eye(len(D)), Phi.T @ y)
+        learner.rv_states_, learner.rv_actions_ = D.states_.copy(), D.actions_.copy()
+        learner.rv_weights_, learner.offset_ = w, 0.0
+        pred = Phi @ w
+    elif kind == 'wrvm':
+        K = D.features(D.states_, D.actions_)
+        L = np.linalg.cholesky(K + 1e-9 * np.eye(len(D)))
+        Psi = solve_triangular(L, Phi.T, lower=True).T
+        rvm = (FastRVM(max_iter=5000) if not noise else
+               FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        rvm.fit(Psi, y)
+        u = np.zeros(len(D))
+        u[rvm.relevant_] = rvm.weights_
+        w = solve_triangular(L.T, u, lower=False)
+        learner.rv_states_, learner.rv_actions_ = D.states_.copy(), D.actions_.copy()
+        learner.rv_weights_, learner.offset_ = w, 0.0
+        pred = Phi @ w
+        print(f'    whitened coordinates kept: {rvm.relevant_.size} of {len(D)}', flush=True)
+    elif kind == 'rvm':
+        learner.rvm = (FastRVM(max_iter=5000) if not noise else
+                       FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        learner.rvm.fit(Phi, y)
+        learner._publish_model()
+        pred = learner.predict(Sa, A)
+    else:
+        raise ValueError(f"--fits: {fit!r} is not 'rvm', 'rvm:V', 'sor:V', 'wrvm' or 'wrvm:V'")
+    rmse = float(np.sqrt(np.mean((pred - y) ** 2)))
+    return learner, rmse
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--worlds', nargs='+', default=['s1', 's2', 'gen1', 'gen2', 'gen3'])
+    ap.add_argument('--variances', nargs='+', type=float, default=[1.0, 0.25])
+    ap.add_argument('--nu', type=float, default=0.1, help='ALD threshold')
+    ap.add_argument('--fits', nargs='+', default=['rvm'],
+                    help="'rvm' (noise estimated), 'rvm:V' (noise variance V), 'sor:V' "
+                         '(dense subset-of-regressors GP, noise variance V)')
+    ap.add_argument('--points', type=int, default=2000, help='sampled positions per world')
+    ap.add_argument('--starts', type=int, default=30)
+    args = ap.parse_args(argv)
+    print('| world | state variance | fit | dictionary | relevance vectors | rmse | greedy reach '
+          '| steps / optimal | within 10% | fit s |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |', flush=True)
+    for world in args.worlds:
+        env = NavigationEnv(world_path(world))
+        opt = optimum_for(env)
+        starts = evaluation_starts(env, args.starts, optimum=opt)
+        S, Q, M = sample_optimum(env, opt, args.points, np.random.default_rng(0))
+        for var, fit in ((v, f) for v in args.variances for f in args.fits):
+            t0 = time.perf_counter()
+            learner, rmse = fit_ceiling(S, Q, M, var, args.nu, fit)
+            fit_s = time.perf_counter() - t0
+            ev = evaluate_greedy(learner, starts=starts, env=NavigationEnv(world_path(world)))
+            f = ev.figures()
+            print(f'| {world} | {var:g} | {fit} | {len(learner.dictionary)} | '
+                  f'{learner.relevance_vectors} | {rmse:.2f} | {f["greedy_reach"]:.0%} | '
+                  f'{f["greedy_steps_over_optimal"]:.2f} | {f["greedy_within_10pct"]:.0%} | '
+                  f'{fit_s:.0f} |', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    limit_blas_threads()
+    raise SystemExit(main())
