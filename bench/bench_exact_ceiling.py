@@ -35,6 +35,8 @@ from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from scipy.linalg import solve_triangular
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 from sim_bridge.planning import clearance
 
 
@@ -120,6 +122,118 @@ def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
     return learner, rmse
 
 
+class GeodesicFields:
+    """Shortest-path distances over the map's free cells (8-connected, cells with
+    clearance over ``margin``) from a set of source points: the oracle of a geodesic
+    Gaussian kernel (Sugiyama et al. 2008), ``exp(-SP(s, c)^2 / (2 sigma^2))``, which a
+    learner could only approximate from the transitions it observed."""
+
+    def __init__(self, occ, margin=0.1):
+        self.occ = occ
+        free = clearance(occ) > margin
+        H, W = free.shape
+        idx = -np.ones((H, W), dtype=np.int64)
+        idx[free] = np.arange(int(free.sum()))
+        rows, cols, w = [], [], []
+        for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+            r0, c0 = np.nonzero(free)
+            r1, c1 = r0 + dr, c0 + dc
+            ok = (r1 >= 0) & (r1 < H) & (c1 >= 0) & (c1 < W)
+            r0, c0, r1, c1 = r0[ok], c0[ok], r1[ok], c1[ok]
+            ok = free[r1, c1]
+            rows.append(idx[r0[ok], c0[ok]])
+            cols.append(idx[r1[ok], c1[ok]])
+            w.append(np.full(int(ok.sum()), occ.resolution * np.hypot(dr, dc)))
+        n = int(free.sum())
+        self.graph = coo_matrix((np.concatenate(w), (np.concatenate(rows),
+                                                     np.concatenate(cols))),
+                                shape=(n, n)).tocsr()
+        self.idx, self.free = idx, free
+
+    def node(self, X):
+        """The graph node of each point ``(n, 2)`` (its cell, or the nearest free cell
+        of the 5 x 5 around it), -1 where there is none."""
+        occ, (H, W) = self.occ, self.free.shape
+        r, c = occ.world_to_cell(X[:, 0], X[:, 1])
+        out = np.full(len(X), -1, dtype=np.int64)
+        for k, (ri, ci) in enumerate(zip(r, c)):
+            best = None
+            for dr in range(-2, 3):
+                for dc in range(-2, 3):
+                    rr, cc = ri + dr, ci + dc
+                    if 0 <= rr < H and 0 <= cc < W and self.idx[rr, cc] >= 0:
+                        d = dr * dr + dc * dc
+                        if best is None or d < best[0]:
+                            best = (d, self.idx[rr, cc])
+            out[k] = -1 if best is None else best[1]
+        return out
+
+    def distances(self, sources):
+        """Distances ``(len(sources), nodes)`` from the points ``sources`` (inf where
+        unreachable), float32."""
+        nodes = self.node(sources)
+        out = np.full((len(sources), self.graph.shape[0]), np.inf, dtype=np.float32)
+        ok = nodes >= 0
+        out[ok] = dijkstra(self.graph, directed=False, indices=nodes[ok])
+        return out
+
+
+class GeodesicModel:
+    """``Q(s, a) = sum_i w_i k_geo(s, c_i) k_a(a, a_i)``, learner-like for
+    :func:`~rvmtd_ros.evaluate.evaluate_greedy`."""
+
+    def __init__(self, fields, dist, actions, table, variance, weights):
+        self.fields, self.dist, self.actions, self.table = fields, dist, actions, table
+        self.variance, self.weights = variance, weights
+        self.n_actions = table.shape[0]
+
+    def state_features(self, X):
+        nodes = self.fields.node(np.atleast_2d(X))
+        d = np.where(nodes[None, :] >= 0, self.dist[:, np.maximum(nodes, 0)], np.inf)
+        return np.exp(-(d.T.astype(float) ** 2) / (2 * self.variance))  # (m, n)
+
+    def features(self, X, A):
+        return self.state_features(X) * self.table[np.asarray(A)][:, self.actions]
+
+    def q_values(self, s, explore=False):
+        ks = self.state_features(s)[0] * self.weights
+        return ks @ self.table[self.actions, :]
+
+
+def fit_geodesic(S, Q, M, variance, nu, fit, fields):
+    """As :func:`fit_ceiling` with the geodesic Gaussian kernel of ``fields`` on the same
+    (Euclidean ALD) dictionary: ``'sor:V'`` or ``'rvm'``/``'rvm:V'``."""
+    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
+    learner = RVMTD(kernel, nu=nu)
+    Sa = np.repeat(S, 8, axis=0)[M.reshape(-1)]
+    A = np.tile(np.arange(8), len(S))[M.reshape(-1)]
+    y = Q.reshape(-1)[M.reshape(-1)]
+    D = learner.dictionary
+    for s, a in zip(Sa, A):
+        D.observe(s, a)
+    table = kernel.action_kernel.table
+    model = GeodesicModel(fields, fields.distances(D.states_), D.actions_.copy(), table,
+                          variance, None)
+    Phi = model.features(Sa, A)
+    kind, _, noise = fit.partition(':')
+    if kind == 'sor':
+        K = model.features(D.states_, D.actions_)
+        K = 0.5 * (K + K.T)
+        w = np.linalg.lstsq(Phi.T @ Phi + float(noise) * K + 1e-6 * np.eye(len(D)),
+                            Phi.T @ y, rcond=None)[0]
+        kept = len(D)
+    else:
+        rvm = (FastRVM(max_iter=5000) if not noise else
+               FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        rvm.fit(Phi, y)
+        w = np.zeros(len(D))
+        w[rvm.relevant_] = rvm.weights_
+        kept = rvm.relevant_.size
+    model.weights = w
+    rmse = float(np.sqrt(np.mean((Phi @ w - y) ** 2)))
+    return model, rmse, len(D), kept
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--worlds', nargs='+', default=['s1', 's2', 'gen1', 'gen2', 'gen3'])
@@ -127,7 +241,8 @@ def main(argv=None):
     ap.add_argument('--nu', type=float, default=0.1, help='ALD threshold')
     ap.add_argument('--fits', nargs='+', default=['rvm'],
                     help="'rvm' (noise estimated), 'rvm:V' (noise variance V), 'sor:V' "
-                         '(dense subset-of-regressors GP, noise variance V)')
+                         '(dense subset-of-regressors GP, noise variance V); geo-rvm, '
+                         'geo-sor:V: the same with the geodesic Gaussian kernel of the map')
     ap.add_argument('--points', type=int, default=2000, help='sampled positions per world')
     ap.add_argument('--starts', type=int, default=30)
     args = ap.parse_args(argv)
@@ -139,14 +254,21 @@ def main(argv=None):
         opt = optimum_for(env)
         starts = evaluation_starts(env, args.starts, optimum=opt)
         S, Q, M = sample_optimum(env, opt, args.points, np.random.default_rng(0))
+        fields = None
         for var, fit in ((v, f) for v in args.variances for f in args.fits):
             t0 = time.perf_counter()
-            learner, rmse = fit_ceiling(S, Q, M, var, args.nu, fit)
+            if fit.startswith('geo-'):
+                fields = fields or GeodesicFields(env.occ_map)
+                learner, rmse, n_dict, kept = fit_geodesic(S, Q, M, var, args.nu, fit[4:],
+                                                           fields)
+            else:
+                learner, rmse = fit_ceiling(S, Q, M, var, args.nu, fit)
+                n_dict, kept = len(learner.dictionary), learner.relevance_vectors
             fit_s = time.perf_counter() - t0
             ev = evaluate_greedy(learner, starts=starts, env=NavigationEnv(world_path(world)))
             f = ev.figures()
-            print(f'| {world} | {var:g} | {fit} | {len(learner.dictionary)} | '
-                  f'{learner.relevance_vectors} | {rmse:.2f} | {f["greedy_reach"]:.0%} | '
+            print(f'| {world} | {var:g} | {fit} | {n_dict} | '
+                  f'{kept} | {rmse:.2f} | {f["greedy_reach"]:.0%} | '
                   f'{f["greedy_steps_over_optimal"]:.2f} | {f["greedy_within_10pct"]:.0%} | '
                   f'{fit_s:.0f} |', flush=True)
     return 0

@@ -215,8 +215,8 @@ def heading_hits(points, yaw, config=None, samples=6):
     """
     cfg = config or ControllerConfig()
     P = np.asarray(points, dtype=float).reshape(-1, 2)
-    reach = cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
-    half = cfg.ahead_half_angle + SonarSpec.cone / 2
+    reach = cfg.robot_front + cfg.safety_distance + cfg.mask_margin
+    half = cfg.ahead_half_angle + cfg.mask_extra_angle
     beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)
@@ -376,7 +376,7 @@ class StepModel:
         """
         cfg, res = self.cfg, self.res
         reach = (cfg.step_length + cfg.robot_front + cfg.safety_distance
-                 + self.sonar.ring_radius + res)
+                 + max(self.sonar.ring_radius, cfg.mask_margin) + res)
         imax = int(math.ceil(reach / res + 0.5)) + 1
         r_of = np.maximum((np.arange(imax + 1) - 0.5) * res, 0.0)
         bearings = np.radians(np.asarray(self.sonar.bearings_deg, dtype=float))

@@ -81,6 +81,12 @@ class ControllerConfig:
     ahead_half_angle: float = math.radians(30.0)
     robot_front: float = 0.26
     step_timeout: float = 15.0
+    #: the action mask's enlargement of the stop rule's region (:func:`blocked_headings`):
+    #: metres added to the stopping distance, radians to the half angle (the sonar ring's
+    #: radius and half a sonar cone: a mask that foresees all but a few collisions, and
+    #: leaves a heading through a 1.15 m doorway open from a 0.2 m wide strip only)
+    mask_margin: float = SonarSpec.ring_radius
+    mask_extra_angle: float = SonarSpec.cone / 2
 
 
 def _profile(remaining, vmax, decel, dt):
@@ -191,9 +197,10 @@ def blocked_headings(points, yaw, config=None, samples=6):
 
     A step along heading ``k`` counts as blocked when, at some point of its 0.5 m, one of
     ``points`` (robot frame, see :func:`obstacle_points`) would lie ahead within
-    ``config.ahead_half_angle`` plus half a sonar cone and within the stopping distance
-    (``robot_front + safety_distance``) plus the sonar ring's radius of the robot centre:
-    the region where the controller's laser or sonar rule stops a step, slightly enlarged.
+    ``config.ahead_half_angle`` plus ``config.mask_extra_angle`` (default half a sonar cone)
+    and within the stopping distance (``robot_front + safety_distance``) plus
+    ``config.mask_margin`` (default the sonar ring's radius) of the robot centre: the region
+    where the controller's laser or sonar rule stops a step, slightly enlarged.
     Readings are taken as they are: a heading the sensors cannot see (nothing in range, or
     NaN) is clear.
 
@@ -207,7 +214,7 @@ def blocked_headings(points, yaw, config=None, samples=6):
     if P.size == 0:
         return blocked
     reach = _mask_reach(cfg)
-    half = cfg.ahead_half_angle + SonarSpec.cone / 2
+    half = cfg.ahead_half_angle + cfg.mask_extra_angle
     beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)  # (8, 2)
@@ -219,7 +226,7 @@ def blocked_headings(points, yaw, config=None, samples=6):
 
 
 def _mask_reach(cfg):
-    return cfg.robot_front + cfg.safety_distance + SonarSpec.ring_radius
+    return cfg.robot_front + cfg.safety_distance + cfg.mask_margin
 
 
 def obstacle_range(config=None):

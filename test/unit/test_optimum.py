@@ -17,9 +17,10 @@ from rvmtd_ros.optimum import (
 from rvmtd_ros.task import ControllerConfig, action_mask, blocked_headings, sensor_points
 
 
-def test_heading_hits_are_blocked_headings_point_by_point():
+@pytest.mark.parametrize('cfg', [ControllerConfig(),
+                                 ControllerConfig(mask_margin=0.0, mask_extra_angle=0.0)])
+def test_heading_hits_are_blocked_headings_point_by_point(cfg):
     rng = np.random.default_rng(0)
-    cfg = ControllerConfig()
     for _ in range(50):
         P = rng.uniform(-1.5, 1.5, size=(rng.integers(1, 6), 2))
         yaw = rng.uniform(-math.pi, math.pi)

@@ -116,6 +116,17 @@ def test_blocked_headings_from_points():
     assert not blocked_headings(np.zeros((0, 2)), 0.0).any()
 
 
+def test_the_masks_enlargement_of_the_stop_region_is_configurable():
+    from rvmtd_ros.task import ControllerConfig, blocked_headings
+
+    # a 0.95 m doorway's jambs, 0.7 m ahead of a robot centred on it
+    jambs = np.array([[0.7, 0.475], [0.7, -0.475]])
+    assert blocked_headings(jambs, 0.0)[0]  # the default mask closes the doorway
+    tight = ControllerConfig(mask_margin=0.0, mask_extra_angle=0.0)
+    assert not blocked_headings(jambs, 0.0, tight)[0]  # the stop rule's own region
+    assert blocked_headings(np.array([[0.7, 0.0]]), 0.0, tight)[0]  # straight ahead
+
+
 def test_the_landmark_blocks_nothing_and_reaching_it_costs_one_step():
     from rvmtd_ros.task import drop_goal_points
 
