@@ -134,6 +134,10 @@ class RVMTDConfig:
         'the noise-free GP variance of the pair given the dictionary), Q + delta (bound - Q), '
         "as a GP's mean falls back to its prior away from the data ('ald' for the cuts)",
         choices=('ald', 'visits', 'soft'))
+    cut_novelty: str | None = option(
+        None, "with optimistic_cut: which pairs make a next state a frontier to cut at, "
+        "'ald' or 'visits' (see novelty); None: as novelty ('ald' for 'soft')",
+        choices=(None, 'ald', 'visits'))
     novelty_cell: float = option(
         0.35, "'visits': side of the cells, in standard deviations of the state kernel per "
         'dimension (0.35: 0.35 m for the robot kernel of variance 1 m^2)', positive)
@@ -195,6 +199,9 @@ class RVMTDConfig:
         if self.prior_mean == 'mean' and self.targets != 'lambda':
             raise ValueError(f"RVMTDConfig: prior_mean='mean' needs targets='lambda', not "
                              f'{self.targets!r}')
+        if self.cut_novelty is not None and not self.optimistic_cut:
+            raise ValueError('RVMTDConfig: cut_novelty needs optimistic_cut (it is the '
+                             "cuts' novelty test)")
         if self.cut_forget is not None and not self.optimistic_cut:
             raise ValueError('RVMTDConfig: cut_forget needs optimistic_cut (it is the '
                              'forgetting of the cut rows)')
@@ -829,7 +836,8 @@ class JointTargets(RowTargets):
         if ep.td is not None:
             self._observe_td(model, ep, coef, r)
         ep.cut_now = (self.cut_value is not None and not ep.terminal and model.exploring
-                      and bool(model.novel(ep.last_state[None])[0][ep.last_allowed].any()))
+                      and bool(model.novel(ep.last_state[None], model.cut_novelty)[0]
+                               [ep.last_allowed].any()))
         if ep.cut_now:
             self._cut(model, ep)
 
@@ -1255,10 +1263,18 @@ class RVMTD(Learner):
         side = self.config.novelty_cell * np.sqrt(self.kernel.state_kernel.variances)
         return np.floor(np.atleast_2d(S) / side).astype(np.int64)
 
-    def novel(self, S):
+    @property
+    def cut_novelty(self):
+        """The novelty test of the cuts: ``cut_novelty``, else ``novelty`` (``'ald'`` for
+        ``'soft'``)."""
+        c = self.config
+        return c.cut_novelty or ('ald' if c.novelty == 'soft' else c.novelty)
+
+    def novel(self, S, kind=None):
         """For every (state, action), shape ``(m, n_actions)``: not tried yet in the
-        state's cell (``novelty='visits'``), or an ALD residual above ``nu``."""
-        if self.config.novelty == 'visits':
+        state's cell (``kind='visits'``), or an ALD residual above ``nu``; ``kind``
+        ``None``: the configuration's ``novelty``."""
+        if (kind or self.config.novelty) == 'visits':
             return np.array([[(key, a) not in self.visited_ for a in range(self.n_actions)]
                              for key in map(tuple, self._cells(S).tolist())], dtype=bool)
         diag = self.kernel.action_kernel.table.diagonal()
@@ -1337,7 +1353,7 @@ class RVMTD(Learner):
         ep = self._episode
         ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
-        if self.config.novelty == 'visits':
+        if 'visits' in (self.config.novelty, self.cut_novelty):
             self.visited_.add((tuple(self._cells(s)[0].tolist()), a))
         ep.last_state = s_next
         ep.last_action = a

@@ -335,6 +335,21 @@ def test_soft_novelty_draws_each_pair_to_the_bound_by_its_gp_variance():
         RVMTD(_chain_kernel(), targets='joint', novelty='soft')
 
 
+@pytest.mark.parametrize('cut_novelty', [None, 'ald', 'visits'])
+def test_the_cuts_novelty_test_can_differ_from_the_values(cut_novelty):
+    # 0.15 is in another novelty cell than 0 (side 0.35 sd = 0.11) but the ALD test
+    # (residual 0.2 < nu = 0.3) calls it known
+    L = RVMTD(_chain_kernel(), nu=0.3, gamma=0.9, targets='joint', forget=1.0,
+              optimistic_value=0.0, optimistic_cut=True, novelty='soft',
+              cut_novelty=cut_novelty)
+    L.begin_episode()
+    L.update([0.0], 0, -1.0, [0.15], 0, False)
+    cut = getattr(L.strategy, 'stats_', None) is not None and L.strategy.stats_.n == 1
+    assert cut == (cut_novelty == 'visits')
+    with pytest.raises(ValueError, match='cut_novelty needs optimistic_cut'):
+        RVMTD(_chain_kernel(), targets='joint', optimistic_value=0.0, cut_novelty='ald')
+
+
 def test_the_optimism_stops_after_explore_goals_terminal_episodes(tmp_path):
     bound = 0.0
     L = RVMTD(_chain_kernel(), nu=1e-3, gamma=0.9, targets='joint', forget=1.0,
