@@ -68,6 +68,27 @@ def sample_optimum(env, opt, n, rng, oversample=8):
     return np.array(S), np.array(Q), np.array(M)
 
 
+def masked_pairs(S, Q, M, variance, nu):
+    """The allowed (state, heading) pairs of the samples, their ``Q*``, and an RVMTD
+    learner of the paper's kernel with the given state variance whose ALD dictionary has
+    seen them: ``(learner, states, actions, values)``."""
+    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
+    learner = RVMTD(kernel, nu=nu)
+    keep = M.reshape(-1)
+    Sa = np.repeat(S, 8, axis=0)[keep]
+    A = np.tile(np.arange(8), len(S))[keep]
+    for s, a in zip(Sa, A):
+        learner.dictionary.observe(s, a)
+    return learner, Sa, A, Q.reshape(-1)[keep]
+
+
+def _rvm(noise):
+    """A fast RVM for one batch fit: noise estimated (``noise`` empty) or fixed."""
+    if not noise:
+        return FastRVM(max_iter=5000)
+    return FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise))
+
+
 def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
     """A model of the masked ``Q*`` values on an ALD dictionary of the pairs, in one batch.
 
@@ -80,14 +101,8 @@ def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
         of the dictionary's span in an orthonormal basis of the kernel's feature space, so
         that with every coordinate kept it is the dense fit's prior.
     """
-    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
-    learner = RVMTD(kernel, nu=nu)
-    Sa = np.repeat(S, 8, axis=0)[M.reshape(-1)]
-    A = np.tile(np.arange(8), len(S))[M.reshape(-1)]
-    y = Q.reshape(-1)[M.reshape(-1)]
+    learner, Sa, A, y = masked_pairs(S, Q, M, variance, nu)
     D = learner.dictionary
-    for s, a in zip(Sa, A):
-        D.observe(s, a)
     Phi = D.features(Sa, A)
     kind, _, noise = fit.partition(':')
     if kind == 'sor':
@@ -100,8 +115,7 @@ def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
         K = D.features(D.states_, D.actions_)
         L = np.linalg.cholesky(K + 1e-9 * np.eye(len(D)))
         Psi = solve_triangular(L, Phi.T, lower=True).T
-        rvm = (FastRVM(max_iter=5000) if not noise else
-               FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        rvm = _rvm(noise)
         rvm.fit(Psi, y)
         u = np.zeros(len(D))
         u[rvm.relevant_] = rvm.weights_
@@ -111,8 +125,7 @@ def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
         pred = Phi @ w
         print(f'    whitened coordinates kept: {rvm.relevant_.size} of {len(D)}', flush=True)
     elif kind == 'rvm':
-        learner.rvm = (FastRVM(max_iter=5000) if not noise else
-                       FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        learner.rvm = _rvm(noise)
         learner.rvm.fit(Phi, y)
         learner._publish_model()
         pred = learner.predict(Sa, A)
@@ -203,15 +216,9 @@ class GeodesicModel:
 def fit_geodesic(S, Q, M, variance, nu, fit, fields):
     """As :func:`fit_ceiling` with the geodesic Gaussian kernel of ``fields`` on the same
     (Euclidean ALD) dictionary: ``'sor:V'`` or ``'rvm'``/``'rvm:V'``."""
-    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
-    learner = RVMTD(kernel, nu=nu)
-    Sa = np.repeat(S, 8, axis=0)[M.reshape(-1)]
-    A = np.tile(np.arange(8), len(S))[M.reshape(-1)]
-    y = Q.reshape(-1)[M.reshape(-1)]
+    learner, Sa, A, y = masked_pairs(S, Q, M, variance, nu)
     D = learner.dictionary
-    for s, a in zip(Sa, A):
-        D.observe(s, a)
-    table = kernel.action_kernel.table
+    table = learner.kernel.action_kernel.table
     model = GeodesicModel(fields, fields.distances(D.states_), D.actions_.copy(), table,
                           variance, None)
     Phi = model.features(Sa, A)
@@ -223,8 +230,7 @@ def fit_geodesic(S, Q, M, variance, nu, fit, fields):
                             Phi.T @ y, rcond=None)[0]
         kept = len(D)
     else:
-        rvm = (FastRVM(max_iter=5000) if not noise else
-               FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise)))
+        rvm = _rvm(noise)
         rvm.fit(Phi, y)
         w = np.zeros(len(D))
         w[rvm.relevant_] = rvm.weights_

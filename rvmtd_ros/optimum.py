@@ -60,6 +60,7 @@ from rvmtd_ros.task import (
     ControllerConfig,
     HeadingController,
     heading_angle,
+    mask_region,
 )
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
@@ -215,8 +216,7 @@ def heading_hits(points, yaw, config=None, samples=6):
     """
     cfg = config or ControllerConfig()
     P = np.asarray(points, dtype=float).reshape(-1, 2)
-    reach = cfg.robot_front + cfg.safety_distance + cfg.mask_margin
-    half = cfg.ahead_half_angle + cfg.mask_extra_angle
+    reach, half = mask_region(cfg)
     beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)

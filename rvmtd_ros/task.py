@@ -213,8 +213,7 @@ def blocked_headings(points, yaw, config=None, samples=6):
     blocked = np.zeros(N_HEADINGS, dtype=bool)
     if P.size == 0:
         return blocked
-    reach = _mask_reach(cfg)
-    half = cfg.ahead_half_angle + cfg.mask_extra_angle
+    reach, half = mask_region(cfg)
     beta = wrap_angle(np.arange(N_HEADINGS) * np.pi / 4 - yaw)  # headings, robot frame
     u = np.linspace(0.0, cfg.step_length, samples)
     d = np.stack([np.cos(beta), np.sin(beta)], axis=1)  # (8, 2)
@@ -225,8 +224,11 @@ def blocked_headings(points, yaw, config=None, samples=6):
     return hit.any(axis=(1, 2))
 
 
-def _mask_reach(cfg):
-    return cfg.robot_front + cfg.safety_distance + cfg.mask_margin
+def mask_region(cfg):
+    """The region :func:`blocked_headings` tests at each point of a step: ``(reach,
+    half angle)``, the stop rule's distance and cone enlarged by the mask's margins."""
+    return (cfg.robot_front + cfg.safety_distance + cfg.mask_margin,
+            cfg.ahead_half_angle + cfg.mask_extra_angle)
 
 
 def obstacle_range(config=None):
@@ -240,7 +242,7 @@ def mask_range(config=None):
     """Distance (metres) from the robot's centre beyond which an obstacle point blocks no
     heading in :func:`blocked_headings`: a step's length plus the reach it tests."""
     cfg = config or ControllerConfig()
-    return cfg.step_length + _mask_reach(cfg)
+    return cfg.step_length + mask_region(cfg)[0]
 
 
 def drop_goal_points(points, pose, task):
