@@ -20,6 +20,7 @@ and recorder processes) and its saved model is evaluated the same way. Every row
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -96,12 +97,15 @@ def parse_set(items):
 
 
 def train_headless(world, method, seed, episodes, overrides=None, on_episode=None,
-                   schedule=None):
+                   schedule=None, kernel=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
     (``overrides``: learner options to change; ``schedule``: exploration, default the
-    method's); return ``(rows, learner, wall seconds)``."""
+    method's; ``kernel``: :func:`~rvmtd_ros.experiment.nav_preset`'s action kernel
+    settings); return ``(rows, learner, wall seconds)``."""
     env_name = env_name_of(world)
     preset = nav.get_preset(env_name)
+    if kernel:
+        preset = dataclasses.replace(preset, **_kernel_fields(kernel))
     t0 = time.perf_counter()
     if method == TABULAR:
         rows, learner = _train_tabular(preset, env_name, seed, episodes, schedule)
@@ -111,6 +115,15 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
         learner_opts={**presets.preset_learner_opts(preset), **(overrides or {})},
         on_episode=on_episode)
     return rows, learner, time.perf_counter() - t0
+
+
+def _kernel_fields(kernel):
+    """The :class:`~rvmtd_core.presets.TaskPreset` fields of the action kernel settings
+    ``kernel`` (``action_similarities``, ``action_shift``)."""
+    headings, shifts = nav.nav_kernel_parts(kernel.get('action_similarities'),
+                                            kernel.get('action_shift'))
+    return {'action_kernel': lambda env: headings,
+            'action_shifts': None if shifts is None else (lambda env: shifts)}
 
 
 def _headless(world, method, seed, episodes, starts):

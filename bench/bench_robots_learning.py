@@ -24,7 +24,6 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 from rvmtd_core.control import Episode
 from rvmtd_core.experiment import default_schedule
-from rvmtd_core.kernels import GaussianKernel, StateActionKernel
 from rvmtd_core.learner import SharedLearner
 from rvmtd_core.presets import make_learner, preset_learner_opts
 from rvmtd_core.threads import limit_blas_threads
@@ -38,8 +37,7 @@ def train(world, method, robots, episodes, seed):
     limit_blas_threads()
     preset = get_preset(f'nav-{world}')
     envs = [preset.make_env() for _ in range(robots)]
-    kernel = StateActionKernel(GaussianKernel(preset.state_variances),
-                               preset.action_kernel(envs[0]))
+    kernel = preset.kernel(envs[0])
     learner = make_learner(method, kernel, preset.nu, **preset_learner_opts(preset))
     shared = SharedLearner(learner)
     views = [learner] if robots == 1 else [shared.view() for _ in range(robots)]

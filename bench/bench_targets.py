@@ -55,14 +55,15 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=()):
+        variants=(), kernel=None):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
-    :func:`refit_variants`); return a dict of the figures."""
+    :func:`refit_variants`; ``kernel``: the action kernel's settings, see
+    :func:`~rvmtd_ros.experiment.nav_kernel_parts`); return a dict of the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
-                                         schedule=schedule)
+                                         schedule=schedule, kernel=kernel)
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
     if hasattr(getattr(learner, 'strategy', None), 'values_'):
@@ -79,7 +80,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
     return {'world': world, 'method': method, 'targets': targets or 'default',
-            'options': options or {}, 'epsilon': epsilon, 'seed': seed,
+            'options': options or {}, 'kernel': kernel or {}, 'epsilon': epsilon, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
@@ -105,10 +106,16 @@ def main():
     ap.add_argument('--refits', nargs='*', default=[], metavar='VARIANT',
                     help="after training, greedy reach of other fits of RVMTD's own rows: "
                     "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR'")
+    ap.add_argument('--action-shift', type=float, default=None, metavar='METRES',
+                    help="afterstate shift of the state kernel (default the preset's)")
+    ap.add_argument('--action-kernel', type=float, nargs=5, default=None, metavar='K',
+                    help='similarities of headings 0, 45, 90, 135, 180 degrees apart')
     a = ap.parse_args()
     options = parse_set(a.set)
+    kernel = {k: v for k, v in (('action_shift', a.action_shift),
+                                ('action_similarities', a.action_kernel)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
-             tuple(a.refits) if m.startswith('rvmtd') else ())
+             tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None)
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):

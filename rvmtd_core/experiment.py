@@ -19,7 +19,7 @@ import time
 import numpy as np
 from rvmtd_core.control import EpsilonSchedule, run_episode
 from rvmtd_core.gptd import GPTDConfig
-from rvmtd_core.kernels import GaussianKernel, StateActionKernel
+from rvmtd_core.kernels import GaussianKernel
 from rvmtd_core.persistence import atomic_write_bytes
 from rvmtd_core.plots import plot_results
 from rvmtd_core.presets import (
@@ -65,7 +65,7 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
     learner_opts = preset_learner_opts(preset) if learner_opts is None else learner_opts
     env = preset.make_env()
     eval_env = preset.make_env()
-    kernel = StateActionKernel(GaussianKernel(state_variances), preset.action_kernel(env))
+    kernel = preset.kernel(env, state_variances)
     learner = make_learner(method, kernel, nu, gamma, **learner_opts)
     rng = np.random.default_rng(seed)
     rows = []

@@ -82,6 +82,8 @@ class GPTD(Learner):
         D = self.dictionary
         if len(D) == 0:
             return np.zeros((S.shape[0], self.n_actions))
+        if self.kernel.action_shifts is not None:
+            return self.kernel.columns(S, D.states_, D.actions_) @ self.alpha_
         ks = self.kernel.state_kernel(S, D.states_)
         return (ks * self.alpha_) @ self.kernel.action_kernel.table[D.actions_, :]
 

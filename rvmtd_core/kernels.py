@@ -140,6 +140,15 @@ def compass_action_kernel(n_headings=8, values=COMPASS_SIMILARITIES):
     return TableActionKernel(table, name='compass')
 
 
+def compass_shifts(length, n_headings=8):
+    """``(n_headings, 2)`` offsets ``length (cos h_k, sin h_k)`` of compass heading ``k``
+    at ``h_k = 2 pi k / n_headings``: where a step of ``length`` metres along each heading
+    leads, for :class:`StateActionKernel`'s ``action_shifts``."""
+    check_finite('length', length)
+    h = 2.0 * np.pi * np.arange(n_headings) / n_headings
+    return float(length) * np.stack([np.cos(h), np.sin(h)], axis=1)
+
+
 def gaussian_action_kernel(action_values, variance=1.0):
     """Gaussian kernel over the numeric value of each action (cart pole: the force).
 
@@ -155,13 +164,33 @@ def gaussian_action_kernel(action_values, variance=1.0):
 class StateActionKernel:
     """Product kernel ``k((s, a), (s', a')) = k_s(s, s') k_a(a, a')`` (paper Sec. 3.2).
 
+    With ``action_shifts`` the state kernel compares where the actions lead rather than
+    where they start: ``k((s, a), (s', a')) = k_s(s + d_a, s' + d_a') k_a(a, a')``, with
+    ``d_a`` row ``a`` of ``action_shifts``. For a robot whose action ``a`` moves it about
+    ``d_a``, that is a kernel over afterstates (Sutton and Barto, Sec. 6.8): pairs that
+    lead to the same place share their value, so the action values at one state differ
+    by the values of the places each heading reaches, a difference a smooth fit keeps even
+    where its absolute error is large.
+
     :param state_kernel: a :class:`GaussianKernel`.
     :param action_kernel: a :class:`TableActionKernel`.
+    :param action_shifts: optional ``(n_actions, d)`` state offsets, one per action;
+        ``None`` (or all zeros): the paper's product kernel.
     """
 
-    def __init__(self, state_kernel, action_kernel):
+    def __init__(self, state_kernel, action_kernel, action_shifts=None):
         self.state_kernel = state_kernel
         self.action_kernel = action_kernel
+        self.action_shifts = None
+        if action_shifts is not None:
+            shifts = np.asarray(action_shifts, dtype=float)
+            want = (action_kernel.n_actions, state_kernel.n_dims)
+            if shifts.shape != want:
+                raise ValueError(f'action_shifts must have shape {want} (one state offset '
+                                 f'per action), got {shifts.shape}')
+            check_finite('action_shifts', shifts)
+            if np.any(shifts):
+                self.action_shifts = shifts
 
     @property
     def n_dims(self):
@@ -171,20 +200,45 @@ class StateActionKernel:
     def n_actions(self):
         return self.action_kernel.n_actions
 
+    def _moved(self, S, A):
+        """The states the state kernel compares: ``S`` itself, or ``S`` shifted by each
+        action's offset."""
+        if self.action_shifts is None:
+            return S
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        return S + self.action_shifts[np.asarray(A, dtype=np.int64).reshape(-1)]
+
     def __call__(self, S, A, S2=None, A2=None):
         """:param S: states ``(n, d)``; :param A: actions ``(n,)``; likewise ``S2, A2``.
 
         :return: Gram matrix of shape ``(n, m)``.
         """
         if S2 is None:
-            return self.state_kernel(S) * self.action_kernel(A)
-        return self.state_kernel(S, S2) * self.action_kernel(A, A2)
+            return self.state_kernel(self._moved(S, A)) * self.action_kernel(A)
+        return (self.state_kernel(self._moved(S, A), self._moved(S2, A2))
+                * self.action_kernel(A, A2))
 
     def diag(self, S, A):
         return self.state_kernel.diag(S) * self.action_kernel.diag(A)
 
+    def columns(self, S, S2, A2):
+        """``k((s, a), (s2_j, a2_j))`` of every state of ``S`` ``(m, d)`` and every action
+        ``a``, against the pairs ``(S2, A2)`` ``(n, d), (n,)``: shape ``(m, n_actions, n)``."""
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        A2 = np.asarray(A2, dtype=np.int64).reshape(-1)
+        table = self.action_kernel.table[:, A2]  # (n_actions, n)
+        if self.action_shifts is None:
+            ks = self.state_kernel(S, S2)
+            return ks[:, None, :] * table[None, :, :]
+        moved = self._moved(S2, A2)
+        return np.stack([self.state_kernel(S + d, moved) for d in self.action_shifts],
+                        axis=1) * table[None, :, :]
+
     def to_config(self):
-        return {'state': self.state_kernel.to_config(), 'action': self.action_kernel.to_config()}
+        out = {'state': self.state_kernel.to_config(), 'action': self.action_kernel.to_config()}
+        if self.action_shifts is not None:
+            out['action_shifts'] = self.action_shifts.tolist()
+        return out
 
     @classmethod
     def from_config(cls, config):
@@ -197,4 +251,5 @@ class StateActionKernel:
         return cls(
             GaussianKernel(state['variances']),
             TableActionKernel(action['table'], name=action.get('name', 'table')),
+            config.get('action_shifts'),
         )

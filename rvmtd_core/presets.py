@@ -15,7 +15,12 @@ import numpy as np
 from rvmtd_core.config import as_dict
 from rvmtd_core.envs import CartPoleEnv, MountainCarEnv
 from rvmtd_core.gptd import GPTD, GPTDConfig
-from rvmtd_core.kernels import discrete_action_kernel, gaussian_action_kernel
+from rvmtd_core.kernels import (
+    GaussianKernel,
+    StateActionKernel,
+    discrete_action_kernel,
+    gaussian_action_kernel,
+)
 from rvmtd_core.rvmtd import RVMTD, RVMTDConfig
 
 METHODS = ('rvmtd', 'rvmtd-paper', 'gptd')
@@ -33,6 +38,8 @@ class TaskPreset:
     :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
         within the benchmark's reach of the optimum.
     :param learner_opts: learner options this task needs other than the defaults.
+    :param action_shifts: optional ``action_shifts(env)``, the state offset of each action
+        for an afterstate kernel (:class:`~rvmtd_core.kernels.StateActionKernel`).
     :param evaluate: optional ``evaluate(learner)`` giving a dict of figures of the trained
         learner (the robot tasks: its greedy policy against the optimum), which
         ``rvmtd-experiment`` writes into ``summary.json`` per seed and as means per method.
@@ -47,6 +54,15 @@ class TaskPreset:
     note: str = ''
     learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
     evaluate: object = field(default=None)
+    action_shifts: object = field(default=None)
+
+    def kernel(self, env, state_variances=None):
+        """The task's state-action kernel for ``env``: the Gaussian state kernel (of
+        ``state_variances``, default the preset's) times the action kernel, over the
+        states the actions lead to when the preset has ``action_shifts``."""
+        variances = self.state_variances if state_variances is None else state_variances
+        shifts = None if self.action_shifts is None else self.action_shifts(env)
+        return StateActionKernel(GaussianKernel(variances), self.action_kernel(env), shifts)
 
 
 def _mountain_car_solved(steps, ret):

@@ -1237,7 +1237,9 @@ class RVMTD(Learner):
         """
         S = np.atleast_2d(np.asarray(S, dtype=float))
         table = self.kernel.action_kernel.table
-        if self.relevance_vectors:
+        if self.relevance_vectors and self.kernel.action_shifts is not None:
+            Q = self.kernel.columns(S, self.rv_states_, self.rv_actions_) @ self.rv_weights_
+        elif self.relevance_vectors:
             ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
             Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
         else:
@@ -1290,9 +1292,7 @@ class RVMTD(Learner):
         if len(D) == 0:
             return np.ones((m, na))
         table = self.kernel.action_kernel.table
-        ks = self.kernel.state_kernel(S, D.states_)  # (m, n)
-        F = ks[:, None, :] * table[:, D.actions_][None, :, :]  # (m, na, n)
-        F = F.reshape(m * na, -1)
+        F = self.kernel.columns(S, D.states_, D.actions_).reshape(m * na, -1)
         diag = np.tile(table.diagonal(), m)
         resid = diag - np.einsum('ij,ij->i', F @ D.K_inv_, F)
         return np.clip(resid / diag, 0.0, 1.0).reshape(m, na)

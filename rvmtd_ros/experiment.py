@@ -9,13 +9,14 @@ show blocked) is on, as in the learner node.
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Mapping
 
 import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core.gptd import GPTDConfig
-from rvmtd_core.kernels import compass_action_kernel
+from rvmtd_core.kernels import COMPASS_SIMILARITIES, compass_action_kernel, compass_shifts
 from rvmtd_core.presets import PRESETS as CORE_PRESETS
 from rvmtd_core.presets import TaskPreset
 from rvmtd_core.presets import get_preset as _get_preset
@@ -29,6 +30,12 @@ from rvmtd_ros.nav_env import NavigationEnv
 NAV_STATE_VARIANCE = 1.0
 NAV_NU = 0.1
 NAV_OPTIMISTIC_VALUE = 0.0
+#: The compass action kernel's similarities of two headings 0, 45, 90, 135 and 180
+#: degrees apart (the paper's, Sec. 4.2), and the afterstate shift of the state kernel:
+#: metres along its heading each pair's state is moved before the state kernel compares
+#: it (0: the paper's product kernel; :class:`~rvmtd_core.kernels.StateActionKernel`).
+NAV_ACTION_SIMILARITIES = (*COMPASS_SIMILARITIES, 0.0, 0.0)
+NAV_ACTION_SHIFT = 0.0
 #: Learner options of the navigation task over the learners' defaults. Joint targets:
 #: bootstrapped lambda-returns left the values shapeless here (docs/DESIGN.md, "Target
 #: kinds"; docs/RESULTS.md section 9). Exploration by tried pairs in 0.7 m cells, the
@@ -46,13 +53,27 @@ def nav_learner_configs():
             GPTDConfig(nu=NAV_NU))
 
 
-def nav_preset(world):
+def nav_kernel_parts(action_similarities=None, action_shift=None):
+    """The compass action kernel and the afterstate shifts (``None`` for none) of the
+    navigation task, from the similarities of headings 0-180 degrees apart and the shift
+    in metres (defaults: ``NAV_ACTION_SIMILARITIES``, ``NAV_ACTION_SHIFT``)."""
+    sims = NAV_ACTION_SIMILARITIES if action_similarities is None else action_similarities
+    shift = NAV_ACTION_SHIFT if action_shift is None else float(action_shift)
+    if not math.isfinite(shift) or shift < 0:
+        raise ValueError(f'action_shift must be a finite number of metres >= 0, got {shift!r}')
+    return (compass_action_kernel(values=list(sims)),
+            compass_shifts(shift) if shift > 0 else None)
+
+
+def nav_preset(world, action_similarities=None, action_shift=None):
     """The navigation task in ``world`` (``'s1'``, ``'s2'`` or a task file) with the
-    paper's settings."""
+    paper's settings (the action kernel's: :func:`nav_kernel_parts`)."""
+    headings, shifts = nav_kernel_parts(action_similarities, action_shift)
     return TaskPreset(
         make_env=lambda: NavigationEnv(world),
         state_variances=(NAV_STATE_VARIANCE, NAV_STATE_VARIANCE),
-        action_kernel=lambda env: compass_action_kernel(),
+        action_kernel=lambda env: headings,
+        action_shifts=None if shifts is None else (lambda env: shifts),
         nu=NAV_NU,
         optimistic_value=NAV_OPTIMISTIC_VALUE,
         note=f'robot navigation in world {world}',

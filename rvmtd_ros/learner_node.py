@@ -36,19 +36,21 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rvmtd_core import config
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.gptd import GPTDConfig
-from rvmtd_core.kernels import (
-    COMPASS_SIMILARITIES,
-    GaussianKernel,
-    StateActionKernel,
-    compass_action_kernel,
-)
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel
 from rvmtd_core.learner import SharedLearner
 from rvmtd_core.persistence import load_model, model_snapshot, save_snapshot
 from rvmtd_core.presets import METHODS, default_epsilon, make_learner
 from rvmtd_core.results import append_result, read_results_strict, write_results
 from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.agent import CompassStepper, EpisodeCount, NavigationAgent
-from rvmtd_ros.experiment import NAV_OPTIMISTIC_VALUE, NAV_STATE_VARIANCE, nav_learner_configs
+from rvmtd_ros.experiment import (
+    NAV_ACTION_SHIFT,
+    NAV_ACTION_SIMILARITIES,
+    NAV_OPTIMISTIC_VALUE,
+    NAV_STATE_VARIANCE,
+    nav_kernel_parts,
+    nav_learner_configs,
+)
 from rvmtd_ros.scan_check import ScanCheck
 from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
 from sensor_msgs.msg import LaserScan, Range
@@ -59,6 +61,7 @@ from sim_bridge.params import (
     config_params,
     count,
     declare,
+    non_negative,
     one_of,
     positive,
     unit_interval,
@@ -79,11 +82,14 @@ PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd', one_of(*METHODS)),
     Param('state_variance', NAV_STATE_VARIANCE, 'Gaussian state-kernel variance (m^2), '
           'paper: 1', positive),
-    Param('action_kernel', [*COMPASS_SIMILARITIES, 0.0, 0.0], 'similarity of two compass '
-          'headings 0, 45, 90, 135 and 180 degrees apart (paper: 1, 0.6, 0.3, 0, 0); it '
-          'must make a positive semi-definite kernel', lambda v: None if len(v) == 5 and all(
+    Param('action_kernel', [float(v) for v in NAV_ACTION_SIMILARITIES], 'similarity of two '
+          'compass headings 0, 45, 90, 135 and 180 degrees apart (paper: 1, 0.6, 0.3, 0, 0); '
+          'it must make a positive semi-definite kernel', lambda v: None if len(v) == 5 and all(
               isinstance(x, float) and math.isfinite(x) for x in v)
           else 'must be 5 finite numbers'),
+    Param('action_shift', float(NAV_ACTION_SHIFT), 'metres along its heading the state '
+          'kernel moves each pair before comparing (a kernel over where the steps lead); '
+          "0: the paper's product kernel", non_negative),
     Param('epsilon', float('nan'), 'initial exploration rate; NaN: 0 for rvmtd (its '
           'optimism explores), 0.1 for the others, as rvmtd-experiment',
           lambda v: None if isinstance(v, float) and math.isnan(v) else unit_interval(v)),
@@ -184,10 +190,11 @@ class LearnerNode(Node):
                 raise ValueError(f'parameter model_path: evaluate mode needs a saved model, '
                                  f'{cfg["model_path"]!r} does not exist')
             try:
-                headings = compass_action_kernel(values=list(cfg['action_kernel']))
+                headings, shifts = nav_kernel_parts(cfg['action_kernel'], cfg['action_shift'])
             except ValueError as exc:
                 raise ValueError(f'parameter action_kernel: {exc}') from exc
-            kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings)
+            kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings,
+                                       shifts)
             options = {k: cfg[k] for k in LEARNER_PARAMS + ('sigma',)}
             try:
                 self.learner = make_learner(cfg['method'], kernel,

@@ -151,3 +151,20 @@ def test_rvmtd_train_evaluates_the_saved_model(tmp_path, capsys):
     assert open(png, 'rb').read(8) == b'\x89PNG\r\n\x1a\n'
     (tmp_path / 'bad.npz').write_bytes(b'not a model')
     assert train._evaluate('s1', str(tmp_path / 'bad.npz')) == (None, None)
+
+
+def test_the_navigation_kernel_moves_pairs_by_the_action_shift():
+    import numpy as np
+    import pytest
+    from rvmtd_ros.experiment import NavigationEnv, nav_kernel_parts, nav_preset
+
+    env = NavigationEnv('s1')
+    plain = nav_preset('s1').kernel(env)
+    assert plain.action_shifts is None
+    k = nav_preset('s1', action_similarities=[1, 1, 1, 1, 1], action_shift=0.5).kernel(env)
+    # east from (0, 0) and west from (1, 0) both end at (0.5, 0): the same afterstate
+    assert k(np.zeros((1, 2)), [0], np.array([[1.0, 0.0]]), [4])[0, 0] == pytest.approx(1.0)
+    assert plain(np.zeros((1, 2)), [0], np.array([[1.0, 0.0]]), [4])[0, 0] == 0.0
+    for bad in (-0.1, float('nan')):
+        with pytest.raises(ValueError, match='action_shift'):
+            nav_kernel_parts(action_shift=bad)

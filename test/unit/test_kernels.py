@@ -5,6 +5,7 @@ from rvmtd_core.kernels import (
     StateActionKernel,
     TableActionKernel,
     compass_action_kernel,
+    compass_shifts,
     discrete_action_kernel,
     gaussian_action_kernel,
 )
@@ -57,3 +58,45 @@ def test_dimension_mismatch_is_refused():
 def test_non_psd_action_table_is_refused():
     with pytest.raises(ValueError, match='positive semi-definite'):
         TableActionKernel([[1.0, 2.0], [2.0, 1.0]])
+
+
+def test_afterstate_kernel_compares_where_the_actions_lead():
+    k = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel(values=[1] * 5),
+                          compass_shifts(0.5))
+    # heading 0 (east) from (0, 0) and heading 4 (west) from (1, 0) both lead to (0.5, 0)
+    assert k(np.array([[0.0, 0.0]]), [0], np.array([[1.0, 0.0]]), [4])[0, 0] == pytest.approx(1.0)
+    # heading 2 (north) from (0, 0) leads to (0, 0.5), east to (0.5, 0): squared distance 0.5
+    same = k(np.array([[0.0, 0.0]]), [0], np.array([[0.0, 0.0]]), [2])[0, 0]
+    assert same == pytest.approx(np.exp(-0.5 / 2.0))
+    rng = np.random.default_rng(1)
+    S, A = rng.normal(size=(30, 2)), rng.integers(8, size=30)
+    assert _psd(k(S, A))
+
+
+@pytest.mark.parametrize('shift', [0.0, 0.7])
+def test_columns_match_the_gram_matrix(shift):
+    k = StateActionKernel(GaussianKernel([0.4, 0.9]), compass_action_kernel(),
+                          compass_shifts(shift))
+    assert (k.action_shifts is None) == (shift == 0.0)
+    rng = np.random.default_rng(2)
+    S, S2, A2 = rng.normal(size=(5, 2)), rng.normal(size=(7, 2)), rng.integers(8, size=7)
+    cols = k.columns(S, S2, A2)
+    assert cols.shape == (5, 8, 7)
+    for a in range(8):
+        np.testing.assert_allclose(cols[:, a, :], k(S, np.full(5, a), S2, A2), atol=1e-12)
+
+
+def test_action_shifts_are_checked():
+    with pytest.raises(ValueError, match='action_shifts must have shape'):
+        StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel(), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match='action_shifts'):
+        StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel(),
+                          np.full((8, 2), np.nan))
+
+
+def test_afterstate_kernel_config_round_trips():
+    k = StateActionKernel(GaussianKernel([1.0, 2.0]), compass_action_kernel(), compass_shifts(0.5))
+    k2 = StateActionKernel.from_config(k.to_config())
+    np.testing.assert_allclose(k2.action_shifts, k.action_shifts)
+    assert 'action_shifts' not in StateActionKernel(GaussianKernel([1.0, 2.0]),
+                                                    compass_action_kernel()).to_config()

@@ -486,3 +486,39 @@ def test_visit_novelty_holds_until_the_pair_is_tried_in_its_cell(tmp_path):
     save_model(tmp_path / 'm.npz', L)
     L2, _ = load_model(tmp_path / 'm.npz')
     assert L2.visited_ == L.visited_ == {((0,), 0), ((0,), 1)}
+
+
+def _afterstate_walk(L, steps, seed=0):
+    """A random walk of compass steps of 0.5 m, rewards -1, one episode."""
+    rng = np.random.default_rng(seed)
+    s = np.zeros(2)
+    L.begin_episode()
+    a = int(rng.integers(8))
+    for _ in range(steps):
+        s2 = s + 0.5 * np.array([np.cos(a * np.pi / 4), np.sin(a * np.pi / 4)])
+        a2 = int(rng.integers(8))
+        L.update(s, a, -1.0, s2, a2, False)
+        s, a = s2, a2
+    L.end_episode()
+
+
+@pytest.mark.parametrize('learner', ['rvmtd', 'gptd'])
+def test_action_values_of_an_afterstate_kernel_are_its_predictions(learner):
+    from rvmtd_core.gptd import GPTD
+    from rvmtd_core.kernels import compass_action_kernel, compass_shifts
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel(),
+                               compass_shifts(0.5))
+    L = (RVMTD(kernel, nu=0.1, targets='joint', optimistic_value=0.0) if learner == 'rvmtd'
+         else GPTD(kernel, nu=0.1))
+    _afterstate_walk(L, 40)
+    S = np.random.default_rng(3).normal(size=(6, 2))
+    Q = L.q_values_batch(S, explore=False)
+    for a in range(8):
+        np.testing.assert_allclose(Q[:, a], L.predict(S, np.full(6, a)), atol=1e-9)
+    if learner == 'rvmtd':
+        D = L.dictionary
+        K = D.features(D.states_, D.actions_)
+        for a in range(8):
+            k = D.features(S, np.full(6, a))
+            delta = 1.0 - np.einsum('ij,ij->i', k, np.linalg.solve(K, k.T).T)
+            np.testing.assert_allclose(L.residuals(S)[:, a], np.clip(delta, 0, 1), atol=1e-8)
