@@ -76,7 +76,7 @@ from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
 from rvmtd_core.kbrl import KBRLValues, TransitionStore
 from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
-from rvmtd_core.sparse_bayes import FastRVM
+from rvmtd_core.sparse_bayes import FastRVM, WhitenedRVM
 from scipy.linalg import solve_banded
 from scipy.linalg.blas import dger
 
@@ -150,6 +150,17 @@ class RVMTDConfig:
         None, "'joint' with optimistic_cut: weight kept per step by the cut rows, whose "
         'optimistic ends go stale as the frontier moves, apart from the rows of whole '
         'episodes (kept by forget); None: forget for every row', optional(open_unit_interval))
+    rvm_basis: str = option(
+        'kernel', "the RVM's basis functions: 'kernel', the dictionary's kernel columns "
+        "(the paper's); 'whitened', the dictionary's whitened coordinates L^-1 k(x) (K = L "
+        "L^T), whose relevance determination with every coordinate kept is the dense GP's "
+        "prior ('joint' only)", choices=('kernel', 'whitened'))
+    goal_forget: float | None = option(
+        None, "'joint': weight kept per step by the rows of episodes that reached a terminal "
+        'state (the goal), apart from the others (kept by forget, the cut rows by '
+        'cut_forget): returns observed to the goal bound Q* from below in a deterministic '
+        'task, so they need not go stale as fast; None: forget for them too',
+        optional(open_unit_interval))
     explore_goals: int | None = option(
         None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
         'once this many training episodes have reached a terminal state (the goal), so that '
@@ -205,9 +216,13 @@ class RVMTDConfig:
         if self.cut_forget is not None and not self.optimistic_cut:
             raise ValueError('RVMTDConfig: cut_forget needs optimistic_cut (it is the '
                              'forgetting of the cut rows)')
-        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'optimistic_value',
-                             'noise_var', 'kbrl_variance', 'kbrl_min_mass', 'novelty_cell',
-                             'td_weight'))
+        if self.rvm_basis == 'whitened' and self.targets != 'joint':
+            raise ValueError("RVMTDConfig: rvm_basis='whitened' needs targets='joint'")
+        if self.goal_forget is not None and self.targets != 'joint':
+            raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
+        coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
+                             'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
+                             'novelty_cell', 'td_weight'))
 
     @property
     def method(self):
@@ -799,10 +814,11 @@ class JointTargets(RowTargets):
     incremental = True
 
     def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
-                 cut_refit=False, anchored_noise='white', cut_forget=None):
+                 cut_refit=False, anchored_noise='white', cut_forget=None, goal_forget=None):
         super().__init__(gamma, forget, refit_every)
         self.cut_value = cut_value
         self.cut_forget = cut_forget
+        self.goal_forget = goal_forget
         self.td_weight = td_weight
         self.cut_refit = cut_refit
         #: the anchored rows with GPTD's correlated noise (whitened), see :func:`whiten`
@@ -876,38 +892,55 @@ class JointTargets(RowTargets):
     def _refit_due(self, ep):
         return ep.since_refit >= self.refit_every or (self.cut_refit and ep.cut_now)
 
-    def _commit(self, K, rows, steps, cut=False):
-        """Commit ``rows`` after ``steps`` steps (a cut's when ``cut``): the committed rows
-        age by ``forget`` per step, the cut rows among them by ``cut_forget``."""
+    def _commit(self, K, rows, steps, cut=False, goal=False):
+        """Commit ``rows`` after ``steps`` steps (a cut's when ``cut``, a terminal
+        episode's when ``goal``): the committed rows age by ``forget`` per step, the cut
+        rows among them by ``cut_forget``, the terminal episodes' by ``goal_forget``."""
         stats = self.statistics(K)
-        if self.cut_forget is None:
+        shares = [(name, factor, kind) for name, factor, kind in (
+            ('cut', self.cut_forget, cut), ('goal', self.goal_forget, goal))
+            if factor is not None]
+        if not shares:
             stats.commit(rows, steps, self.forget)
             return
-        cuts = self.cut_statistics(K)
         rows.grow(K)
-        f_all, f_cut = self.forget ** steps, self.cut_forget ** steps
-        stats.scaled_add(f_all, cuts, f_cut - f_all)
-        stats.scaled_add(1.0, rows, 1.0)
-        cuts.scaled_add(f_cut, rows, 1.0 if cut else 0.0)
+        f_all = self.forget ** steps
+        stats.scaled_add(f_all, rows, 1.0)
+        for name, factor, _ in shares:  # each share's old rows age by its own factor
+            stats.scaled_add(1.0, self.share_statistics(name, K), factor ** steps - f_all)
+        for name, factor, kind in shares:
+            self.share_statistics(name, K).scaled_add(factor ** steps, rows,
+                                                      1.0 if kind else 0.0)
+
+    def share_statistics(self, name, K):
+        """The share of the committed statistics of the cut rows (``'cut'``, with
+        ``cut_forget``) or of the terminal episodes' rows (``'goal'``, with
+        ``goal_forget``), grown to the dictionary ``K``."""
+        attr = f'{name}_stats_'
+        if not hasattr(self, attr):
+            setattr(self, attr, RowStatistics.empty())
+        share = getattr(self, attr)
+        share.grow(K)
+        return share
 
     def cut_statistics(self, K):
-        """The cut rows' share of the committed statistics (``cut_forget`` only), grown to
-        the dictionary ``K``."""
-        if not hasattr(self, 'cut_stats_'):
-            self.cut_stats_ = RowStatistics.empty()
-        self.cut_stats_.grow(K)
-        return self.cut_stats_
+        """The cut rows' share of the committed statistics (``cut_forget`` only)."""
+        return self.share_statistics('cut', K)
+
+    _SHARES = (('cut_stats_', 'cutrows_'), ('goal_stats_', 'goalrows_'))
 
     def get_arrays(self):
         out = super().get_arrays()
-        if hasattr(self, 'cut_stats_'):
-            out.update(self.cut_stats_.to_arrays('cutrows_'))
+        for attr, prefix in self._SHARES:
+            if hasattr(self, attr):
+                out.update(getattr(self, attr).to_arrays(prefix))
         return out
 
     def set_arrays(self, arrays, size):
         super().set_arrays(arrays, size)
-        if 'cutrows_d' in arrays:
-            self.cut_stats_ = RowStatistics.from_arrays(arrays, 'cutrows_', size)
+        for attr, prefix in self._SHARES:
+            if prefix + 'd' in arrays:
+                setattr(self, attr, RowStatistics.from_arrays(arrays, prefix, size))
 
     def _close_at_next_pair(self, model, ep):
         """Anchor a cut-off episode's rows at its next pair, as GPTD closes its last reward:
@@ -986,7 +1019,7 @@ class JointTargets(RowTargets):
             stats.fit(model.rvm, extra=extra)
         elif commit:
             self._commit(model.dictionary.K_, self._with_td(
-                model, ep, self.episode_statistics(model, ep)), ep.steps)
+                model, ep, self.episode_statistics(model, ep)), ep.steps, goal=ep.terminal)
             stats.fit(model.rvm, extra=others)
         elif others is not None:
             extra = self._with_td(model, ep, self.episode_statistics(model, ep), keep=True)
@@ -1171,7 +1204,7 @@ def make_targets(config):
         return JointTargets(config.gamma, config.forget, config.refit_every,
                             config.optimistic_value if config.optimistic_cut else None,
                             config.td_weight, config.cut_refit, config.anchored_noise,
-                            config.cut_forget)
+                            config.cut_forget, config.goal_forget)
     return LambdaTargets(config.gamma, config.forget, config.refit_every, config.lam,
                          config.prior_mean)
 
@@ -1197,8 +1230,10 @@ class RVMTD(Learner):
         self.strategy = make_targets(config)
         self.rvm_max_iter = (self.strategy.rvm_max_iter if config.rvm_max_iter is None
                              else config.rvm_max_iter)
-        self.rvm = FastRVM(max_iter=self.rvm_max_iter, fit_noise=config.noise_var is None,
-                           noise_var=config.noise_var)
+        rvm_options = {'max_iter': self.rvm_max_iter, 'fit_noise': config.noise_var is None,
+                       'noise_var': config.noise_var}
+        self.rvm = (WhitenedRVM(lambda: self.dictionary.K_, **rvm_options)
+                    if config.rvm_basis == 'whitened' else FastRVM(**rvm_options))
         self._episode = None
         #: training episodes ended in a terminal state (``explore_goals``)
         self.goals_ = 0

@@ -640,3 +640,86 @@ def log_marginal_likelihood(Phi, t, alpha, beta):
     C = Phi @ np.diag(1.0 / np.asarray(alpha)) @ Phi.T + np.eye(t.size) / beta
     _, logdet = np.linalg.slogdet(C)
     return float(-0.5 * (t.size * np.log(2 * np.pi) + logdet + t @ np.linalg.solve(C, t)))
+
+
+class WhitenedRVM:
+    """The fast RVM on a dictionary's whitened basis: its relevance determination acts on
+    the coordinates ``psi(x) = L^{-1} k(x)`` (``K = L L^T``, the dictionary's Gram matrix,
+    Cholesky), not on the kernel columns ``k(x)`` themselves.
+
+    With every coordinate kept and unit precisions the prior ``u ~ N(0, I)`` is
+    ``w = L^{-T} u ~ N(0, K^{-1})``, the dense GP's (subset of regressors) over the same
+    dictionary; pruning a coordinate drops what its entry adds to the span of the entries
+    before it. The Cholesky factor's leading block does not change when entries are
+    appended, so a warm start carries over as the dictionary grows. The model it gives is
+    dense over the dictionary: :attr:`relevant_` is every entry, :attr:`weights_` the
+    kernel weights ``L^{-T} u``; :attr:`kept_` is the number of coordinates kept.
+
+    :param gram: ``gram()`` returns the dictionary's current Gram matrix.
+    :param options: :class:`FastRVM`'s.
+    """
+
+    def __init__(self, gram, **options):
+        self.inner = FastRVM(**options)
+        self._gram = gram
+        self._L = None
+        self.relevant_ = np.zeros(0, dtype=int)
+        self.weights_ = np.zeros(0)
+
+    @property
+    def beta_(self):
+        return self.inner.beta_
+
+    @property
+    def kept_(self):
+        return int(self.inner.relevant_.size)
+
+    def _factor(self):
+        from scipy.linalg import cholesky
+
+        K = np.asarray(self._gram(), dtype=float)
+        return cholesky(K + 1e-10 * np.eye(K.shape[0]), lower=True)
+
+    def fit_gram(self, G, b, tt, n, t_sum, warm_start=False):
+        """:meth:`FastRVM.fit_gram` of the statistics over the kernel columns ``G = Phi^T W
+        Phi``, ``b = Phi^T W t``, taken to the whitened coordinates."""
+        from scipy.linalg import solve_triangular
+
+        L = self._factor()
+        G = check_finite('Phi^T Phi', G)
+        A = solve_triangular(L, G, lower=True, check_finite=False)  # L^-1 G
+        Gw = solve_triangular(L, A.T, lower=True, check_finite=False)  # L^-1 G L^-T
+        bw = solve_triangular(L, np.asarray(b, dtype=float).reshape(-1), lower=True,
+                              check_finite=False)
+        self.inner.fit_gram(0.5 * (Gw + Gw.T), bw, tt, n, t_sum, warm_start)
+        self._publish(L)
+        return self
+
+    def _publish(self, L):
+        from scipy.linalg import solve_triangular
+
+        M = L.shape[0]
+        u = np.zeros(M)
+        u[self.inner.relevant_] = self.inner.weights_
+        self._L = L
+        self.weights_ = solve_triangular(L.T, u, lower=False, check_finite=False)
+        self.relevant_ = np.arange(M)
+
+    def predict_relevant(self, Phi_r, return_std=False):
+        """As :meth:`FastRVM.predict_relevant`, from the kernel columns of every entry."""
+        from scipy.linalg import solve_triangular
+
+        Phi_r = np.atleast_2d(Phi_r)
+        mean = Phi_r @ self.weights_
+        if not return_std:
+            return mean
+        Psi = solve_triangular(self._L, Phi_r.T, lower=True, check_finite=False).T
+        return mean, self.inner.predict_relevant(Psi[:, self.inner.relevant_], True)[1]
+
+    def get_state(self, prefix='rvm_'):
+        return self.inner.get_state(prefix)
+
+    def set_state(self, arrays, prefix='rvm_'):
+        self.inner.set_state(arrays, prefix)
+        if self.inner.relevant_.size:
+            self._publish(self._factor())

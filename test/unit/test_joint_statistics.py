@@ -288,3 +288,36 @@ def test_cut_rows_persist(tmp_path):
 def test_cut_forget_needs_the_cut():
     with pytest.raises(ValueError, match='cut_forget needs optimistic_cut'):
         RVMTD(_kernel(), targets='joint', cut_forget=0.9)
+
+
+@pytest.mark.parametrize('cut_forget', [None, 0.95])
+def test_terminal_episodes_rows_age_by_their_own_forgetting(cut_forget):
+    """With ``goal_forget`` the terminal episodes' rows form a share of their own: the
+    rest is the same whatever their forgetting, ``goal_forget=forget`` is the single
+    memory, and the share is kept in a model file."""
+    opts = {} if cut_forget is None else {'cut_forget': cut_forget}
+    kept = _feed_cut_episodes(forget=0.97, goal_forget=1.0, **opts)
+    aged = _feed_cut_episodes(forget=0.97, goal_forget=0.9, **opts)
+    K = kept.dictionary.K_
+    goals_kept, goals_aged = (L.strategy.share_statistics('goal', K) for L in (kept, aged))
+    assert goals_kept.n > goals_aged.n > 0  # some terminal rows, aged in one of the two
+    for name in ('C', 'G', 'b', 'd', 'e', 'yy', 'n', 'ysum'):
+        np.testing.assert_allclose(
+            getattr(aged.strategy.stats_, name) - getattr(goals_aged, name),
+            getattr(kept.strategy.stats_, name) - getattr(goals_kept, name),
+            rtol=1e-9, atol=1e-9, err_msg=name)
+    single = _feed_cut_episodes(forget=0.97, **opts)
+    split = _feed_cut_episodes(forget=0.97, goal_forget=0.97, **opts)
+    _assert_same(split.strategy.stats_, single.strategy.stats_)
+    assert not np.allclose(kept.strategy.stats_.b, single.strategy.stats_.b)
+
+
+def test_terminal_rows_share_persists(tmp_path):
+    L = _feed_cut_episodes(forget=0.97, goal_forget=1.0)
+    path = tmp_path / 'model.npz'
+    save_model(path, L)
+    M, _ = load_model(path)
+    K = L.dictionary.K_
+    _assert_same(M.strategy.share_statistics('goal', K), L.strategy.share_statistics('goal', K))
+    with pytest.raises(ValueError, match="goal_forget needs targets='joint'"):
+        RVMTD(_kernel(), targets='lambda', goal_forget=0.9)

@@ -522,3 +522,20 @@ def test_action_values_of_an_afterstate_kernel_are_its_predictions(learner):
             k = D.features(S, np.full(6, a))
             delta = 1.0 - np.einsum('ij,ij->i', k, np.linalg.solve(K, k.T).T)
             np.testing.assert_allclose(L.residuals(S)[:, a], np.clip(delta, 0, 1), atol=1e-8)
+
+
+def test_a_whitened_rvm_learner_predicts_what_it_saves(tmp_path):
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), TableActionKernel(np.eye(8)))
+    L = RVMTD(kernel, nu=0.1, targets='joint', rvm_basis='whitened')
+    _afterstate_walk(L, 60, seed=4)
+    assert L.relevance_vectors == len(L.dictionary)  # dense over the dictionary
+    assert 0 < L.rvm.kept_ <= len(L.dictionary)
+    S = np.random.default_rng(5).normal(size=(4, 2))
+    Q = L.q_values_batch(S, explore=False)
+    for a in range(8):
+        np.testing.assert_allclose(Q[:, a], L.predict(S, np.full(4, a)), atol=1e-9)
+    save_model(tmp_path / 'm.npz', L)
+    M, _ = load_model(tmp_path / 'm.npz')
+    np.testing.assert_allclose(M.q_values_batch(S, explore=False), Q, atol=1e-9)
+    with pytest.raises(ValueError, match="rvm_basis='whitened' needs targets='joint'"):
+        RVMTD(kernel, targets='lambda', rvm_basis='whitened')

@@ -277,3 +277,27 @@ def test_a_reestimate_that_would_divide_by_zero_drops_the_basis_instead():
     m.reestimate(0, new_alpha)
     assert m.k == k - 1
     assert np.isfinite(m.Sigma).all()
+
+
+def test_whitened_rvm_is_the_fast_rvm_on_the_whitened_columns():
+    from rvmtd_core.sparse_bayes import WhitenedRVM
+    from scipy.linalg import cholesky, solve_triangular
+
+    rng = np.random.default_rng(8)
+    centres = np.linspace(-8, 8, 25)
+    x = rng.uniform(-10, 10, 150)
+    Phi = np.exp(-(x[:, None] - centres[None, :]) ** 2 / 4.0)
+    K = np.exp(-(centres[:, None] - centres[None, :]) ** 2 / 4.0)
+    t = np.sinc(x / np.pi) + 0.1 * rng.normal(size=x.size)
+    L = cholesky(K + 1e-10 * np.eye(K.shape[0]), lower=True)
+    Psi = solve_triangular(L, Phi.T, lower=True).T
+    direct = FastRVM().fit(Psi, t)
+    m = WhitenedRVM(lambda: K).fit_gram(Phi.T @ Phi, Phi.T @ t, t @ t, t.size, t.sum())
+    assert m.kept_ == direct.relevant_.size < K.shape[0]
+    np.testing.assert_allclose(Phi @ m.weights_, direct.predict(Psi), atol=1e-6)
+    np.testing.assert_array_equal(m.relevant_, np.arange(K.shape[0]))
+    mean, std = m.predict_relevant(Phi[:5], return_std=True)
+    np.testing.assert_allclose(std, direct.predict(Psi[:5], return_std=True)[1], rtol=1e-6)
+    again = WhitenedRVM(lambda: K)
+    again.set_state(m.get_state())
+    np.testing.assert_allclose(again.weights_, m.weights_)
