@@ -118,12 +118,15 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
 
 
 def _kernel_fields(kernel):
-    """The :class:`~rvmtd_core.presets.TaskPreset` fields of the action kernel settings
-    ``kernel`` (``action_similarities``, ``action_shift``)."""
+    """The :class:`~rvmtd_core.presets.TaskPreset` fields of the kernel settings
+    ``kernel`` (``action_similarities``, ``action_shift``, ``state_variance``)."""
     headings, shifts = nav.nav_kernel_parts(kernel.get('action_similarities'),
                                             kernel.get('action_shift'))
-    return {'action_kernel': lambda env: headings,
-            'action_shifts': None if shifts is None else (lambda env: shifts)}
+    out = {'action_kernel': lambda env: headings,
+           'action_shifts': None if shifts is None else (lambda env: shifts)}
+    if kernel.get('state_variance') is not None:
+        out['state_variances'] = (float(kernel['state_variance']),) * 2
+    return out
 
 
 def _headless(world, method, seed, episodes, starts):

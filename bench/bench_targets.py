@@ -110,10 +110,13 @@ def main():
                     help="afterstate shift of the state kernel (default the preset's)")
     ap.add_argument('--action-kernel', type=float, nargs=5, default=None, metavar='K',
                     help='similarities of headings 0, 45, 90, 135, 180 degrees apart')
+    ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
+                    help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
     options = parse_set(a.set)
     kernel = {k: v for k, v in (('action_shift', a.action_shift),
-                                ('action_similarities', a.action_kernel)) if v is not None}
+                                ('action_similarities', a.action_kernel),
+                                ('state_variance', a.state_variance)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None)
             for w in a.worlds for m in a.methods for s in a.seeds]
