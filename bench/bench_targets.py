@@ -12,6 +12,7 @@ import argparse
 import copy
 import json
 import os
+import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -55,17 +56,33 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=(), kernel=None):
+        variants=(), kernel=None, eval_last=1):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
     :func:`refit_variants`; ``kernel``: the action kernel's settings, see
-    :func:`~rvmtd_ros.experiment.nav_kernel_parts`); return a dict of the figures."""
+    :func:`~rvmtd_ros.experiment.nav_kernel_parts`; ``eval_last``: also the mean greedy
+    reach of the models after each of the last ``eval_last`` episodes); return a dict of
+    the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
+    reaches, eval_s = [], [0.0]
+
+    def on_episode(episode, learner, result):
+        if episode > episodes - eval_last and episode < episodes:
+            t0 = time.perf_counter()
+            reaches.append(evaluate_greedy(learner, world_path(world), starts).reached_fraction)
+            eval_s[0] += time.perf_counter() - t0
+
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
-                                         schedule=schedule, kernel=kernel)
+                                         schedule=schedule, kernel=kernel,
+                                         on_episode=on_episode if eval_last > 1 else None)
+    wall -= eval_s[0]
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
+    if eval_last > 1:
+        reaches.append(ev.reached_fraction)
+        extra['greedy_reach_last'] = reaches
+        extra['greedy_reach_mean_last'] = float(np.mean(reaches))
     if hasattr(getattr(learner, 'strategy', None), 'values_'):
         # the ceiling of the compression: greedy on the KBRL Q of the same transitions
         # (the RVM's values where that is unknown)
@@ -110,6 +127,9 @@ def main():
                     help="afterstate shift of the state kernel (default the preset's)")
     ap.add_argument('--action-kernel', type=float, nargs=5, default=None, metavar='K',
                     help='similarities of headings 0, 45, 90, 135, 180 degrees apart')
+    ap.add_argument('--eval-last', type=int, default=1, metavar='K',
+                    help='also the mean greedy reach of the models after each of the last K '
+                    'episodes (a single model swings by 5-11 points from one to the next)')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
                     help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
@@ -118,7 +138,8 @@ def main():
                                 ('action_similarities', a.action_kernel),
                                 ('state_variance', a.state_variance)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
-             tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None)
+             tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
+             max(1, a.eval_last))
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
