@@ -31,9 +31,11 @@ from rvmtd_ros.evaluate import evaluate_greedy
 from rvmtd_ros.experiment import get_preset, greedy_figures
 
 
-def train(world, method, robots, episodes, seed):
+def train(world, method, robots, episodes, seed, eval_last=1):
     """Train ``episodes`` episodes in all over ``robots`` robots; return the returns in the
-    order the episodes ended, the goals reached and the greedy figures."""
+    order the episodes ended, the goals reached and the greedy figures (with
+    ``eval_last`` > 1, ``greedy_reach_mean_last``: the mean greedy reach of the models after
+    each of the last ``eval_last`` episodes to end)."""
     limit_blas_threads()
     preset = get_preset(f'nav-{world}')
     envs = [preset.make_env() for _ in range(robots)]
@@ -45,7 +47,7 @@ def train(world, method, robots, episodes, seed):
     rng = np.random.default_rng(seed)
     started = done = 0
     running = [None] * robots  # (Episode, action) per robot
-    returns, goals = [], 0
+    returns, goals, reaches = [], 0, []
 
     def begin(i):
         nonlocal started
@@ -71,9 +73,13 @@ def train(world, method, robots, episodes, seed):
         returns.append(ep.ret)
         goals += bool(ep.terminated)
         running[i] = None
+        if episodes - eval_last < done < episodes:
+            reaches.append(evaluate_greedy(learner, world).reached_fraction)
         if started < episodes:
             begin(i)
     figures = greedy_figures(evaluate_greedy(learner, world))
+    if eval_last > 1:
+        figures['greedy_reach_mean_last'] = float(np.mean(reaches + [figures['greedy_reach']]))
     return returns, goals, figures
 
 
@@ -85,35 +91,44 @@ def main():
     ap.add_argument('--episodes', type=int, default=150)
     ap.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     ap.add_argument('--jobs', type=int, default=2)
+    ap.add_argument('--eval-last', type=int, default=1, metavar='K',
+                    help='also the mean greedy reach of the models after each of the last K '
+                    'episodes (one model swings by 5-11 points from one episode to the next)')
     a = ap.parse_args()
     runs = [(n, s) for n in a.robots for s in a.seeds]
     last, half = min(100, a.episodes), max(1, a.episodes // 2)
     got = {}
     with ProcessPoolExecutor(a.jobs) as pool:
-        futs = {pool.submit(train, a.world, a.method, r[0], a.episodes, r[1]): r
-                for r in runs}
+        futs = {pool.submit(train, a.world, a.method, r[0], a.episodes, r[1],
+                            max(1, a.eval_last)): r for r in runs}
         for f in as_completed(futs):  # each run as it ends, so a cut-short bench keeps them
             r = got[futs[f]] = f.result()
             print(f'  robots {futs[f][0]} seed {futs[f][1]}: last-{last} mean '
                   f'{np.mean(r[0][-last:]):.1f}, last-{half} mean {np.mean(r[0][-half:]):.1f}, '
                   f'goals {r[1]}, greedy reach '
-                  f'{r[2]["greedy_reach"]:.0%}', flush=True)
+                  f'{r[2]["greedy_reach"]:.0%}' + (
+                      f' (mean of the last {a.eval_last} models '
+                      f'{r[2]["greedy_reach_mean_last"]:.0%})' if a.eval_last > 1 else ''),
+                  flush=True)
     print(f'{a.method} on {a.world}, {a.episodes} episodes in all, headless; mean return of '
           f'the last {last} and the last {half}, goals in training, greedy reach from 30 '
           f'starts')
     for n in a.robots:
-        means, halves, reach, goals = [], [], [], []
+        means, halves, reach, goals, last_k = [], [], [], [], []
         for s in a.seeds:
             returns, g, fig = got[(n, s)]
             means.append(float(np.mean(returns[-last:])))
             halves.append(float(np.mean(returns[-half:])))
             reach.append(fig['greedy_reach'])
+            last_k.append(fig.get('greedy_reach_mean_last', fig['greedy_reach']))
             goals.append(g / a.episodes)
         print(f'robots {n}: last-{last} mean {np.mean(means):7.1f} (seeds '
               f'{", ".join(f"{m:.0f}" for m in means)}); last-{half} {np.mean(halves):.1f} '
               f'(seeds {", ".join(f"{m:.0f}" for m in halves)}); goals {np.mean(goals):.0%}; '
               f'greedy '
-              f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)})')
+              f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)})'
+              + (f'; mean of the last {a.eval_last} models {np.mean(last_k):.0%} (seeds '
+                 f'{", ".join(f"{x:.0%}" for x in last_k)})' if a.eval_last > 1 else ''))
 
 
 if __name__ == '__main__':
