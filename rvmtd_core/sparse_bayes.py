@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 from rvmtd_core._validation import check_finite
-from scipy.linalg import blas, lapack
+from scipy.linalg import blas, cholesky, lapack, solve_triangular
 
 _ALIGN_TOL = 1e-3  # skip adding a basis with |cos| > 1 - tol to one in the model
 _MIN_DELTA_LOG_ALPHA = 1e-3
@@ -675,16 +675,12 @@ class WhitenedRVM:
         return int(self.inner.relevant_.size)
 
     def _factor(self):
-        from scipy.linalg import cholesky
-
         K = np.asarray(self._gram(), dtype=float)
         return cholesky(K + 1e-10 * np.eye(K.shape[0]), lower=True)
 
     def fit_gram(self, G, b, tt, n, t_sum, warm_start=False):
         """:meth:`FastRVM.fit_gram` of the statistics over the kernel columns ``G = Phi^T W
         Phi``, ``b = Phi^T W t``, taken to the whitened coordinates."""
-        from scipy.linalg import solve_triangular
-
         L = self._factor()
         G = check_finite('Phi^T Phi', G)
         A = solve_triangular(L, G, lower=True, check_finite=False)  # L^-1 G
@@ -696,8 +692,6 @@ class WhitenedRVM:
         return self
 
     def _publish(self, L):
-        from scipy.linalg import solve_triangular
-
         M = L.shape[0]
         u = np.zeros(M)
         u[self.inner.relevant_] = self.inner.weights_
@@ -707,8 +701,6 @@ class WhitenedRVM:
 
     def predict_relevant(self, Phi_r, return_std=False):
         """As :meth:`FastRVM.predict_relevant`, from the kernel columns of every entry."""
-        from scipy.linalg import solve_triangular
-
         Phi_r = np.atleast_2d(Phi_r)
         mean = Phi_r @ self.weights_
         if not return_std:
