@@ -923,10 +923,6 @@ class JointTargets(RowTargets):
         share.grow(K)
         return share
 
-    def cut_statistics(self, K):
-        """The cut rows' share of the committed statistics (``cut_forget`` only)."""
-        return self.share_statistics('cut', K)
-
     _SHARES = (('cut_stats_', 'cutrows_'), ('goal_stats_', 'goalrows_'))
 
     def get_arrays(self):

@@ -228,6 +228,14 @@ def test_dense_fit_of_the_rows_with_gptds_noise_is_gptds_posterior_mean(noise, c
         assert gap > 0.05
 
 
+def _assert_same_apart_from(got, got_share, want, want_share):
+    """``got`` less its share ``got_share`` equals ``want`` less ``want_share``."""
+    for name in ('C', 'G', 'b', 'd', 'e', 'yy', 'n', 'ysum'):
+        np.testing.assert_allclose(getattr(got, name) - getattr(got_share, name),
+                                   getattr(want, name) - getattr(want_share, name),
+                                   rtol=1e-9, atol=1e-9, err_msg=name)
+
+
 def _feed_cut_episodes(**options):
     """A fixed stream of random-walk episodes, some terminal, with cuts at novel pairs."""
     L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=3,
@@ -253,13 +261,9 @@ def test_cut_rows_age_by_their_own_forgetting():
     aged = _feed_cut_episodes(forget=1.0, cut_forget=0.9)
     K = kept.dictionary.K_
     np.testing.assert_allclose(aged.dictionary.K_, K)
-    cuts_kept, cuts_aged = kept.strategy.cut_statistics(K), aged.strategy.cut_statistics(K)
+    cuts_kept, cuts_aged = (L.strategy.share_statistics('cut', K) for L in (kept, aged))
     assert cuts_kept.n > cuts_aged.n > 0  # some cut rows, aged in one of the two
-    for name in ('C', 'G', 'b', 'd', 'e', 'yy', 'n', 'ysum'):
-        np.testing.assert_allclose(
-            getattr(aged.strategy.stats_, name) - getattr(cuts_aged, name),
-            getattr(kept.strategy.stats_, name) - getattr(cuts_kept, name),
-            rtol=1e-9, atol=1e-9, err_msg=name)
+    _assert_same_apart_from(aged.strategy.stats_, cuts_aged, kept.strategy.stats_, cuts_kept)
     single, split = _feed_cut_episodes(forget=0.97), _feed_cut_episodes(forget=0.97,
                                                                           cut_forget=0.97)
     _assert_same(split.strategy.stats_, single.strategy.stats_)
@@ -301,11 +305,8 @@ def test_terminal_episodes_rows_age_by_their_own_forgetting(cut_forget):
     K = kept.dictionary.K_
     goals_kept, goals_aged = (L.strategy.share_statistics('goal', K) for L in (kept, aged))
     assert goals_kept.n > goals_aged.n > 0  # some terminal rows, aged in one of the two
-    for name in ('C', 'G', 'b', 'd', 'e', 'yy', 'n', 'ysum'):
-        np.testing.assert_allclose(
-            getattr(aged.strategy.stats_, name) - getattr(goals_aged, name),
-            getattr(kept.strategy.stats_, name) - getattr(goals_kept, name),
-            rtol=1e-9, atol=1e-9, err_msg=name)
+    _assert_same_apart_from(aged.strategy.stats_, goals_aged, kept.strategy.stats_,
+                            goals_kept)
     single = _feed_cut_episodes(forget=0.97, **opts)
     split = _feed_cut_episodes(forget=0.97, goal_forget=0.97, **opts)
     _assert_same(split.strategy.stats_, single.strategy.stats_)
