@@ -166,6 +166,11 @@ class RVMTDConfig:
         'once this many training episodes have reached a terminal state (the goal), so that '
         'the robot then drives the paths it found; None: it never stops',
         optional(count))
+    greedy_models: int = option(
+        1, 'the greedy values (explore=False: evaluation, the deployed policy) are the mean '
+        'of the models fitted at the last this many episode ends, against the swing of one '
+        "model's greedy policy from one episode to the next; 1: the latest fit; training "
+        'acts on the latest fit whatever this is', count)
     cut_refit: bool = option(
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
@@ -944,7 +949,7 @@ class JointTargets(RowTargets):
         a step whose own reward no row uses."""
         a = ep.next_action
         if a is None:
-            q = np.where(ep.last_allowed, model.q_values(ep.last_state, explore=False), -np.inf)
+            q = np.where(ep.last_allowed, model.latest_values(ep.last_state[None])[0], -np.inf)
             a = int(np.argmax(q))
         added, idx, _, coef, _ = model.dictionary.observe(ep.last_state, a)
         if added:
@@ -1238,8 +1243,56 @@ class RVMTD(Learner):
         #: every episode in progress (several robots share the learner: see
         #: :meth:`~rvmtd_core.learner.Learner.swap_episode`), in the order they began
         self.open_episodes_ = []
+        #: the models fitted at the last ``greedy_models`` episode ends, oldest first
+        self.greedy_snapshots_ = []
+        self._greedy_model = None
 
     # ------------------------------------------------------------------ values
+    def _model_values(self, S, states, actions, weights, offset):
+        """``Q`` ``(m, n_actions)`` of the states ``S`` under a model: relevance vectors
+        ``(states, actions)``, their ``weights`` and the prior mean ``offset``."""
+        if not weights.size:
+            return np.full((S.shape[0], self.n_actions), float(offset))
+        if self.kernel.action_shifts is not None:
+            Q = self.kernel.columns(S, states, actions) @ weights
+        else:
+            ks = self.kernel.state_kernel(S, states)  # (m, r)
+            Q = (ks * weights) @ self.kernel.action_kernel.table[actions, :]
+        return Q + offset
+
+    def latest_values(self, S):
+        """The latest fit's posterior mean ``Q`` ``(m, n_actions)`` of the states ``S``
+        (0 before the first fit)."""
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        if not self.fitted:
+            return np.zeros((S.shape[0], self.n_actions))
+        return self._model_values(S, self.rv_states_, self.rv_actions_, self.rv_weights_,
+                                  self.offset_)
+
+    def greedy_model(self):
+        """The model of the greedy values with ``greedy_models`` > 1: the models of the
+        last episode ends as one, relevance vectors side by side with their weights over the
+        number of models (``(states, actions, weights, offset)``); ``None`` before the first
+        episode end, or with ``greedy_models=1`` (the latest fit)."""
+        if self.config.greedy_models == 1 or not self.greedy_snapshots_:
+            return None
+        if self._greedy_model is None:
+            snaps, n = self.greedy_snapshots_, len(self.greedy_snapshots_)
+            self._greedy_model = (
+                np.concatenate([m[0] for m in snaps]).reshape(-1, self.n_dims),
+                np.concatenate([m[1] for m in snaps]).astype(int),
+                np.concatenate([m[2] for m in snaps]) / n,
+                float(np.mean([m[3] for m in snaps])))
+        return self._greedy_model
+
+    def _snapshot_greedy(self):
+        if self.config.greedy_models == 1 or not self.fitted:
+            return
+        self.greedy_snapshots_.append((self.rv_states_.copy(), self.rv_actions_.copy(),
+                                       self.rv_weights_.copy(), self.offset_))
+        del self.greedy_snapshots_[:-self.config.greedy_models]
+        self._greedy_model = None
+
     @property
     def fitted(self):
         """Whether the model has been fitted (or loaded) at least once."""
@@ -1263,19 +1316,16 @@ class RVMTD(Learner):
 
         :param S: states ``(m, d)``.
         :param explore: value pairs the dictionary cannot represent at the optimistic bound
-            (when one is set); ``False`` gives the RVM's posterior mean alone.
+            (when one is set); ``False`` gives the RVM's posterior mean alone (with
+            ``greedy_models`` > 1, the mean of the models of the last episode ends, see
+            :meth:`greedy_model`).
         :return: ``Q`` of shape ``(m, n_actions)``.
         """
         S = np.atleast_2d(np.asarray(S, dtype=float))
-        table = self.kernel.action_kernel.table
-        if self.relevance_vectors and self.kernel.action_shifts is not None:
-            Q = self.kernel.columns(S, self.rv_states_, self.rv_actions_) @ self.rv_weights_
-        elif self.relevance_vectors:
-            ks = self.kernel.state_kernel(S, self.rv_states_)  # (m, r)
-            Q = (ks * self.rv_weights_) @ table[self.rv_actions_, :]  # (m, n_actions)
-        else:
-            Q = np.zeros((S.shape[0], self.n_actions))
-        Q = Q + self.offset
+        greedy = None if explore else self.greedy_model()
+        if greedy is not None:
+            return self._model_values(S, *greedy)
+        Q = self.latest_values(S)
         bound = self.config.optimistic_value
         if explore and self.exploring:
             if self.config.novelty == 'soft':
@@ -1402,6 +1452,7 @@ class RVMTD(Learner):
         self._episode = None
         self.episodes_ += 1
         self.goals_ += int(ep.terminal)
+        self._snapshot_greedy()
 
     def abort_episode(self):
         """Drop the episode in progress without learning from it."""
@@ -1417,6 +1468,32 @@ class RVMTD(Learner):
         self.offset_ = float(offset)
 
     # ------------------------------------------------------------------ persistence
+    def _greedy_snapshots_from(self, arrays):
+        """The ``greedy_models`` snapshots of a model file's arrays (none in older
+        files), checked for shapes that fit together."""
+        if 'greedy_counts' not in arrays:
+            return []
+        counts = np.asarray(arrays['greedy_counts']).reshape(-1).astype(int)
+        states = np.asarray(arrays['greedy_states'], dtype=float)
+        actions = np.asarray(arrays['greedy_actions']).reshape(-1).astype(int)
+        weights = np.asarray(arrays['greedy_weights'], dtype=float).reshape(-1)
+        offsets = np.asarray(arrays['greedy_offsets'], dtype=float).reshape(-1)
+        n = int(counts.sum())
+        if (counts.min(initial=0) < 0 or states.shape != (n, self.n_dims)
+                or actions.shape != (n,) or weights.shape != (n,)
+                or offsets.shape != counts.shape):
+            raise ValueError(
+                f'model file: greedy-model snapshots of inconsistent shapes (counts '
+                f'{counts.tolist()}, states {states.shape}, actions {actions.shape}, weights '
+                f'{weights.shape}, offsets {offsets.shape})')
+        if actions.size and (actions.min() < 0 or actions.max() >= self.n_actions):
+            raise ValueError('model file: a greedy-model snapshot has an action outside '
+                             f'0..{self.n_actions - 1}')
+        cuts = np.cumsum(counts)[:-1]
+        snaps = list(zip(np.split(states, cuts), np.split(actions, cuts),
+                         np.split(weights, cuts), offsets.tolist()))
+        return snaps[-self.config.greedy_models:]
+
     def get_config(self):
         return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
@@ -1428,6 +1505,13 @@ class RVMTD(Learner):
         if self.fitted:
             arrays['offset'] = np.array([self.offset_])
         arrays.update(self.strategy.get_arrays())
+        if self.greedy_snapshots_:
+            states, actions, weights, offsets = zip(*self.greedy_snapshots_)
+            arrays['greedy_states'] = np.concatenate(states).reshape(-1, self.n_dims)
+            arrays['greedy_actions'] = np.concatenate(actions).astype(np.int64)
+            arrays['greedy_weights'] = np.concatenate(weights)
+            arrays['greedy_offsets'] = np.asarray(offsets, dtype=float)
+            arrays['greedy_counts'] = np.array([w.size for w in weights], dtype=np.int64)
         if self.visited_:
             arrays['visited'] = np.array([(*cell, a) for cell, a in sorted(self.visited_)],
                                          dtype=np.int64)
@@ -1444,6 +1528,8 @@ class RVMTD(Learner):
             raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '
                              f'(n, {self.n_dims + 1})')
         self.visited_ = {(tuple(int(v) for v in row[:-1]), int(row[-1])) for row in visited}
+        self.greedy_snapshots_ = self._greedy_snapshots_from(arrays)
+        self._greedy_model = None
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
         if 'offset' in arrays:

@@ -539,3 +539,73 @@ def test_a_whitened_rvm_learner_predicts_what_it_saves(tmp_path):
     np.testing.assert_allclose(M.q_values_batch(S, explore=False), Q, atol=1e-9)
     with pytest.raises(ValueError, match="rvm_basis='whitened' needs targets='joint'"):
         RVMTD(kernel, targets='lambda', rvm_basis='whitened')
+
+
+def _two_action_kernel():
+    return StateActionKernel(GaussianKernel([1.0]), TableActionKernel([[1.0, 0.3], [0.3, 1.0]]))
+
+
+def _random_episodes(L, n, seed):
+    """``n`` short episodes on a line, two actions, rewards -1 (-3 for action 1), and the
+    latest fit's greedy values of ``probe`` after each episode's end."""
+    rng = np.random.default_rng(seed)
+    probe = np.linspace(0.0, 6.0, 7)[:, None]
+    after = []
+    for _ in range(n):
+        L.begin_episode()
+        x = float(rng.uniform(0, 2))
+        a = int(rng.integers(2))
+        for t in range(6):
+            nx, na = x + rng.uniform(0.5, 1.0), int(rng.integers(2))
+            last = t == 5
+            L.update([x], a, -1.0 - 2.0 * a, [nx], None if last else na, last)
+            x, a = nx, na
+        L.end_episode()
+        after.append(L.latest_values(probe))
+    return probe, after
+
+
+def test_greedy_models_average_the_models_of_the_last_episode_ends(tmp_path):
+    opts = dict(nu=0.05, gamma=0.9, targets='joint', forget=0.99, optimistic_value=0.0)
+    one = RVMTD(_two_action_kernel(), **opts)
+    three = RVMTD(_two_action_kernel(), greedy_models=3, **opts)
+    probe, after_one = _random_episodes(one, 5, seed=4)
+    _, after_three = _random_episodes(three, 5, seed=4)
+    # training acts on the latest fit whatever greedy_models is
+    for a, b in zip(after_one, after_three):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    np.testing.assert_allclose(one.q_values_batch(probe), three.q_values_batch(probe),
+                               atol=1e-9)
+    np.testing.assert_allclose(one.q_values_batch(probe, explore=False), after_one[-1],
+                               atol=1e-9)
+    mean3 = np.mean(after_three[-3:], axis=0)
+    got = three.q_values_batch(probe, explore=False)
+    np.testing.assert_allclose(got, mean3, atol=1e-9)
+    assert np.abs(got - after_three[-1]).max() > 1e-3  # the models differ: not the latest
+    path = tmp_path / 'm.npz'
+    save_model(path, three)
+    loaded = load_model(path)[0]
+    np.testing.assert_allclose(loaded.q_values_batch(probe, explore=False), mean3, atol=1e-9)
+    assert len(loaded.greedy_snapshots_) == 3
+
+
+def test_greedy_models_are_the_latest_fit_before_the_first_episode_end_and_refused_below_one():
+    L = RVMTD(_two_action_kernel(), nu=0.05, gamma=0.9, targets='joint', greedy_models=4)
+    L.begin_episode()
+    for t in range(4):
+        L.update([float(t)], 0, -1.0, [float(t + 1)], 0, False)
+    probe = np.array([[1.0], [2.5]])
+    assert L.greedy_model() is None
+    np.testing.assert_allclose(L.q_values_batch(probe, explore=False), L.latest_values(probe))
+    with pytest.raises(ValueError, match='greedy_models'):
+        RVMTD(_two_action_kernel(), targets='joint', greedy_models=0)
+
+
+def test_a_model_file_with_inconsistent_greedy_snapshots_is_refused(tmp_path):
+    L = RVMTD(_two_action_kernel(), nu=0.05, gamma=0.9, targets='joint', greedy_models=2)
+    _random_episodes(L, 2, seed=1)
+    arrays = L.get_arrays()
+    arrays['greedy_counts'] = arrays['greedy_counts'] + 1
+    fresh = RVMTD(_two_action_kernel(), nu=0.05, gamma=0.9, targets='joint', greedy_models=2)
+    with pytest.raises(ValueError, match='greedy-model snapshots of inconsistent shapes'):
+        fresh.set_arrays(arrays)
