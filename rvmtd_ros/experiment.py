@@ -44,7 +44,8 @@ NAV_ACTION_SHIFT = 0.0
 #: section 17). A refit every 5 steps and at every cut (without the refit at a cut, 2-5x
 #: faster but lower greedy reach on S1 and gen2: docs/NOTES.md, 2026-12-17).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
-                    'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True}
+                    'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
+                    'greedy_models': 10}
 
 
 def nav_learner_configs():
