@@ -1244,8 +1244,7 @@ class RVMTD(Learner):
         #: :meth:`~rvmtd_core.learner.Learner.swap_episode`), in the order they began
         self.open_episodes_ = []
         #: the models fitted at the last ``greedy_models`` episode ends, oldest first
-        self.greedy_snapshots_ = []
-        self._greedy_model = None
+        self._keep_greedy([])
 
     # ------------------------------------------------------------------ values
     def _model_values(self, S, states, actions, weights, offset):
@@ -1274,24 +1273,24 @@ class RVMTD(Learner):
         last episode ends as one, relevance vectors side by side with their weights over the
         number of models (``(states, actions, weights, offset)``); ``None`` before the first
         episode end, or with ``greedy_models=1`` (the latest fit)."""
-        if self.config.greedy_models == 1 or not self.greedy_snapshots_:
-            return None
-        if self._greedy_model is None:
-            snaps, n = self.greedy_snapshots_, len(self.greedy_snapshots_)
-            self._greedy_model = (
-                np.concatenate([m[0] for m in snaps]).reshape(-1, self.n_dims),
-                np.concatenate([m[1] for m in snaps]).astype(int),
-                np.concatenate([m[2] for m in snaps]) / n,
-                float(np.mean([m[3] for m in snaps])))
         return self._greedy_model
 
+    def _keep_greedy(self, snapshots):
+        """Keep the last ``greedy_models`` of ``snapshots`` (none with 1) and their mean as
+        one model."""
+        K = self.config.greedy_models
+        snaps = self.greedy_snapshots_ = snapshots[-K:] if K > 1 else []
+        self._greedy_model = None if not snaps else (
+            np.concatenate([m[0] for m in snaps]).reshape(-1, self.n_dims),
+            np.concatenate([m[1] for m in snaps]).astype(int),
+            np.concatenate([m[2] for m in snaps]) / len(snaps),
+            float(np.mean([m[3] for m in snaps])))
+
     def _snapshot_greedy(self):
-        if self.config.greedy_models == 1 or not self.fitted:
-            return
-        self.greedy_snapshots_.append((self.rv_states_.copy(), self.rv_actions_.copy(),
-                                       self.rv_weights_.copy(), self.offset_))
-        del self.greedy_snapshots_[:-self.config.greedy_models]
-        self._greedy_model = None
+        if self.config.greedy_models > 1 and self.fitted:
+            self._keep_greedy(self.greedy_snapshots_ + [(
+                self.rv_states_.copy(), self.rv_actions_.copy(), self.rv_weights_.copy(),
+                self.offset_)])
 
     @property
     def fitted(self):
@@ -1490,9 +1489,8 @@ class RVMTD(Learner):
             raise ValueError('model file: a greedy-model snapshot has an action outside '
                              f'0..{self.n_actions - 1}')
         cuts = np.cumsum(counts)[:-1]
-        snaps = list(zip(np.split(states, cuts), np.split(actions, cuts),
-                         np.split(weights, cuts), offsets.tolist()))
-        return snaps[-self.config.greedy_models:]
+        return list(zip(np.split(states, cuts), np.split(actions, cuts),
+                        np.split(weights, cuts), offsets.tolist()))
 
     def get_config(self):
         return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
@@ -1528,8 +1526,7 @@ class RVMTD(Learner):
             raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '
                              f'(n, {self.n_dims + 1})')
         self.visited_ = {(tuple(int(v) for v in row[:-1]), int(row[-1])) for row in visited}
-        self.greedy_snapshots_ = self._greedy_snapshots_from(arrays)
-        self._greedy_model = None
+        self._keep_greedy(self._greedy_snapshots_from(arrays))
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
         if 'offset' in arrays:
