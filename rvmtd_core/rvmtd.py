@@ -171,6 +171,16 @@ class RVMTDConfig:
         'of the models fitted at the last this many episode ends, against the swing of one '
         "model's greedy policy from one episode to the next; 1: the latest fit; training "
         'acts on the latest fit whatever this is', count)
+    posterior_sample: float = option(
+        0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
+        '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
+        "normal, fixed per episode for each dictionary entry, at every refit's mu and Sigma; "
+        'this is the scale (1: the posterior itself); 0: the posterior mean. The untried '
+        'pairs stay at the optimistic bound, and the greedy values are the mean',
+        non_negative)
+    sample_seed: int = option(
+        0, 'seed of the posterior samples (with the count of episodes begun, saved with the '
+        'model, so that a resumed run draws as an uninterrupted one)', non_negative_int)
     cut_refit: bool = option(
         False, "'joint' with optimistic_cut: refit at every cut as well as every refit_every "
         'steps (a cut commits the rows so far, so the fit changes; refitting at once costs a '
@@ -223,11 +233,14 @@ class RVMTDConfig:
                              'forgetting of the cut rows)')
         if self.rvm_basis == 'whitened' and self.targets != 'joint':
             raise ValueError("RVMTDConfig: rvm_basis='whitened' needs targets='joint'")
+        if self.posterior_sample and self.rvm_basis != 'kernel':
+            raise ValueError("RVMTDConfig: posterior_sample needs rvm_basis='kernel' (the "
+                             "weights' posterior is over the kernel columns)")
         if self.goal_forget is not None and self.targets != 'joint':
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
-                             'novelty_cell', 'td_weight'))
+                             'novelty_cell', 'td_weight', 'posterior_sample'))
 
     @property
     def method(self):
@@ -573,6 +586,9 @@ class Episode:
     next_action: int | None = None
     last_allowed: np.ndarray | None = None
     terminal: bool = False
+    #: the episode's standard normal draws, one per dictionary entry (``posterior_sample``)
+    sample_z: np.ndarray | None = None
+    sample_rng: np.random.Generator | None = None
 
 
 @dataclass
@@ -1243,6 +1259,8 @@ class RVMTD(Learner):
         #: every episode in progress (several robots share the learner: see
         #: :meth:`~rvmtd_core.learner.Learner.swap_episode`), in the order they began
         self.open_episodes_ = []
+        #: episodes begun with a posterior sample (``posterior_sample``: the seed of each)
+        self.sample_draws_ = 0
         #: the models fitted at the last ``greedy_models`` episode ends, oldest first
         self._keep_greedy([])
 
@@ -1267,6 +1285,37 @@ class RVMTD(Learner):
             return np.zeros((S.shape[0], self.n_actions))
         return self._model_values(S, self.rv_states_, self.rv_actions_, self.rv_weights_,
                                   self.offset_)
+
+    def _sampled_values(self, S):
+        """``Q`` of the episode's posterior sample (``posterior_sample``), or the latest
+        fit's mean without one (no scale, no episode in progress, no fit yet)."""
+        ep, scale = self._episode, self.config.posterior_sample
+        if not scale or ep is None or not self.fitted or not self.rv_weights_.size:
+            return self.latest_values(S)
+        n = len(self.dictionary)
+        if ep.sample_z is None or ep.sample_z.size < n:
+            have = 0 if ep.sample_z is None else ep.sample_z.size
+            extra = ep.sample_rng.standard_normal(n - have)
+            ep.sample_z = extra if ep.sample_z is None else np.concatenate([ep.sample_z, extra])
+        z = ep.sample_z[self.rvm.relevant_]
+        weights = self.rv_weights_ + scale * (self._posterior_root() @ z)
+        return self._model_values(S, self.rv_states_, self.rv_actions_, weights, self.offset_)
+
+    def _posterior_root(self):
+        """``L`` with ``L L^T = Sigma``, the latest fit's posterior covariance of its
+        weights (cached per fit; a symmetric square root where rounding leaves Sigma
+        not quite positive definite)."""
+        cache = getattr(self, '_root_cache', None)
+        if cache is not None and cache[0] is self.rv_weights_:
+            return cache[1]
+        Sigma = self.rvm.Sigma_
+        try:
+            root = np.linalg.cholesky(Sigma)
+        except np.linalg.LinAlgError:
+            vals, vecs = np.linalg.eigh(0.5 * (Sigma + Sigma.T))
+            root = vecs * np.sqrt(np.clip(vals, 0.0, None))
+        self._root_cache = (self.rv_weights_, root)
+        return root
 
     def greedy_model(self):
         """The model of the greedy values with ``greedy_models`` > 1: the models of the
@@ -1324,7 +1373,7 @@ class RVMTD(Learner):
         greedy = None if explore else self.greedy_model()
         if greedy is not None:
             return self._model_values(S, *greedy)
-        Q = self.latest_values(S)
+        Q = self._sampled_values(S) if explore else self.latest_values(S)
         bound = self.config.optimistic_value
         if explore and self.exploring:
             if self.config.novelty == 'soft':
@@ -1412,6 +1461,10 @@ class RVMTD(Learner):
     def begin_episode(self):
         self._close(self._episode)
         self._episode = self.strategy.begin()
+        if self.config.posterior_sample:
+            self._episode.sample_rng = np.random.default_rng(
+                [self.config.sample_seed, self.sample_draws_])
+            self.sample_draws_ += 1
         self.open_episodes_.append(self._episode)
 
     def _close(self, ep):
@@ -1500,6 +1553,7 @@ class RVMTD(Learner):
         arrays.update(self.rvm.get_state())
         arrays['episodes'] = np.array([self.episodes_])
         arrays['goals'] = np.array([self.goals_])
+        arrays['sample_draws'] = np.array([self.sample_draws_])
         if self.fitted:
             arrays['offset'] = np.array([self.offset_])
         arrays.update(self.strategy.get_arrays())
@@ -1521,6 +1575,7 @@ class RVMTD(Learner):
         self.strategy.set_arrays(arrays, len(self.dictionary))
         self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
         self.goals_ = int(np.asarray(arrays.get('goals', [0])).reshape(-1)[0])
+        self.sample_draws_ = int(np.asarray(arrays.get('sample_draws', [0])).reshape(-1)[0])
         visited = np.asarray(arrays.get('visited', np.zeros((0, self.n_dims + 1))))
         if visited.ndim != 2 or visited.shape[1] != self.n_dims + 1:
             raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '

@@ -609,3 +609,50 @@ def test_a_model_file_with_inconsistent_greedy_snapshots_is_refused(tmp_path):
     fresh = RVMTD(_two_action_kernel(), nu=0.05, gamma=0.9, targets='joint', greedy_models=2)
     with pytest.raises(ValueError, match='greedy-model snapshots of inconsistent shapes'):
         fresh.set_arrays(arrays)
+
+
+def test_a_posterior_sample_per_episode_drives_training_and_has_the_posterior_moments(tmp_path):
+    opts = dict(nu=0.05, gamma=0.9, targets='joint', forget=0.99, optimistic_value=0.0)
+    mean = RVMTD(_two_action_kernel(), **opts)
+    sampled = RVMTD(_two_action_kernel(), posterior_sample=2.0, **opts)
+    probe, after_mean = _random_episodes(mean, 6, seed=3)
+    _, after_sampled = _random_episodes(sampled, 6, seed=3)
+    # the sample changes what the robot acts on, never the fit
+    for a, b in zip(after_mean, after_sampled):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    latest = sampled.latest_values(probe)
+    novel = sampled.novel(probe)
+    assert not novel.all()
+    draws = []
+    for _ in range(600):
+        sampled.begin_episode()
+        q = sampled.q_values_batch(probe)
+        np.testing.assert_array_equal(q, sampled.q_values_batch(probe))  # fixed per episode
+        np.testing.assert_array_equal(q[novel], 0.0)  # the untried pairs stay at the bound
+        np.testing.assert_allclose(sampled.q_values_batch(probe, explore=False), latest)
+        draws.append(q)
+    draws = np.array(draws)[:, ~novel]
+    assert draws.std(axis=0).max() > 0.05  # the samples move
+    # their moments are the posterior's: mean phi^T mu, variance scale^2 phi^T Sigma phi
+    S = np.repeat(probe, 2, axis=0)[~novel.reshape(-1)]
+    A = np.tile([0, 1], probe.shape[0])[~novel.reshape(-1)]
+    F = sampled.kernel(S, A, sampled.rv_states_, sampled.rv_actions_)
+    sd = 2.0 * np.sqrt(np.einsum('ij,jk,ik->i', F, sampled.rvm.Sigma_, F))
+    np.testing.assert_allclose(draws.mean(axis=0), latest[~novel], atol=4 * sd.max() / 24)
+    np.testing.assert_allclose(draws.std(axis=0), sd, rtol=0.15, atol=1e-6)
+    # a resumed run draws as an uninterrupted one
+    path = tmp_path / 'm.npz'
+    save_model(path, sampled)
+    resumed = load_model(path)[0]
+    sampled.begin_episode()
+    resumed.begin_episode()
+    np.testing.assert_allclose(resumed.q_values_batch(probe), sampled.q_values_batch(probe),
+                               atol=1e-9)
+
+
+def test_a_posterior_sample_needs_a_non_negative_scale_and_the_kernel_basis():
+    with pytest.raises(ValueError, match='posterior_sample'):
+        RVMTD(_two_action_kernel(), targets='joint', posterior_sample=-1.0)
+    with pytest.raises(ValueError, match="posterior_sample needs rvm_basis='kernel'"):
+        RVMTD(_two_action_kernel(), targets='joint', posterior_sample=1.0,
+              rvm_basis='whitened')
