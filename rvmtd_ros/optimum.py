@@ -671,25 +671,13 @@ class Optimum:
         k = int(action)
         mot = m.motions[j][k]
         last = len(mot.checks) - 1
-
-        def cell(dx, dy):
-            r, c = m.map.world_to_cell(x0 + dx, y0 + dy)
-            return int(r), int(c)
-
-        r0, c0 = cell(0.0, 0.0)
+        r0, c0 = (int(v) for v in m.map.world_to_cell(x0, y0))
         touched = any(_at(m.overlap[b], r0, c0)
                       for b in {m._angle_bin(a) for a in mot.turn_angles})
-        drive = m.overlap[m._angle_bin(heading_angle(k))]
-        seen, end = set(), last
-        for u in range(last + 1):
-            for dx, dy in mot.drive_paths[u]:
-                rc = cell(dx, dy)
-                if rc not in seen:
-                    seen.add(rc)
-                    touched |= _at(drive, *rc)
-            if u == last:
-                break
-            r, c = cell(*mot.checks[u])
+        rows, cols = m.map.world_to_cell(x0 + mot.checks[:last, 0], y0 + mot.checks[:last, 1])
+        end = last
+        for u in range(last):
+            r, c = int(rows[u]), int(cols[u])
             blocked = _at(m.laser_block[k], r, c)
             for t in m.fired(ph, mot.periods[u]):
                 if t in m.forward:
@@ -697,6 +685,14 @@ class Optimum:
             if blocked:
                 end = u
                 break
+        # the footprint on the cells the drive passes, up to and including period end's
+        paths, ends = self._drive_paths(j, k)
+        path = paths[:ends[end]]
+        rows, cols = m.map.world_to_cell(x0 + path[:, 0], y0 + path[:, 1])
+        drive = m.overlap[m._angle_bin(heading_angle(k))]
+        H, W = drive.shape
+        inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+        touched = touched or bool(drive[rows[inside], cols[inside]].any())
         x, y = x0 + mot.checks[end, 0], y0 + mot.checks[end, 1]
         ph2 = ((ph * m.g + m.per_period * mot.periods[end]) % m.ring) // m.g
         gx, gy = m.s.goal
@@ -705,6 +701,16 @@ class Optimum:
         else:
             kind = 1 if (end < last or touched) else 0
         return (x, y, heading_angle(k)), ph2, kind
+
+    def _drive_paths(self, j, k):
+        """Motion ``(j, k)``'s drive paths end to end ``(n, 2)``, and where each control
+        period's path ends in them (cached)."""
+        cache = self.__dict__.setdefault('_paths_cache', {})
+        if (j, k) not in cache:
+            mot = self.model.motions[j][k]
+            parts = [np.asarray(p, dtype=float).reshape(-1, 2) for p in mot.drive_paths]
+            cache[j, k] = (np.concatenate(parts), np.cumsum([len(p) for p in parts]))
+        return cache[j, k]
 
     def step(self, state, action):
         """The outcome of ``action`` from lattice ``state`` ``(phase, heading, iy, ix)``
