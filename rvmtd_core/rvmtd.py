@@ -175,8 +175,9 @@ class RVMTDConfig:
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
         "normal, fixed per episode for each dictionary entry, at every refit's mu and Sigma; "
-        'this is the scale (1: the posterior itself); 0: the posterior mean. The untried '
-        'pairs stay at the optimistic bound, and the greedy values are the mean',
+        'this is the scale (1: the posterior itself); 0: the posterior mean. Sampled values '
+        'are capped at the optimistic bound, the untried pairs stay at it, and the greedy '
+        'values are the mean',
         non_negative)
     sample_seed: int = option(
         0, 'seed of the posterior samples (with the count of episodes begun, saved with the '
@@ -1299,7 +1300,10 @@ class RVMTD(Learner):
             ep.sample_z = extra if ep.sample_z is None else np.concatenate([ep.sample_z, extra])
         z = ep.sample_z[self.rvm.relevant_]
         weights = self.rv_weights_ + scale * (self._posterior_root() @ z)
-        return self._model_values(S, self.rv_states_, self.rv_actions_, weights, self.offset_)
+        # no sample above the bound on every return, where it would outrank the untried
+        # pairs valued at the bound (R-max's order)
+        return self.cap(self._model_values(S, self.rv_states_, self.rv_actions_, weights,
+                                           self.offset_))
 
     def _posterior_root(self):
         """``L`` with ``L L^T = Sigma``, the latest fit's posterior covariance of its

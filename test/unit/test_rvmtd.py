@@ -640,6 +640,16 @@ def test_a_posterior_sample_per_episode_drives_training_and_has_the_posterior_mo
     sd = 2.0 * np.sqrt(np.einsum('ij,jk,ik->i', F, sampled.rvm.Sigma_, F))
     np.testing.assert_allclose(draws.mean(axis=0), latest[~novel], atol=4 * sd.max() / 24)
     np.testing.assert_allclose(draws.std(axis=0), sd, rtol=0.15, atol=1e-6)
+    # no sample rises above the bound: with a bound inside the samples' range they stop at it
+    low = RVMTD(_two_action_kernel(), posterior_sample=2.0, **{**opts, 'optimistic_value': -3.0})
+    _random_episodes(low, 6, seed=3)
+    capped = []
+    for _ in range(50):
+        low.begin_episode()
+        capped.append(low.q_values_batch(probe)[~novel])
+    capped = np.array(capped)
+    assert capped.max() <= -3.0 and (capped == -3.0).mean() > 0.05
+    assert (capped < -3.0).any()
     # a resumed run draws as an uninterrupted one
     path = tmp_path / 'm.npz'
     save_model(path, sampled)
