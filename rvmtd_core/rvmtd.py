@@ -141,6 +141,11 @@ class RVMTDConfig:
     novelty_cell: float = option(
         0.35, "'visits': side of the cells, in standard deviations of the state kernel per "
         'dimension (0.35: 0.35 m for the robot kernel of variance 1 m^2)', positive)
+    novelty_share: float | None = option(
+        None, "'visits': a pair tried in a cell makes tried there as well the actions whose "
+        'action-kernel similarity to its action is at least this (0.6 with the compass '
+        'kernel: the headings 45 degrees either side), so that fewer pairs are left to try; '
+        'None: its own action only', optional(positive))
     optimistic_cut: bool = option(
         False, "'joint': end the return of the rows so far at a next state with a novel "
         'allowed action (see novelty), valued there at the optimistic bound, so that the '
@@ -241,7 +246,8 @@ class RVMTDConfig:
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
-                             'novelty_cell', 'td_weight', 'posterior_sample'))
+                             'novelty_cell', 'novelty_share', 'td_weight',
+                             'posterior_sample'))
 
     @property
     def method(self):
@@ -1410,8 +1416,13 @@ class RVMTD(Learner):
         state's cell (``kind='visits'``), or an ALD residual above ``nu``; ``kind``
         ``None``: the configuration's ``novelty``."""
         if (kind or self.config.novelty) == 'visits':
-            return np.array([[(key, a) not in self.visited_ for a in range(self.n_actions)]
-                             for key in map(tuple, self._cells(S).tolist())], dtype=bool)
+            tried = np.array([[(key, a) in self.visited_ for a in range(self.n_actions)]
+                              for key in map(tuple, self._cells(S).tolist())], dtype=bool)
+            share = self.config.novelty_share
+            if share is not None:
+                covers = self.kernel.action_kernel.table >= share  # (tried, covered)
+                tried = (tried.astype(float) @ covers) > 0
+            return ~tried
         diag = self.kernel.action_kernel.table.diagonal()
         return self.residuals(S) * diag > self.config.nu
 

@@ -488,6 +488,25 @@ def test_visit_novelty_holds_until_the_pair_is_tried_in_its_cell(tmp_path):
     assert L2.visited_ == L.visited_ == {((0,), 0), ((0,), 1)}
 
 
+def test_shared_visit_novelty_tries_the_similar_actions_of_the_cell_at_once():
+    from rvmtd_core.kernels import compass_action_kernel
+
+    k = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel())
+    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, novelty='visits',
+                novelty_cell=0.5)
+    own = RVMTD(k, **opts)
+    shared = RVMTD(k, novelty_share=0.6, **opts)
+    for L in (own, shared):
+        L.begin_episode()
+        L.update([0.1, 0.1], 2, -1.0, [0.1, 0.3], 2, False)
+    here, there = np.array([[0.2, 0.2]]), np.array([[0.7, 0.2]])
+    assert np.flatnonzero(~own.novel(here)[0]).tolist() == [2]
+    # the compass kernel's 0.6: the headings 45 degrees either side of the tried one
+    assert np.flatnonzero(~shared.novel(here)[0]).tolist() == [1, 2, 3]
+    assert shared.novel(there).all()  # another cell: nothing tried
+    assert shared.q_values(here[0])[[0, 4, 5, 6, 7]].tolist() == [0.0] * 5
+
+
 def _afterstate_walk(L, steps, seed=0):
     """A random walk of compass steps of 0.5 m, rewards -1, one episode."""
     rng = np.random.default_rng(seed)
