@@ -584,15 +584,22 @@ def _random_episodes(L, n, seed):
     return probe, after
 
 
+def _fits_equal(plain, variant, n, seed):
+    """Train ``plain`` and ``variant`` on the same ``n`` random episodes, assert the latest
+    fit after each is the same, and return the probe states."""
+    probe, after_plain = _random_episodes(plain, n, seed)
+    _, after_variant = _random_episodes(variant, n, seed)
+    for a, b in zip(after_plain, after_variant):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    return probe, after_plain, after_variant
+
+
 def test_greedy_models_average_the_models_of_the_last_episode_ends(tmp_path):
     opts = dict(nu=0.05, gamma=0.9, targets='joint', forget=0.99, optimistic_value=0.0)
     one = RVMTD(_two_action_kernel(), **opts)
     three = RVMTD(_two_action_kernel(), greedy_models=3, **opts)
-    probe, after_one = _random_episodes(one, 5, seed=4)
-    _, after_three = _random_episodes(three, 5, seed=4)
     # training acts on the latest fit whatever greedy_models is
-    for a, b in zip(after_one, after_three):
-        np.testing.assert_allclose(a, b, atol=1e-9)
+    probe, after_one, after_three = _fits_equal(one, three, 5, seed=4)
     np.testing.assert_allclose(one.q_values_batch(probe), three.q_values_batch(probe),
                                atol=1e-9)
     np.testing.assert_allclose(one.q_values_batch(probe, explore=False), after_one[-1],
@@ -634,11 +641,8 @@ def test_a_posterior_sample_per_episode_drives_training_and_has_the_posterior_mo
     opts = dict(nu=0.05, gamma=0.9, targets='joint', forget=0.99, optimistic_value=0.0)
     mean = RVMTD(_two_action_kernel(), **opts)
     sampled = RVMTD(_two_action_kernel(), posterior_sample=2.0, **opts)
-    probe, after_mean = _random_episodes(mean, 6, seed=3)
-    _, after_sampled = _random_episodes(sampled, 6, seed=3)
     # the sample changes what the robot acts on, never the fit
-    for a, b in zip(after_mean, after_sampled):
-        np.testing.assert_allclose(a, b, atol=1e-9)
+    probe, _, _ = _fits_equal(mean, sampled, 6, seed=3)
     latest = sampled.latest_values(probe)
     novel = sampled.novel(probe)
     assert not novel.all()
