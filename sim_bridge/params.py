@@ -37,7 +37,7 @@ def config_params(cls, defaults=None, only=None):
 
 
 def markdown_table(params):
-    """The parameters as a Markdown table (name, default, meaning), as the README shows
+    """The parameters as a Markdown table (name, default, meaning), as docs/NODES.md shows
     them: ``python -m sim_bridge.params`` prints every node's."""
     def show(v):
         if isinstance(v, bool):
