@@ -56,29 +56,39 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=(), kernel=None, eval_last=1):
+        variants=(), kernel=None, eval_last=1, eval_every=0):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
     :func:`refit_variants`; ``kernel``: the action kernel's settings, see
     :func:`~rvmtd_ros.experiment.nav_kernel_parts`; ``eval_last``: also the mean greedy
-    reach of the models after each of the last ``eval_last`` episodes); return a dict of
-    the figures."""
+    reach of the models after each of the last ``eval_last`` episodes; ``eval_every``: also
+    the greedy reach after every ``eval_every``-th episode, ``greedy_reach_every``
+    ``{episode: reach}``); return a dict of the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
-    reaches, eval_s = [], [0.0]
+    reaches, every, eval_s = [], {}, [0.0]
 
     def on_episode(episode, learner, result):
-        if episode > episodes - eval_last and episode < episodes:
+        last = episodes - eval_last < episode < episodes
+        periodic = eval_every and episode % eval_every == 0 and episode < episodes
+        if last or periodic:
             t0 = time.perf_counter()
-            reaches.append(evaluate_greedy(learner, world_path(world), starts).reached_fraction)
+            reach = evaluate_greedy(learner, world_path(world), starts).reached_fraction
             eval_s[0] += time.perf_counter() - t0
+            if last:
+                reaches.append(reach)
+            if periodic:
+                every[episode] = reach
 
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
                                          schedule=schedule, kernel=kernel,
-                                         on_episode=on_episode if eval_last > 1 else None)
+                                         on_episode=on_episode
+                                         if eval_last > 1 or eval_every else None)
     wall -= eval_s[0]
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
+    if eval_every:
+        extra['greedy_reach_every'] = {**every, episodes: ev.reached_fraction}
     if eval_last > 1:
         reaches.append(ev.reached_fraction)
         extra['greedy_reach_last'] = reaches
@@ -89,8 +99,8 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
         learner.strategy._refit(learner)
         kb = evaluate_greedy(KBRLPolicy(learner.strategy.values_, learner),
                              world_path(world), starts)
-        extra = {'kbrl_q_greedy_reach': kb.reached_fraction,
-                 'kbrl_q_within_10pct': kb.within_10pct}
+        extra.update({'kbrl_q_greedy_reach': kb.reached_fraction,
+                      'kbrl_q_within_10pct': kb.within_10pct})
     if variants:
         extra['refits'] = refit_variants(learner, world, starts, variants)
         extra['noise_var'] = (1.0 / learner.rvm.beta_) if learner.rvm.beta_ else None
@@ -130,6 +140,9 @@ def main():
     ap.add_argument('--eval-last', type=int, default=1, metavar='K',
                     help='also the mean greedy reach of the models after each of the last K '
                     'episodes (a single model swings by 5-11 points from one to the next)')
+    ap.add_argument('--eval-every', type=int, default=0, metavar='N',
+                    help='also the greedy reach after every N-th episode (the reach of one '
+                    'model plateaus and swings over training)')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
                     help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
@@ -139,7 +152,7 @@ def main():
                                 ('state_variance', a.state_variance)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
-             max(1, a.eval_last))
+             max(1, a.eval_last), max(0, a.eval_every))
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
