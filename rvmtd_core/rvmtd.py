@@ -154,7 +154,8 @@ class RVMTDConfig:
     cut_forget: float | None = option(
         None, "'joint' with optimistic_cut: weight kept per step by the cut rows, whose "
         'optimistic ends go stale as the frontier moves, apart from the rows of whole '
-        'episodes (kept by forget); None: forget for every row', optional(open_unit_interval))
+        'episodes (kept by forget); None (or forget): forget for every row; no effect without '
+        'the cuts', optional(open_unit_interval))
     rvm_basis: str = option(
         'kernel', "the RVM's basis functions: 'kernel', the dictionary's kernel columns "
         "(the paper's); 'whitened', the dictionary's whitened coordinates L^-1 k(x) (K = L "
@@ -234,9 +235,6 @@ class RVMTDConfig:
         if self.cut_novelty is not None and not self.optimistic_cut:
             raise ValueError('RVMTDConfig: cut_novelty needs optimistic_cut (it is the '
                              "cuts' novelty test)")
-        if self.cut_forget is not None and not self.optimistic_cut:
-            raise ValueError('RVMTDConfig: cut_forget needs optimistic_cut (it is the '
-                             'forgetting of the cut rows)')
         if self.rvm_basis == 'whitened' and self.targets != 'joint':
             raise ValueError("RVMTDConfig: rvm_basis='whitened' needs targets='joint'")
         if self.posterior_sample and self.rvm_basis != 'kernel':

@@ -42,10 +42,13 @@ NAV_ACTION_SHIFT = 0.0
 #: rows cut at the frontier: the 1 m kernel's ALD test calls pairs behind a wall known, and
 #: without the cut the optimism does not reach back to the doorway (docs/RESULTS.md
 #: section 17). A refit every 5 steps and at every cut (without the refit at a cut, 2-5x
-#: faster but lower greedy reach on S1 and gen2: docs/NOTES.md, 2026-12-17).
+#: faster but lower greedy reach on S1 and gen2: docs/NOTES.md, 2026-12-17). Whole
+#: episodes' rows remembered about 3x longer than the cut rows (0.9997 against 0.999 a
+#: step): the cut rows' optimism must wash out as the frontier moves, the paths driven
+#: need not (docs/RESULTS.md section 36).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
-                    'greedy_models': 10}
+                    'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999}
 
 
 def nav_learner_configs():

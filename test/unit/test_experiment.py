@@ -83,8 +83,9 @@ def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tm
         with pytest.raises(Stop):
             core.run_experiment(args, PRESETS)
     assert {k: seen[0][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
-    assert seen[0]['forget'] == 0.999 and seen[1]['forget'] == 0.99
-    assert {k: seen[1][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
+    assert seen[0]['forget'] == NAV_LEARNER_OPTS['forget'] != 0.99 == seen[1]['forget']
+    others = {k: v for k, v in NAV_LEARNER_OPTS.items() if k != 'forget'}
+    assert {k: seen[1][k] for k in others} == others
 
 
 def test_any_task_file_is_an_experiment_env_and_the_core_presets_are_read_only():

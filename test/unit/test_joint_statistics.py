@@ -238,8 +238,9 @@ def _assert_same_apart_from(got, got_share, want, want_share):
 
 def _feed_cut_episodes(**options):
     """A fixed stream of random-walk episodes, some terminal, with cuts at novel pairs."""
+    options = {'optimistic_cut': True, **options}
     L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=3,
-              optimistic_value=0.0, optimistic_cut=True, novelty='visits', **options)
+              optimistic_value=0.0, novelty='visits', **options)
     rng = np.random.default_rng(11)
     for episode in range(8):
         s = rng.normal(size=2)
@@ -289,9 +290,15 @@ def test_cut_rows_persist(tmp_path):
     _assert_same(M.strategy.cut_stats_, L.strategy.cut_stats_)
 
 
-def test_cut_forget_needs_the_cut():
-    with pytest.raises(ValueError, match='cut_forget needs optimistic_cut'):
-        RVMTD(_kernel(), targets='joint', cut_forget=0.9)
+def test_cut_forget_without_the_cut_changes_nothing():
+    """Without ``optimistic_cut`` there are no cut rows, so ``cut_forget`` (a default of the
+    navigation preset) is accepted and the learner is the one without it."""
+    plain = _feed_cut_episodes(forget=0.97, optimistic_cut=False)
+    split = _feed_cut_episodes(forget=0.97, optimistic_cut=False, cut_forget=0.5)
+    assert split.strategy.share_statistics('cut', split.dictionary.K_).n == 0
+    _assert_same(split.strategy.stats_, plain.strategy.stats_)
+    np.testing.assert_allclose(split.predict(np.zeros((1, 2)), [0]),
+                               plain.predict(np.zeros((1, 2)), [0]), rtol=1e-9)
 
 
 @pytest.mark.parametrize('cut_forget', [None, 0.95])
