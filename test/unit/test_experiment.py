@@ -83,7 +83,8 @@ def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tm
         with pytest.raises(Stop):
             core.run_experiment(args, PRESETS)
     assert {k: seen[0][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
-    assert seen[0]['forget'] == NAV_LEARNER_OPTS['forget'] != 0.99 == seen[1]['forget']
+    assert seen[0]['forget'] == NAV_LEARNER_OPTS['forget'] != 0.99
+    assert seen[1]['forget'] == 0.99
     others = {k: v for k, v in NAV_LEARNER_OPTS.items() if k != 'forget'}
     assert {k: seen[1][k] for k in others} == others
 
