@@ -341,9 +341,16 @@ class RowStatistics:
 
     def scaled_add(self, scale, other, weight):
         """``scale`` times these statistics plus ``weight`` times ``other``'s (over the same
-        entries)."""
+        entries), in place: the ``M x M`` arrays are rescaled where they lie, and a weight
+        of 0 (a share that only ages) or 1 costs no temporary."""
         for name in ('C', 'd', 'G', 'b', 'e'):
-            setattr(self, name, scale * getattr(self, name) + weight * getattr(other, name))
+            mine = getattr(self, name)
+            if scale != 1.0:
+                mine *= scale
+            if weight == 1.0:
+                mine += getattr(other, name)
+            elif weight != 0.0:
+                mine += weight * getattr(other, name)
         self.yy = scale * self.yy + weight * other.yy
         self.n = scale * self.n + weight * other.n
         self.ysum = scale * self.ysum + weight * other.ysum
@@ -363,7 +370,8 @@ class RowStatistics:
     @classmethod
     def from_arrays(cls, arrays, prefix, max_size):
         """The statistics :meth:`to_arrays` wrote, over at most ``max_size`` entries."""
-        C, d, G, b, e = (np.asarray(arrays[prefix + k], dtype=float) for k in 'CdGbe')
+        # copies: the statistics are updated in place, never the caller's arrays
+        C, d, G, b, e = (np.array(arrays[prefix + k], dtype=float) for k in 'CdGbe')
         yy, n, ysum = (float(v) for v in np.asarray(arrays[prefix + 'moments']).reshape(-1))
         M = d.size
         if (M > max_size or C.shape != (M, M) or G.shape != (M, M) or b.shape != (M,)

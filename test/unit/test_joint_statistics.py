@@ -329,3 +329,32 @@ def test_terminal_rows_share_persists(tmp_path):
     _assert_same(M.strategy.share_statistics('goal', K), L.strategy.share_statistics('goal', K))
     with pytest.raises(ValueError, match="goal_forget needs targets='joint'"):
         RVMTD(_kernel(), targets='lambda', goal_forget=0.9)
+
+
+@pytest.mark.parametrize('weight', [0.0, 1.0, 0.3])
+def test_scaled_add_in_place_is_the_weighted_sum_and_leaves_the_other_alone(weight):
+    rng = np.random.default_rng(4)
+    K = np.eye(5) + 0.1
+    mine = RowStatistics.from_rows(rng.normal(size=(7, 5)), rng.normal(size=7), K)
+    other = RowStatistics.from_rows(rng.normal(size=(3, 5)), rng.normal(size=3), K)
+    before = {name: np.array(getattr(mine, name)) for name in FIELDS}
+    other_before = {name: np.array(getattr(other, name)) for name in FIELDS}
+    G_array = mine.G
+    mine.scaled_add(0.9, other, weight)
+    for name in FIELDS:
+        want = 0.9 * before[name] + weight * other_before[name]
+        assert np.array_equal(np.asarray(getattr(mine, name)), want), name
+        assert np.array_equal(np.asarray(getattr(other, name)), other_before[name]), name
+    assert mine.G is G_array  # rescaled where it lies, no new M x M array
+
+
+def test_statistics_read_from_arrays_do_not_share_the_callers_arrays():
+    rng = np.random.default_rng(5)
+    K = np.eye(4)
+    arrays = RowStatistics.from_rows(rng.normal(size=(6, 4)), rng.normal(size=6),
+                                     K).to_arrays('rows_')
+    kept = {k: v.copy() for k, v in arrays.items()}
+    stats = RowStatistics.from_arrays(arrays, 'rows_', 4)
+    stats.scaled_add(0.5, stats.plus(stats), 1.0)
+    for k, v in arrays.items():
+        assert np.array_equal(v, kept[k]), k
