@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import rvmtd_core.experiment as core_experiment
 from bench_nav import parse_set, train_headless, world_path
 from bench_targets import refit_variants
+from rvmtd_core.kernels import StateActionKernel, compass_shifts
 from rvmtd_core.presets import make_learner
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
@@ -59,7 +61,18 @@ def replay(episodes, kernel, options):
     return learner
 
 
-def run(world, source, seed, episodes, extra=(), defaults=True, starts=30):
+def variant_kernel(kernel, options):
+    """``kernel``, or with ``options['action_shift']`` (metres, popped from ``options``)
+    the same state and action kernels comparing where the compass steps lead."""
+    if 'action_shift' not in options:
+        return kernel
+    shift = float(options.pop('action_shift'))
+    return StateActionKernel(kernel.state_kernel, kernel.action_kernel,
+                             compass_shifts(shift) if shift > 0 else None)
+
+
+def run(world, source, seed, episodes, extra=(), defaults=True, starts=30, base='joint',
+        dense=True):
     made = []
     original = core_experiment.make_learner
 
@@ -80,15 +93,23 @@ def run(world, source, seed, episodes, extra=(), defaults=True, starts=30):
     joint = {**NAV_LEARNER_OPTS, 'optimistic_cut': False, 'cut_refit': False,
              'novelty': 'ald'}
     variants = {'rvmtd joint': joint, 'rvmtd preset': dict(NAV_LEARNER_OPTS)} if defaults else {}
+    over = joint if base == 'joint' else dict(NAV_LEARNER_OPTS)
     for spec in extra:
-        variants[f'rvmtd joint {spec}'] = {**joint, **parse_set(spec.split(','))}
+        changes = {} if spec == 'none' else parse_set(spec.split(','))
+        variants[f'rvmtd {base} {spec}'] = {**over, **changes}
     for name, options in variants.items():
-        fitted = replay(data, learner.kernel, options)
+        options = dict(options)
+        kernel = variant_kernel(learner.kernel, options)
+        t0 = time.perf_counter()
+        fitted = replay(data, kernel, options)
+        replay_seconds = time.perf_counter() - t0
         ev = evaluate_greedy(fitted, world_path(world), starts)
         out[name] = {'greedy_reach': ev.reached_fraction,
                      'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
                      'relevance_vectors': fitted.relevance_vectors,
-                     'dense fit': refit_variants(fitted, world, starts, ['gp:1'])['gp:1']}
+                     'replay_seconds': replay_seconds}
+        if dense:
+            out[name]['dense fit'] = refit_variants(fitted, world, starts, ['gp:1'])['gp:1']
     return out
 
 
@@ -101,11 +122,18 @@ def main():
     ap.add_argument('--jobs', type=int, default=1)
     ap.add_argument('--variants', nargs='*', default=[], metavar='NAME=VALUE,...',
                     help="more 'rvmtd joint' variants, each a comma-separated list of "
-                         "options over it, e.g. forget=1.0")
+                         "options over it, e.g. forget=1.0; 'none' for no change; "
+                         "action_shift=METRES replays into the afterstate kernel")
+    ap.add_argument('--base', choices=['joint', 'preset'], default='joint',
+                    help="what the --variants change: the joint rows without the cuts, "
+                         "or the navigation default")
+    ap.add_argument('--no-dense', action='store_true',
+                    help='skip the dense refit of each replayed model')
     ap.add_argument('--no-defaults', action='store_true',
                     help="replay into the --variants only, not 'rvmtd joint' and the preset")
     a = ap.parse_args()
-    jobs = [(w, a.source, s, a.episodes, tuple(a.variants), not a.no_defaults)
+    jobs = [(w, a.source, s, a.episodes, tuple(a.variants), not a.no_defaults, 30, a.base,
+             not a.no_dense)
             for w in a.worlds for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):
