@@ -16,6 +16,9 @@ off (the rows rebuilt, ``O(T M^2)`` a step) and on (the running sums, ``O(M^2)``
    fit's milliseconds per step and share of the learner's time.
 
     .venv/bin/python bench/bench_joint_stats.py --world s1 --seeds 2 --episodes 10
+
+``--commit M ...``: a commit's aging of the statistics alone, in place against the
+out-of-place formula, over ``M`` entries.
 """
 
 from __future__ import annotations
@@ -171,6 +174,35 @@ def synthetic(sizes, T=100, gamma=0.99):
     return out
 
 
+def commit_cost(sizes, seconds=0.5):
+    """Seconds per ``RowStatistics.scaled_add`` over ``M`` entries, in place (today's)
+    against the out-of-place formula it replaced (new arrays for ``C``, ``G`` and the
+    vectors), at the weights a commit uses: 1 (the rows added) and 0 (a share that only
+    ages)."""
+
+    def out_of_place(stats, scale, other, weight):
+        for name in ('C', 'd', 'G', 'b', 'e'):
+            setattr(stats, name, scale * getattr(stats, name) + weight * getattr(other, name))
+
+    rng = np.random.default_rng(0)
+    out = []
+    for M in sizes:
+        K = np.eye(M)
+        stats, rows = (RowStatistics.from_rows(rng.normal(size=(20, M)), rng.normal(size=20), K)
+                       for _ in range(2))
+        times = {}
+        for name, add in (('out of place', lambda w: out_of_place(stats, 0.999, rows, w)),
+                          ('in place', lambda w: stats.scaled_add(0.999, rows, w))):
+            for weight in (1.0, 0.0):
+                n, t0 = 0, time.perf_counter()
+                while time.perf_counter() - t0 < seconds:
+                    add(weight)
+                    n += 1
+                times[name, weight] = (time.perf_counter() - t0) / n
+        out.append((M, times))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--world', default='s1')
@@ -182,7 +214,18 @@ def main():
     ap.add_argument('--synthetic', type=int, nargs='*', default=None, metavar='M',
                     help='only the statistics alone at step 100 of an episode over M entries '
                          '(e.g. 250 1000 2000)')
+    ap.add_argument('--commit', type=int, nargs='*', default=None, metavar='M',
+                    help="only a commit's aging of the statistics over M entries, in place "
+                         "against out of place (e.g. 300 600 1000)")
     a = ap.parse_args()
+    if a.commit is not None:
+        for M, t in commit_cost(a.commit or (300, 600, 1000)):
+            print(f'M = {M}: ' + ', '.join(
+                f'weight {w:g}: out of place {1000 * t["out of place", w]:.3f} ms, in place '
+                f'{1000 * t["in place", w]:.3f} ms, ratio '
+                f'{t["out of place", w] / t["in place", w]:.1f}' for w in (1.0, 0.0)),
+                flush=True)
+        return
     if a.synthetic is not None:
         for M, t_rows, t_sums in synthetic(a.synthetic or (250, 1000, 2000)):
             print(f'M = {M}, step 100: rebuilt rows {1000 * t_rows:.2f} ms, running sums '
