@@ -119,13 +119,16 @@ def train_headless(world, method, seed, episodes, overrides=None, on_episode=Non
 
 def _kernel_fields(kernel):
     """The :class:`~rvmtd_core.presets.TaskPreset` fields of the kernel settings
-    ``kernel`` (``action_similarities``, ``action_shift``, ``state_variance``)."""
+    ``kernel`` (``action_similarities``, ``action_shift``, ``state_variance``,
+    ``shift_weight``)."""
     headings, shifts = nav.nav_kernel_parts(kernel.get('action_similarities'),
                                             kernel.get('action_shift'))
     out = {'action_kernel': lambda env: headings,
            'action_shifts': None if shifts is None else (lambda env: shifts)}
     if kernel.get('state_variance') is not None:
         out['state_variances'] = (float(kernel['state_variance']),) * 2
+    if kernel.get('shift_weight') is not None:
+        out['shift_weight'] = float(kernel['shift_weight'])
     return out
 
 

@@ -135,6 +135,9 @@ def main():
                     "'rvm', 'rvm:NOISE_VAR', 'gp:NOISE_VAR'")
     ap.add_argument('--action-shift', type=float, default=None, metavar='METRES',
                     help="afterstate shift of the state kernel (default the preset's)")
+    ap.add_argument('--shift-weight', type=float, default=None, metavar='W',
+                    help='with --action-shift, the afterstate kernel weight W in (0, 1] '
+                    'beside the product kernel (default 1: the afterstate kernel alone)')
     ap.add_argument('--action-kernel', type=float, nargs=5, default=None, metavar='K',
                     help='similarities of headings 0, 45, 90, 135, 180 degrees apart')
     ap.add_argument('--eval-last', type=int, default=1, metavar='K',
@@ -149,7 +152,8 @@ def main():
     options = parse_set(a.set)
     kernel = {k: v for k, v in (('action_shift', a.action_shift),
                                 ('action_similarities', a.action_kernel),
-                                ('state_variance', a.state_variance)) if v is not None}
+                                ('state_variance', a.state_variance),
+                                ('shift_weight', a.shift_weight)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
              max(1, a.eval_last), max(0, a.eval_every))

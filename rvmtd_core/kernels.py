@@ -8,6 +8,8 @@ paper and a Gaussian kernel over action values share one implementation.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from rvmtd_core._validation import check_finite, check_positive
 
@@ -176,11 +178,18 @@ class StateActionKernel:
     :param action_kernel: a :class:`TableActionKernel`.
     :param action_shifts: optional ``(n_actions, d)`` state offsets, one per action;
         ``None`` (or all zeros): the paper's product kernel.
+    :param shift_weight: with ``action_shifts``, the weight ``w`` in (0, 1] of the
+        afterstate kernel in the sum ``(1 - w) k_s(s, s') k_a + w k_s(s + d_a, s' + d_a')
+        k_a`` (a sum of two kernels, so a kernel): 1, the afterstate kernel alone.
     """
 
-    def __init__(self, state_kernel, action_kernel, action_shifts=None):
+    def __init__(self, state_kernel, action_kernel, action_shifts=None, shift_weight=1.0):
         self.state_kernel = state_kernel
         self.action_kernel = action_kernel
+        w = float(shift_weight)
+        if not (math.isfinite(w) and 0.0 < w <= 1.0):
+            raise ValueError(f'shift_weight must be in (0, 1], got {shift_weight!r}')
+        self.shift_weight = w
         self.action_shifts = None
         if action_shifts is not None:
             shifts = np.asarray(action_shifts, dtype=float)
@@ -214,9 +223,19 @@ class StateActionKernel:
         :return: Gram matrix of shape ``(n, m)``.
         """
         if S2 is None:
-            return self.state_kernel(self._moved(S, A)) * self.action_kernel(A)
-        return (self.state_kernel(self._moved(S, A), self._moved(S2, A2))
-                * self.action_kernel(A, A2))
+            ks = self.state_kernel(self._moved(S, A))
+            if self._mixed:
+                ks = self.shift_weight * ks + (1.0 - self.shift_weight) * self.state_kernel(S)
+            return ks * self.action_kernel(A)
+        ks = self.state_kernel(self._moved(S, A), self._moved(S2, A2))
+        if self._mixed:
+            ks = self.shift_weight * ks + (1.0 - self.shift_weight) * self.state_kernel(S, S2)
+        return ks * self.action_kernel(A, A2)
+
+    @property
+    def _mixed(self):
+        """Whether the kernel sums the afterstate kernel and the product kernel."""
+        return self.action_shifts is not None and self.shift_weight < 1.0
 
     def diag(self, S, A):
         return self.state_kernel.diag(S) * self.action_kernel.diag(A)
@@ -231,13 +250,18 @@ class StateActionKernel:
             ks = self.state_kernel(S, S2)
             return ks[:, None, :] * table[None, :, :]
         moved = self._moved(S2, A2)
-        return np.stack([self.state_kernel(S + d, moved) for d in self.action_shifts],
-                        axis=1) * table[None, :, :]
+        ks = np.stack([self.state_kernel(S + d, moved) for d in self.action_shifts], axis=1)
+        if self._mixed:
+            ks = (self.shift_weight * ks
+                  + (1.0 - self.shift_weight) * self.state_kernel(S, S2)[:, None, :])
+        return ks * table[None, :, :]
 
     def to_config(self):
         out = {'state': self.state_kernel.to_config(), 'action': self.action_kernel.to_config()}
         if self.action_shifts is not None:
             out['action_shifts'] = self.action_shifts.tolist()
+            if self._mixed:
+                out['shift_weight'] = self.shift_weight
         return out
 
     @classmethod
@@ -252,4 +276,5 @@ class StateActionKernel:
             GaussianKernel(state['variances']),
             TableActionKernel(action['table'], name=action.get('name', 'table')),
             config.get('action_shifts'),
+            config.get('shift_weight', 1.0),
         )

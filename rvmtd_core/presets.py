@@ -55,6 +55,8 @@ class TaskPreset:
     learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
     evaluate: object = field(default=None)
     action_shifts: object = field(default=None)
+    #: the afterstate kernel's weight beside the product kernel (see StateActionKernel)
+    shift_weight: float = 1.0
 
     def kernel(self, env, state_variances=None):
         """The task's state-action kernel for ``env``: the Gaussian state kernel (of
@@ -62,7 +64,8 @@ class TaskPreset:
         states the actions lead to when the preset has ``action_shifts``."""
         variances = self.state_variances if state_variances is None else state_variances
         shifts = None if self.action_shifts is None else self.action_shifts(env)
-        return StateActionKernel(GaussianKernel(variances), self.action_kernel(env), shifts)
+        return StateActionKernel(GaussianKernel(variances), self.action_kernel(env), shifts,
+                                 self.shift_weight)
 
 
 def _mountain_car_solved(steps, ret):

@@ -73,10 +73,10 @@ def test_afterstate_kernel_compares_where_the_actions_lead():
     assert _psd(k(S, A))
 
 
-@pytest.mark.parametrize('shift', [0.0, 0.7])
-def test_columns_match_the_gram_matrix(shift):
+@pytest.mark.parametrize('shift, weight', [(0.0, 1.0), (0.7, 1.0), (0.7, 0.3)])
+def test_columns_match_the_gram_matrix(shift, weight):
     k = StateActionKernel(GaussianKernel([0.4, 0.9]), compass_action_kernel(),
-                          compass_shifts(shift))
+                          compass_shifts(shift), shift_weight=weight)
     assert (k.action_shifts is None) == (shift == 0.0)
     rng = np.random.default_rng(2)
     S, S2, A2 = rng.normal(size=(5, 2)), rng.normal(size=(7, 2)), rng.integers(8, size=7)
@@ -100,3 +100,27 @@ def test_afterstate_kernel_config_round_trips():
     np.testing.assert_allclose(k2.action_shifts, k.action_shifts)
     assert 'action_shifts' not in StateActionKernel(GaussianKernel([1.0, 2.0]),
                                                     compass_action_kernel()).to_config()
+
+
+def test_a_shift_weight_sums_the_afterstate_and_the_product_kernels():
+    state, action = GaussianKernel([0.5, 0.8]), compass_action_kernel()
+    plain = StateActionKernel(state, action)
+    after = StateActionKernel(state, action, compass_shifts(0.5))
+    mixed = StateActionKernel(state, action, compass_shifts(0.5), shift_weight=0.25)
+    rng = np.random.default_rng(3)
+    S, A = rng.normal(size=(12, 2)), rng.integers(8, size=12)
+    S2, A2 = rng.normal(size=(5, 2)), rng.integers(8, size=5)
+    np.testing.assert_allclose(mixed(S, A, S2, A2),
+                               0.25 * after(S, A, S2, A2) + 0.75 * plain(S, A, S2, A2))
+    np.testing.assert_allclose(mixed(S, A), 0.25 * after(S, A) + 0.75 * plain(S, A))
+    assert _psd(mixed(S, A))
+    back = StateActionKernel.from_config(mixed.to_config())
+    np.testing.assert_allclose(back(S, A, S2, A2), mixed(S, A, S2, A2))
+    assert 'shift_weight' not in after.to_config()
+
+
+@pytest.mark.parametrize('weight', [0.0, 1.5, float('nan')])
+def test_a_shift_weight_outside_0_1_is_refused(weight):
+    with pytest.raises(ValueError, match='shift_weight'):
+        StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel(),
+                          compass_shifts(0.5), shift_weight=weight)
