@@ -167,6 +167,11 @@ class RVMTDConfig:
         'cut_forget): returns observed to the goal bound Q* from below in a deterministic '
         'task, so they need not go stale as fast; None: forget for them too',
         optional(open_unit_interval))
+    reward_floor: float | None = option(
+        None, 'the learner takes every reward below this as this (reward clipping): a '
+        "rare large penalty (the navigation task's collision, -100) then weighs less on the "
+        'values of the pairs the kernel compares with it; None: the rewards as given',
+        optional(finite))
     explore_goals: int | None = option(
         None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
         'once this many training episodes have reached a terminal state (the goal), so that '
@@ -1504,6 +1509,8 @@ class RVMTD(Learner):
         if self._episode is None:
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        if self.config.reward_floor is not None:
+            r = max(r, self.config.reward_floor)
         ep = self._episode
         ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)

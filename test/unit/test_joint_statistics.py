@@ -358,3 +358,27 @@ def test_statistics_read_from_arrays_do_not_share_the_callers_arrays():
     stats.scaled_add(0.5, stats.plus(stats), 1.0)
     for k, v in arrays.items():
         assert np.array_equal(v, kept[k]), k
+
+
+def _feed_penalised(penalty, **options):
+    """Random-walk episodes where every fourth step costs ``penalty`` instead of -1."""
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=3, **options)
+    rng = np.random.default_rng(12)
+    for episode in range(6):
+        s = rng.normal(size=2)
+        L.begin_episode()
+        for t in range(20):
+            s_next = s + 0.3 * rng.normal(size=2)
+            L.update(s, int(rng.integers(3)), penalty if t % 4 == 3 else -1.0, s_next, None,
+                     t == 19 and episode % 2 == 0)
+            s = s_next
+        L.end_episode()
+    return L
+
+
+def test_reward_floor_is_the_learner_fed_the_floored_rewards():
+    S = np.random.default_rng(13).normal(size=(6, 2))
+    floored = _feed_penalised(-100.0, reward_floor=-10.0).predict(S, [0] * 6)
+    np.testing.assert_allclose(floored, _feed_penalised(-10.0).predict(S, [0] * 6),
+                               rtol=1e-9, atol=1e-9)
+    assert not np.allclose(floored, _feed_penalised(-100.0).predict(S, [0] * 6), atol=1e-3)
