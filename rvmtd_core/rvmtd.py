@@ -170,7 +170,8 @@ class RVMTDConfig:
     reward_floor: float | None = option(
         None, 'the learner takes every reward below this as this (reward clipping): a '
         "rare large penalty (the navigation task's collision, -100) then weighs less on the "
-        'values of the pairs the kernel compares with it; None: the rewards as given',
+        'values of the pairs the kernel compares with it; None (or any value at or below the '
+        'lowest reward): the rewards as given',
         optional(finite))
     explore_goals: int | None = option(
         None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
