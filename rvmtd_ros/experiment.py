@@ -34,8 +34,10 @@ NAV_OPTIMISTIC_VALUE = 0.0
 #: degrees apart (the paper's, Sec. 4.2), and the afterstate shift of the state kernel:
 #: metres along its heading each pair's state is moved before the state kernel compares
 #: it (0: the paper's product kernel; :class:`~rvmtd_core.kernels.StateActionKernel`).
+#: 0.5 m, one compass step, for every method (the paper uses one state kernel for both):
+#: the headings' values are read off where each step leads (docs/RESULTS.md section 43).
 NAV_ACTION_SIMILARITIES = (*COMPASS_SIMILARITIES, 0.0, 0.0)
-NAV_ACTION_SHIFT = 0.0
+NAV_ACTION_SHIFT = 0.5
 #: Learner options of the navigation task over the learners' defaults. Joint targets:
 #: bootstrapped lambda-returns left the values shapeless here (docs/DESIGN.md, "Target
 #: kinds"; docs/RESULTS.md section 9). Exploration by tried pairs in 0.7 m cells, the
@@ -45,10 +47,13 @@ NAV_ACTION_SHIFT = 0.0
 #: faster but lower greedy reach on S1 and gen2: docs/NOTES.md, 2026-12-17). Whole
 #: episodes' rows remembered about 3x longer than the cut rows (0.9997 against 0.999 a
 #: step): the cut rows' optimism must wash out as the frontier moves, the paths driven
-#: need not (docs/RESULTS.md section 36).
+#: need not (docs/RESULTS.md section 36). RVMTD takes rewards below -10 as -10: with the
+#: afterstate kernel a collision's -100 in a doorway reaches every step through it and
+#: closes the doorway (docs/NOTES.md, 2026-12-21; docs/RESULTS.md section 43).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
-                    'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999}
+                    'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
+                    'reward_floor': -10.0}
 
 
 def nav_learner_configs():

@@ -161,8 +161,10 @@ def test_the_navigation_kernel_moves_pairs_by_the_action_shift():
     from rvmtd_ros.experiment import NavigationEnv, nav_kernel_parts, nav_preset
 
     env = NavigationEnv('s1')
-    plain = nav_preset('s1').kernel(env)
+    plain = nav_preset('s1', action_shift=0.0).kernel(env)
     assert plain.action_shifts is None
+    np.testing.assert_allclose(nav_preset('s1').kernel(env).action_shifts,
+                               nav_preset('s1', action_shift=0.5).kernel(env).action_shifts)
     k = nav_preset('s1', action_similarities=[1, 1, 1, 1, 1], action_shift=0.5).kernel(env)
     # east from (0, 0) and west from (1, 0) both end at (0.5, 0): the same afterstate
     assert k(np.zeros((1, 2)), [0], np.array([[1.0, 0.0]]), [4])[0, 0] == pytest.approx(1.0)
