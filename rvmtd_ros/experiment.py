@@ -2,8 +2,9 @@
 ``nav:PATH`` (any task file).
 
 The navigation task runs headless on the simulator core (no ROS), with the paper's
-settings for it (Sec. 4.2): Gaussian state kernel of variance 1 over ``(x, y)``, the
-compass action kernel, gamma 0.99; the environment's action mask (headings the sensors
+settings for it (Sec. 4.2) but one: Gaussian state kernel of variance 1 over ``(x, y)``,
+compared at the place each compass step leads (``NAV_ACTION_SHIFT``; 0 is the paper's),
+the compass action kernel, gamma 0.99; the environment's action mask (headings the sensors
 show blocked) is on, as in the learner node.
 """
 
