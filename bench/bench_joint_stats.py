@@ -191,8 +191,9 @@ def commit_cost(sizes, seconds=0.5):
         stats, rows = (RowStatistics.from_rows(rng.normal(size=(20, M)), rng.normal(size=20), K)
                        for _ in range(2))
         times = {}
-        for name, add in (('out of place', lambda w: out_of_place(stats, 0.999, rows, w)),
-                          ('in place', lambda w: stats.scaled_add(0.999, rows, w))):
+        adds = (('out of place', lambda w, s=stats, r=rows: out_of_place(s, 0.999, r, w)),
+                ('in place', lambda w, s=stats, r=rows: s.scaled_add(0.999, r, w)))
+        for name, add in adds:
             for weight in (1.0, 0.0):
                 n, t0 = 0, time.perf_counter()
                 while time.perf_counter() - t0 < seconds:

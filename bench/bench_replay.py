@@ -125,8 +125,8 @@ def main():
                          "options over it, e.g. forget=1.0; 'none' for no change; "
                          "action_shift=METRES replays into the afterstate kernel")
     ap.add_argument('--base', choices=['joint', 'preset'], default='joint',
-                    help="what the --variants change: the joint rows without the cuts, "
-                         "or the navigation default")
+                    help='what the --variants change: the joint rows without the cuts, '
+                         'or the navigation default')
     ap.add_argument('--no-dense', action='store_true',
                     help='skip the dense refit of each replayed model')
     ap.add_argument('--no-defaults', action='store_true',
