@@ -19,11 +19,16 @@ import numpy as np
 import rvmtd_core.experiment as core_experiment
 from bench_nav import parse_set, train_headless, world_path
 from bench_targets import refit_variants
-from rvmtd_core.kernels import StateActionKernel, compass_shifts
+from rvmtd_core.kernels import StateActionKernel
 from rvmtd_core.presets import make_learner
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
-from rvmtd_ros.experiment import NAV_LEARNER_OPTS, NAV_NU, NAV_OPTIMISTIC_VALUE
+from rvmtd_ros.experiment import (
+    NAV_LEARNER_OPTS,
+    NAV_NU,
+    NAV_OPTIMISTIC_VALUE,
+    nav_kernel_parts,
+)
 
 
 class Recording:
@@ -63,12 +68,12 @@ def replay(episodes, kernel, options):
 
 def variant_kernel(kernel, options):
     """``kernel``, or with ``options['action_shift']`` (metres, popped from ``options``)
-    the same state and action kernels comparing where the compass steps lead."""
+    the same state and action kernels with the navigation task's shifts of that length
+    (:func:`~rvmtd_ros.experiment.nav_kernel_parts`; 0: the product kernel)."""
     if 'action_shift' not in options:
         return kernel
-    shift = float(options.pop('action_shift'))
-    return StateActionKernel(kernel.state_kernel, kernel.action_kernel,
-                             compass_shifts(shift) if shift > 0 else None)
+    _, shifts = nav_kernel_parts(action_shift=options.pop('action_shift'))
+    return StateActionKernel(kernel.state_kernel, kernel.action_kernel, shifts)
 
 
 def run(world, source, seed, episodes, extra=(), defaults=True, starts=30, base='joint',
@@ -121,7 +126,7 @@ def main():
     ap.add_argument('--episodes', type=int, default=100)
     ap.add_argument('--jobs', type=int, default=1)
     ap.add_argument('--variants', nargs='*', default=[], metavar='NAME=VALUE,...',
-                    help="more 'rvmtd joint' variants, each a comma-separated list of "
+                    help="more variants of --base, each a comma-separated list of "
                          "options over it, e.g. forget=1.0; 'none' for no change; "
                          "action_shift=METRES replays into the afterstate kernel")
     ap.add_argument('--base', choices=['joint', 'preset'], default='joint',
