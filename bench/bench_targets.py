@@ -1,6 +1,7 @@
 """One headless navigation run per (world, method, seed, target option), printed as a JSON
-line: last-50 mean return, goals in training, greedy reach from the 30 evaluation starts and
-compass steps per second. For comparing learner options (``--targets``) on the same seeds.
+line: last-50 and last-100 mean return, goals in training, greedy reach from the 30
+evaluation starts and compass steps per second. For comparing learner options
+(``--targets``) on the same seeds.
 
     .venv/bin/python bench/bench_targets.py --worlds s1 s2 --methods rvmtd gptd --seeds 0 1 2
     .venv/bin/python bench/bench_targets.py --worlds s1 --methods rvmtd --targets kbrl
@@ -109,6 +110,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     return {'world': world, 'method': method, 'targets': targets or 'default',
             'options': options or {}, 'kernel': kernel or {}, 'epsilon': epsilon, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
+            'last100_return': float(np.mean(returns[-100:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
             'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
