@@ -49,6 +49,7 @@ def refit_variants(learner, world, starts, variants):
         else:
             raise ValueError(f'refit variant {v!r}: rvm, rvm:V or gp:V')
         model._publish_model(model.offset)
+        model._keep_greedy([])  # greedy on this fit, not on the mean of the kept models
         ev = evaluate_greedy(model, world_path(world), starts)
         out[v] = {'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
                   'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
