@@ -27,7 +27,12 @@ import time
 
 import numpy as np
 from bench_nav import world_path
-from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+from rvmtd_core.kernels import (
+    GaussianKernel,
+    StateActionKernel,
+    compass_action_kernel,
+    compass_shifts,
+)
 from rvmtd_core.rvmtd import RVMTD
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
@@ -68,11 +73,14 @@ def sample_optimum(env, opt, n, rng, oversample=8):
     return np.array(S), np.array(Q), np.array(M)
 
 
-def masked_pairs(S, Q, M, variance, nu):
+def masked_pairs(S, Q, M, variance, nu, shift=0.0):
     """The allowed (state, heading) pairs of the samples, their ``Q*``, and an RVMTD
-    learner of the paper's kernel with the given state variance whose ALD dictionary has
-    seen them: ``(learner, states, actions, values)``."""
-    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel())
+    learner of the paper's kernel with the given state variance (its state kernel at the
+    afterstates ``shift`` metres along each heading when ``shift`` > 0, as the navigation
+    default's) whose ALD dictionary has seen them: ``(learner, states, actions, values)``."""
+    shifts = compass_shifts(shift) if shift > 0 else None
+    kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel(),
+                               action_shifts=shifts)
     learner = RVMTD(kernel, nu=nu)
     keep = M.reshape(-1)
     Sa = np.repeat(S, 8, axis=0)[keep]
@@ -89,7 +97,7 @@ def _rvm(noise):
     return FastRVM(max_iter=5000, fit_noise=False, noise_var=float(noise))
 
 
-def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
+def fit_ceiling(S, Q, M, variance, nu, fit='rvm', shift=0.0):
     """A model of the masked ``Q*`` values on an ALD dictionary of the pairs, in one batch.
 
     :param fit: ``'rvm'``, the fast RVM with its noise estimated (RVMTD's fit);
@@ -101,7 +109,7 @@ def fit_ceiling(S, Q, M, variance, nu, fit='rvm'):
         of the dictionary's span in an orthonormal basis of the kernel's feature space, so
         that with every coordinate kept it is the dense fit's prior.
     """
-    learner, Sa, A, y = masked_pairs(S, Q, M, variance, nu)
+    learner, Sa, A, y = masked_pairs(S, Q, M, variance, nu, shift)
     D = learner.dictionary
     Phi = D.features(Sa, A)
     kind, _, noise = fit.partition(':')
@@ -250,6 +258,10 @@ def main(argv=None):
                          '(dense subset-of-regressors GP, noise variance V); geo-rvm, '
                          'geo-sor:V: the same with the geodesic Gaussian kernel of the map')
     ap.add_argument('--points', type=int, default=2000, help='sampled positions per world')
+    ap.add_argument('--action-shift', type=float, default=0.0, metavar='METRES',
+                    help="compare the states where each heading's step leads, METRES along "
+                         "it (the navigation default's 0.5; 0: the paper's product kernel); "
+                         'not with the geodesic fits')
     ap.add_argument('--starts', type=int, default=30)
     args = ap.parse_args(argv)
     print('| world | state variance | fit | dictionary | relevance vectors | rmse | greedy reach '
@@ -268,7 +280,7 @@ def main(argv=None):
                 learner, rmse, n_dict, kept = fit_geodesic(S, Q, M, var, args.nu, fit[4:],
                                                            fields)
             else:
-                learner, rmse = fit_ceiling(S, Q, M, var, args.nu, fit)
+                learner, rmse = fit_ceiling(S, Q, M, var, args.nu, fit, args.action_shift)
                 n_dict, kept = len(learner.dictionary), learner.relevance_vectors
             fit_s = time.perf_counter() - t0
             ev = evaluate_greedy(learner, starts=starts, env=NavigationEnv(world_path(world)))
