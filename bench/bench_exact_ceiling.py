@@ -27,16 +27,12 @@ import time
 
 import numpy as np
 from bench_nav import world_path
-from rvmtd_core.kernels import (
-    GaussianKernel,
-    StateActionKernel,
-    compass_action_kernel,
-    compass_shifts,
-)
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
 from rvmtd_core.rvmtd import RVMTD
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy, evaluation_starts
+from rvmtd_ros.experiment import nav_kernel_parts
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from scipy.linalg import solve_triangular
@@ -78,7 +74,7 @@ def masked_pairs(S, Q, M, variance, nu, shift=0.0):
     learner of the paper's kernel with the given state variance (its state kernel at the
     afterstates ``shift`` metres along each heading when ``shift`` > 0, as the navigation
     default's) whose ALD dictionary has seen them: ``(learner, states, actions, values)``."""
-    shifts = compass_shifts(shift) if shift > 0 else None
+    _, shifts = nav_kernel_parts(action_shift=shift)
     kernel = StateActionKernel(GaussianKernel((variance, variance)), compass_action_kernel(),
                                action_shifts=shifts)
     learner = RVMTD(kernel, nu=nu)
