@@ -23,6 +23,14 @@ from rvmtd_core.kbrl import KBRLPolicy
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
+from rvmtd_ros.task import NavigationTask
+
+
+def collisions(row, task=NavigationTask):
+    """The collisions of one episode's result row: each costs ``collision_reward`` in
+    place of ``step_reward``, so they are what the return lacks beyond the steps."""
+    lost = task.step_reward * int(row['steps']) - float(row['return'])
+    return round(lost / (task.step_reward - task.collision_reward))
 
 
 def refit_variants(learner, world, starts, variants):
@@ -108,11 +116,14 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
         extra['noise_var'] = (1.0 / learner.rvm.beta_) if learner.rvm.beta_ else None
     returns = [float(r['return']) for r in rows]
     steps = sum(int(r['steps']) for r in rows)
+    last = rows[-100:]
     return {'world': world, 'method': method, 'targets': targets or 'default',
             'options': options or {}, 'kernel': kernel or {}, 'epsilon': epsilon, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'last100_return': float(np.mean(returns[-100:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
+            'last100_goals': int(sum(r['outcome'] == 'goal' for r in last)),
+            'last100_collisions': float(np.mean([collisions(r) for r in last])),
             'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
             'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
             'steps_per_s': steps / wall, 'wall_s': wall,
