@@ -173,6 +173,14 @@ class RVMTDConfig:
         'values of the pairs the kernel compares with it; None (or any value at or below the '
         'lowest reward): the rewards as given',
         optional(finite))
+    floor_cell: float | None = option(
+        None, "with reward_floor: what the floor takes off a reward (a collision's -90 "
+        'under a floor of -10) is kept in a table of (cell, action) pairs, cells of this '
+        'side in standard deviations of the state kernel per dimension, and its mean per '
+        'pair is added to the action values the robot acts on; so a pair that collided '
+        'costs its full penalty there while the kernel only spreads the floored reward '
+        '(pairs not yet tried: nothing added); None: the clipped part is dropped',
+        optional(positive))
     explore_goals: int | None = option(
         None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
         'once this many training episodes have reached a terminal state (the goal), so that '
@@ -246,11 +254,14 @@ class RVMTDConfig:
         if self.posterior_sample and self.rvm_basis != 'kernel':
             raise ValueError("RVMTDConfig: posterior_sample needs rvm_basis='kernel' (the "
                              "weights' posterior is over the kernel columns)")
+        if self.floor_cell is not None and self.reward_floor is None:
+            raise ValueError('RVMTDConfig: floor_cell needs a reward_floor (it keeps what '
+                             'the floor takes off the rewards)')
         if self.goal_forget is not None and self.targets != 'joint':
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
-                             'novelty_cell', 'novelty_share', 'td_weight',
+                             'novelty_cell', 'novelty_share', 'td_weight', 'floor_cell',
                              'posterior_sample'))
 
     @property
@@ -800,7 +811,7 @@ class LambdaTargets(RowTargets):
         V_next = np.zeros(T)
         if T > 1:
             allowed = np.asarray(ep.allowed[:-1])  # masks of S[1:]
-            V_next[:-1] = np.where(allowed, model.q_values_batch(S[1:]), -np.inf).max(1)
+            V_next[:-1] = np.where(allowed, model.values_batch(S[1:]), -np.inf).max(1)
         V_next = model.cap(V_next)
         V_next[-1] = model.bootstrap(ep)
         # lambda-return, backwards; the last step bootstraps fully.
@@ -1275,6 +1286,8 @@ class RVMTD(Learner):
         self.goals_ = 0
         #: the (cell, action) pairs tried (``novelty='visits'``)
         self.visited_ = set()
+        #: ``floor_cell``: per (cell, action), [what the floor took off, tries]
+        self.floor_table_ = {}
         #: every episode in progress (several robots share the learner: see
         #: :meth:`~rvmtd_core.learner.Learner.swap_episode`), in the order they began
         self.open_episodes_ = []
@@ -1382,7 +1395,29 @@ class RVMTD(Learner):
         return self.q_values_batch(s, explore)[0]
 
     def q_values_batch(self, S, explore=True):
-        """Action values of many states.
+        """Action values of many states: :meth:`values_batch`, plus (``floor_cell``) the
+        mean of what the reward floor took off each tried (cell, action) pair."""
+        Q = self.values_batch(S, explore)
+        if self.floor_table_:
+            Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
+        return Q
+
+    def floor_penalties(self, S):
+        """``(m, n_actions)``: per state of ``S`` and action, the mean of what the reward
+        floor took off that pair's rewards in its ``floor_cell`` cell (0 untried)."""
+        side = self.config.floor_cell * np.sqrt(self.kernel.state_kernel.variances)
+        out = np.zeros((S.shape[0], self.n_actions))
+        table = self.floor_table_
+        for i, key in enumerate(map(tuple, np.floor(S / side).astype(np.int64).tolist())):
+            for a in range(self.n_actions):
+                entry = table.get((key, a))
+                if entry is not None:
+                    out[i, a] = entry[0] / entry[1]
+        return out
+
+    def values_batch(self, S, explore=True):
+        """Action values of many states, as the model gives them (what the targets
+        bootstrap from).
 
         :param S: states ``(m, d)``.
         :param explore: value pairs the dictionary cannot represent at the optimistic bound
@@ -1473,7 +1508,8 @@ class RVMTD(Learner):
         ``max_a Q(s', a)`` over the allowed actions, capped at the optimistic bound."""
         if ep.terminal or ep.last_state is None:
             return 0.0
-        return float(self.cap(self.q_values(ep.last_state)[ep.last_allowed].max()))
+        values = self.values_batch(ep.last_state[None])[0]
+        return float(self.cap(values[ep.last_allowed].max()))
 
     def cap(self, v):
         """Bootstrapped values held at or under the optimistic bound, when one is given.
@@ -1510,8 +1546,15 @@ class RVMTD(Learner):
         if self._episode is None:
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
-        if self.config.reward_floor is not None:
-            r = max(r, self.config.reward_floor)
+        floor = self.config.reward_floor
+        if floor is not None:
+            if self.config.floor_cell is not None:
+                side = self.config.floor_cell * np.sqrt(self.kernel.state_kernel.variances)
+                key = (tuple(np.floor(s / side).astype(np.int64).tolist()), a)
+                entry = self.floor_table_.setdefault(key, [0.0, 0])
+                entry[0] += min(r - floor, 0.0)
+                entry[1] += 1
+            r = max(r, floor)
         ep = self._episode
         ep.last_allowed = allowed_actions(allowed_next, self.n_actions)
         added, idx, _, coef, _ = self.dictionary.observe(s, a)
@@ -1574,6 +1617,24 @@ class RVMTD(Learner):
         return list(zip(np.split(states, cuts), np.split(actions, cuts),
                         np.split(weights, cuts), offsets.tolist()))
 
+    def _floor_table_from(self, arrays):
+        pairs = np.asarray(arrays.get('floor_pairs', np.zeros((0, self.n_dims + 1))))
+        sums = np.asarray(arrays.get('floor_sums', np.zeros(0)), dtype=float).reshape(-1)
+        tries = np.asarray(arrays.get('floor_tries', np.zeros(0)), dtype=np.int64).reshape(-1)
+        n = len(pairs)
+        if (pairs.ndim != 2 or pairs.shape[1] != self.n_dims + 1 or sums.shape != (n,)
+                or tries.shape != (n,)):
+            raise ValueError(f'model file: floor table of inconsistent shapes (pairs '
+                             f'{pairs.shape}, sums {sums.shape}, tries {tries.shape}; expected '
+                             f'(n, {self.n_dims + 1}), (n,), (n,))')
+        if n and (tries.min() < 1 or not np.all(np.isfinite(sums)) or sums.max() > 0
+                  or pairs[:, -1].min() < 0 or pairs[:, -1].max() >= self.n_actions):
+            raise ValueError('model file: floor table with tries under 1, sums that are not '
+                             'finite or above 0, or an action outside '
+                             f'0..{self.n_actions - 1}')
+        return {(tuple(int(v) for v in row[:-1]), int(row[-1])): [float(t), int(c)]
+                for row, t, c in zip(pairs, sums, tries)}
+
     def get_config(self):
         return {'kernel': self.kernel.to_config(), **as_dict(self.config)}
 
@@ -1593,6 +1654,12 @@ class RVMTD(Learner):
             arrays['greedy_weights'] = np.concatenate(weights)
             arrays['greedy_offsets'] = np.asarray(offsets, dtype=float)
             arrays['greedy_counts'] = np.array([w.size for w in weights], dtype=np.int64)
+        if self.floor_table_:
+            keys = sorted(self.floor_table_)
+            arrays['floor_pairs'] = np.array([(*cell, a) for cell, a in keys], dtype=np.int64)
+            arrays['floor_sums'] = np.array([self.floor_table_[k][0] for k in keys])
+            arrays['floor_tries'] = np.array([self.floor_table_[k][1] for k in keys],
+                                             dtype=np.int64)
         if self.visited_:
             arrays['visited'] = np.array([(*cell, a) for cell, a in sorted(self.visited_)],
                                          dtype=np.int64)
@@ -1610,6 +1677,7 @@ class RVMTD(Learner):
             raise ValueError(f'model file: visited pairs of shape {visited.shape}, expected '
                              f'(n, {self.n_dims + 1})')
         self.visited_ = {(tuple(int(v) for v in row[:-1]), int(row[-1])) for row in visited}
+        self.floor_table_ = self._floor_table_from(arrays)
         self._keep_greedy(self._greedy_snapshots_from(arrays))
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')

@@ -382,3 +382,41 @@ def test_reward_floor_is_the_learner_fed_the_floored_rewards():
     np.testing.assert_allclose(floored, _feed_penalised(-10.0).predict(S, [0] * 6),
                                rtol=1e-9, atol=1e-9)
     assert not np.allclose(floored, _feed_penalised(-100.0).predict(S, [0] * 6), atol=1e-3)
+
+
+def test_floor_table_adds_the_clipped_part_per_cell_and_action_to_the_acted_on_values(
+        tmp_path):
+    plain = _feed_penalised(-100.0, reward_floor=-10.0)
+    table = _feed_penalised(-100.0, reward_floor=-10.0, floor_cell=0.5)
+    S = np.random.default_rng(13).normal(size=(6, 2))
+    # the model is fitted to the floored rewards either way
+    np.testing.assert_allclose(table.predict(S, [0] * 6), plain.predict(S, [0] * 6),
+                               rtol=1e-9, atol=1e-9)
+    # the table: per pair, the sum of (reward - floor) below the floor over its tries
+    side = 0.5 * np.sqrt(table.kernel.state_kernel.variances)
+    entries = [(key, a, v) for (key, a), v in table.floor_table_.items()]
+    assert any(v[0] < 0 for _, _, v in entries) and any(v[0] == 0 for _, _, v in entries)
+    assert all(v[0] % -90.0 == 0 and v[1] >= 1 for _, _, v in entries)
+    key, a, (total, tries) = min(entries, key=lambda e: e[2][0] / e[2][1])
+    s = (np.array(key) + 0.5) * side
+    acted = table.q_values(s)
+    model = table.values_batch(s[None])[0]
+    assert acted[a] - model[a] == pytest.approx(total / tries)
+    assert total / tries <= -90.0 / tries < 0
+    # a cell nobody was in gets nothing added
+    far = np.array([50.0, 50.0])
+    np.testing.assert_array_equal(table.q_values(far), table.values_batch(far[None])[0])
+    save_model(tmp_path / 'm.npz', table)
+    loaded, _ = load_model(tmp_path / 'm.npz')
+    assert loaded.floor_table_ == table.floor_table_
+    np.testing.assert_allclose(loaded.q_values(s), acted)
+
+
+def test_floor_table_needs_a_floor_and_a_sound_file(tmp_path):
+    with pytest.raises(ValueError, match='floor_cell needs a reward_floor'):
+        RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', floor_cell=0.5)
+    L = _feed_penalised(-100.0, reward_floor=-10.0, floor_cell=0.5)
+    arrays = L.get_arrays()
+    arrays['floor_tries'] = np.zeros_like(arrays['floor_tries'])
+    with pytest.raises(ValueError, match='floor table'):
+        L.set_arrays(arrays)
