@@ -27,10 +27,11 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 
-def kernel_matrix(X, Y, variance, radius=3.0):
+def kernel_matrix(X, Y, variance, radius=3.0, tree=None):
     """Truncated Gaussian kernel ``exp(-|x - y|^2 / (2 variance))`` between the rows of
     ``X`` ``(m, d)`` and ``Y`` ``(n, d)``, zero beyond ``radius`` standard deviations.
 
+    :param tree: a ``cKDTree`` of ``Y``, when one is kept (it is built otherwise).
     :return: a CSR matrix ``(m, n)``.
     """
     X, Y = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(Y, float))
@@ -38,7 +39,8 @@ def kernel_matrix(X, Y, variance, radius=3.0):
         raise ValueError(f'kernel variance must be > 0, got {variance!r}')
     if len(X) == 0 or len(Y) == 0:
         return sparse.csr_matrix((len(X), len(Y)))
-    pairs = cKDTree(X).sparse_distance_matrix(cKDTree(Y), radius * np.sqrt(variance),
+    pairs = cKDTree(X).sparse_distance_matrix(cKDTree(Y) if tree is None else tree,
+                                              radius * np.sqrt(variance),
                                               output_type='ndarray')
     k = np.exp(-pairs['v'] ** 2 / (2.0 * variance))
     return sparse.csr_matrix((k, (pairs['i'], pairs['j'])), shape=(len(X), len(Y)))
@@ -141,6 +143,7 @@ class KBRLValues:
         M[~M.any(1)] = True
         self.M = M
         self.by_action = [np.flatnonzero(A == a) for a in range(self.n_actions)]
+        self._trees = [cKDTree(S[J]) if J.size else None for J in self.by_action]
         V = np.full(A.size, self.optimistic)
         if V0 is not None:
             V0 = np.asarray(V0, float)
@@ -165,7 +168,7 @@ class KBRLValues:
         """Normalised weights ``(m, n_a)`` of action ``a``'s transitions at ``X`` and the
         rows that are known (mass at least ``min_mass``)."""
         J = self.by_action[a]
-        K = kernel_matrix(X, self.S[J], self.variance, self.radius)
+        K = kernel_matrix(X, self.S[J], self.variance, self.radius, self._trees[a])
         mass = np.asarray(K.sum(1)).ravel()
         known = mass >= self.min_mass
         inv = np.where(known, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)

@@ -420,3 +420,28 @@ def test_floor_table_needs_a_floor_and_a_sound_file(tmp_path):
     arrays['floor_tries'] = np.zeros_like(arrays['floor_tries'])
     with pytest.raises(ValueError, match='floor table'):
         L.set_arrays(arrays)
+
+
+def test_kbrl_greedy_values_are_the_fixed_point_of_the_true_rewards(tmp_path):
+    from rvmtd_core.kbrl import KBRLValues
+
+    L = _feed_penalised(-100.0, reward_floor=-10.0, greedy_values='kbrl', kbrl_variance=0.2)
+    plain = _feed_penalised(-100.0, reward_floor=-10.0)
+    assert len(L.transitions_) == 120
+    assert L.transitions_.arrays()[2].min() == -100.0  # the reward before the floor
+    S, _, _, _, _, _ = L.transitions_.arrays()
+    X = np.vstack([S[:5] + 0.01, [[40.0, 40.0]]])  # near the data, and far from it
+    fixed = KBRLValues(L.transitions_, L.gamma, 0.2, L.config.kbrl_min_mass,
+                       unknown='ignore', tol=1e-9, max_iter=20000).q_values(X, np.nan)
+    greedy = L.q_values_batch(X, explore=False)
+    known = ~np.isnan(fixed)
+    assert known[:5].any() and not known[5].any()
+    np.testing.assert_allclose(greedy[known], fixed[known], atol=5e-3)
+    # unknown pairs: the model's own greedy values, as without the option
+    model = plain.q_values_batch(X, explore=False)
+    np.testing.assert_allclose(greedy[~known], model[~known], rtol=1e-9, atol=1e-9)
+    # training acts on the model as without the option
+    np.testing.assert_allclose(L.q_values_batch(X), plain.q_values_batch(X), atol=1e-9)
+    save_model(tmp_path / 'm.npz', L)
+    loaded, _ = load_model(tmp_path / 'm.npz')
+    np.testing.assert_allclose(loaded.q_values_batch(X, explore=False), greedy, atol=1e-6)
