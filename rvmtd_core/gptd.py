@@ -24,6 +24,7 @@ from rvmtd_core.config import (
 )
 from rvmtd_core.control import argmax_random
 from rvmtd_core.dictionary import ALDDictionary
+from rvmtd_core.kbrl import GreedyKBRL
 from rvmtd_core.learner import Learner, build_config, coerce_floats
 
 
@@ -36,10 +37,19 @@ class GPTDConfig:
     sigma: float = option(1.0, 'observation noise standard deviation', positive)
     max_dictionary: int | None = option(None, 'cap on the dictionary size; None for none',
                                         optional(count))
+    greedy_values: str = option(
+        'model', "the greedy values (explore=False): 'model', the GP's posterior mean; "
+        "'kbrl', the fixed point of kernel-based RL over every transition seen, the GP's "
+        "where a pair is unknown (as RVMTD's option of the name); training acts on the GP",
+        choices=('model', 'kbrl'))
+    kbrl_variance: float = option(
+        0.075, "'kbrl' greedy values: variance of the Gaussian state kernel", positive)
+    kbrl_min_mass: float = option(
+        0.5, "'kbrl' greedy values: kernel mass under which a pair is unknown", positive)
 
     def __post_init__(self):
         validate(self)
-        coerce_floats(self, ('nu', 'gamma', 'sigma'))
+        coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass'))
 
 
 class _PrivateEpisode:
@@ -72,13 +82,23 @@ class GPTD(Learner):
         self._concurrent = False  # several robots' episodes at once (concurrent_episodes)
         self._private = None  # the episode in, in that mode
         self._shared_model = None  # (alpha, C) of the shared model while a private one is in
+        #: ``greedy_values='kbrl'``: every transition and their fixed point
+        self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
+            self.n_dims, self.n_actions, config.gamma, config.kbrl_variance,
+            config.kbrl_min_mass)
 
     def q_values(self, s, explore=True):
-        return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1))[0]
+        return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]
 
     def q_values_batch(self, S, explore=True):
-        self._pad()  # entries another robot's episode added: no data on them yet
         S = np.atleast_2d(np.asarray(S, dtype=float))
+        Q = self._posterior_mean(S)
+        if not explore and self.greedy_kbrl_ is not None and len(self.greedy_kbrl_):
+            return self.greedy_kbrl_.values(S, Q)
+        return Q
+
+    def _posterior_mean(self, S):
+        self._pad()  # entries another robot's episode added: no data on them yet
         D = self.dictionary
         if len(D) == 0:
             return np.zeros((S.shape[0], self.n_actions))
@@ -172,6 +192,8 @@ class GPTD(Learner):
 
     def update(self, s, a, r, s_next, a_next, terminal, allowed_next=None):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
+        if self.greedy_kbrl_ is not None:
+            self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
         if self._private is not None:
             self._pad()
             if a_next is None and not terminal:  # resolved once, for the replay too
@@ -254,6 +276,8 @@ class GPTD(Learner):
         arrays = dict(self.dictionary.get_state())
         arrays.update({'alpha': self.alpha_, 'C': self.C_,
                        'episodes': np.array([self.episodes_])})
+        if self.greedy_kbrl_ is not None:
+            arrays.update(self.greedy_kbrl_.to_arrays())
         return arrays
 
     def set_arrays(self, arrays):
@@ -261,6 +285,8 @@ class GPTD(Learner):
         self.alpha_ = np.asarray(arrays['alpha'], dtype=float)
         self.C_ = np.asarray(arrays['C'], dtype=float)
         self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
+        if self.greedy_kbrl_ is not None:
+            self.greedy_kbrl_.set_arrays(arrays)
         n = len(self.dictionary)
         if self.alpha_.shape != (n,) or self.C_.shape != (n, n):
             raise ValueError('GPTD arrays in the model file have inconsistent shapes')

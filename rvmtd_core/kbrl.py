@@ -204,6 +204,59 @@ class KBRLValues:
         return Q[np.arange(self.A.size), self.A]
 
 
+class GreedyKBRL:
+    """A learner's greedy values as the KBRL fixed point of every transition it saw
+    (the learners' ``greedy_values='kbrl'``): unknown pairs left out of the max over
+    actions (``unknown='ignore'``), and valued by the learner's own model where asked for.
+    The fixed point is solved when first asked for after new transitions, from the last
+    solution's values.
+
+    :param gamma: discount factor. :param variance: the state kernel's variance.
+    :param min_mass: kernel mass under which a pair is unknown.
+    :param optimistic: the value of a next state with no known action (an upper bound on
+        the return: 0 for rewards that are never positive).
+    """
+
+    PREFIX = 'greedy_kbrl_'
+
+    def __init__(self, n_dims, n_actions, gamma, variance, min_mass, optimistic=0.0):
+        self.store = TransitionStore(n_dims, n_actions)
+        self.gamma, self.variance, self.min_mass = gamma, variance, min_mass
+        self.optimistic = optimistic
+        self._solved = None  # (transitions, KBRLValues)
+
+    def __len__(self):
+        return len(self.store)
+
+    def add(self, s, a, r, s_next, terminal, allowed_next=None):
+        self.store.add(s, a, r, s_next, terminal, allowed_next)
+
+    def solution(self):
+        """The :class:`KBRLValues` of the transitions so far."""
+        n = len(self.store)
+        if self._solved is None or self._solved[0] != n:
+            old = None if self._solved is None else self._solved[1].V_
+            self._solved = (n, KBRLValues(self.store, self.gamma, self.variance,
+                                          self.min_mass, optimistic=self.optimistic,
+                                          unknown='ignore', V0=old, tol=1e-4))
+        return self._solved[1]
+
+    def values(self, S, fallback):
+        """``Q`` ``(m, n_actions)`` at states ``S``: the fixed point's where a pair is known,
+        ``fallback``'s (same shape) where not."""
+        Q = self.solution().q_values(S, np.nan)
+        return np.where(np.isnan(Q), fallback, Q)
+
+    def to_arrays(self):
+        return self.store.to_arrays(self.PREFIX) if len(self.store) else {}
+
+    def set_arrays(self, arrays):
+        self.store = TransitionStore(self.store.n_dims, self.store.n_actions)
+        if self.PREFIX + 'A' in arrays:
+            self.store.set_arrays(arrays, self.PREFIX)
+        self._solved = None
+
+
 class KBRLPolicy:
     """A learner-like view of a :class:`KBRLValues` for greedy rollouts
     (:func:`rvmtd_core.control.select_action`): acting on the KBRL ``Q`` itself where it

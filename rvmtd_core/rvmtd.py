@@ -74,7 +74,7 @@ from rvmtd_core.config import (
 )
 from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.kbrl import KBRLValues, TransitionStore
+from rvmtd_core.kbrl import GreedyKBRL, KBRLValues, TransitionStore
 from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM, WhitenedRVM
 from scipy.linalg import solve_banded
@@ -1293,8 +1293,10 @@ class RVMTD(Learner):
         #: the (cell, action) pairs tried (``novelty='visits'``)
         self.visited_ = set()
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
-        self.transitions_ = TransitionStore(self.n_dims, self.n_actions)
-        self._kbrl_greedy = None  # the fixed point of the transitions so far, when solved
+        self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
+            self.n_dims, self.n_actions, config.gamma, config.kbrl_variance,
+            config.kbrl_min_mass, 0.0 if config.optimistic_value is None
+            else config.optimistic_value)
         #: ``floor_cell``: per (cell, action), [what the floor took off, tries]
         self.floor_table_ = {}
         #: every episode in progress (several robots share the learner: see
@@ -1439,9 +1441,8 @@ class RVMTD(Learner):
         greedy = None if explore else self.greedy_model()
         model = (self._model_values(S, *greedy) if greedy is not None
                  else self.latest_values(S) if not explore else None)
-        if not explore and self.config.greedy_values == 'kbrl' and len(self.transitions_):
-            Q = self.kbrl_greedy().q_values(S, np.nan)
-            return np.where(np.isnan(Q), model, Q)
+        if not explore and self.greedy_kbrl_ is not None and len(self.greedy_kbrl_):
+            return self.greedy_kbrl_.values(S, model)
         if model is not None:
             return model
         Q = self._sampled_values(S)
@@ -1451,20 +1452,6 @@ class RVMTD(Learner):
                 return Q + self.residuals(S) * (bound - Q)
             Q = np.where(self.novel(S), bound, Q)
         return Q
-
-    def kbrl_greedy(self):
-        """``greedy_values='kbrl'``: the :class:`~rvmtd_core.kbrl.KBRLValues` fixed point of
-        every transition so far, solved when first asked for after new transitions (from
-        the last solution's values)."""
-        cached = self._kbrl_greedy
-        if cached is None or cached[0] != len(self.transitions_):
-            c = self.config
-            old = None if cached is None else cached[1].V_
-            values = KBRLValues(self.transitions_, c.gamma, c.kbrl_variance, c.kbrl_min_mass,
-                                optimistic=0.0 if c.optimistic_value is None
-                                else c.optimistic_value, unknown='ignore', V0=old, tol=1e-4)
-            self._kbrl_greedy = cached = (len(self.transitions_), values)
-        return cached[1]
 
     @property
     def exploring(self):
@@ -1574,8 +1561,8 @@ class RVMTD(Learner):
         if self._episode is None:
             raise RuntimeError('update() called outside an episode: call begin_episode()')
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
-        if self.config.greedy_values == 'kbrl':
-            self.transitions_.add(s, a, r, s_next, terminal, allowed_next)
+        if self.greedy_kbrl_ is not None:
+            self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
         floor = self.config.reward_floor
         if floor is not None:
             if self.config.floor_cell is not None:
@@ -1684,8 +1671,8 @@ class RVMTD(Learner):
             arrays['greedy_weights'] = np.concatenate(weights)
             arrays['greedy_offsets'] = np.asarray(offsets, dtype=float)
             arrays['greedy_counts'] = np.array([w.size for w in weights], dtype=np.int64)
-        if len(self.transitions_):
-            arrays.update(self.transitions_.to_arrays('greedy_kbrl_'))
+        if self.greedy_kbrl_ is not None:
+            arrays.update(self.greedy_kbrl_.to_arrays())
         if self.floor_table_:
             keys = sorted(self.floor_table_)
             arrays['floor_pairs'] = np.array([(*cell, a) for cell, a in keys], dtype=np.int64)
@@ -1710,10 +1697,8 @@ class RVMTD(Learner):
                              f'(n, {self.n_dims + 1})')
         self.visited_ = {(tuple(int(v) for v in row[:-1]), int(row[-1])) for row in visited}
         self.floor_table_ = self._floor_table_from(arrays)
-        self.transitions_ = TransitionStore(self.n_dims, self.n_actions)
-        if 'greedy_kbrl_A' in arrays:
-            self.transitions_.set_arrays(arrays, 'greedy_kbrl_')
-        self._kbrl_greedy = None
+        if self.greedy_kbrl_ is not None:
+            self.greedy_kbrl_.set_arrays(arrays)
         self._keep_greedy(self._greedy_snapshots_from(arrays))
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')

@@ -427,11 +427,12 @@ def test_kbrl_greedy_values_are_the_fixed_point_of_the_true_rewards(tmp_path):
 
     L = _feed_penalised(-100.0, reward_floor=-10.0, greedy_values='kbrl', kbrl_variance=0.2)
     plain = _feed_penalised(-100.0, reward_floor=-10.0)
-    assert len(L.transitions_) == 120
-    assert L.transitions_.arrays()[2].min() == -100.0  # the reward before the floor
-    S, _, _, _, _, _ = L.transitions_.arrays()
+    store = L.greedy_kbrl_.store
+    assert len(store) == 120 and plain.greedy_kbrl_ is None
+    assert store.arrays()[2].min() == -100.0  # the reward before the floor
+    S = store.arrays()[0]
     X = np.vstack([S[:5] + 0.01, [[40.0, 40.0]]])  # near the data, and far from it
-    fixed = KBRLValues(L.transitions_, L.gamma, 0.2, L.config.kbrl_min_mass,
+    fixed = KBRLValues(store, L.gamma, 0.2, L.config.kbrl_min_mass,
                        unknown='ignore', tol=1e-9, max_iter=20000).q_values(X, np.nan)
     greedy = L.q_values_batch(X, explore=False)
     known = ~np.isnan(fixed)
@@ -444,4 +445,36 @@ def test_kbrl_greedy_values_are_the_fixed_point_of_the_true_rewards(tmp_path):
     np.testing.assert_allclose(L.q_values_batch(X), plain.q_values_batch(X), atol=1e-9)
     save_model(tmp_path / 'm.npz', L)
     loaded, _ = load_model(tmp_path / 'm.npz')
+    np.testing.assert_allclose(loaded.q_values_batch(X, explore=False), greedy, atol=1e-6)
+
+
+def test_gptd_kbrl_greedy_values_where_known_and_its_own_elsewhere(tmp_path):
+    from rvmtd_core.kbrl import KBRLValues
+
+    def feed(**options):
+        L = GPTD(_kernel(), nu=0.05, gamma=0.95, **options)
+        rng = np.random.default_rng(3)
+        for _ in range(4):
+            s = rng.normal(size=2)
+            L.begin_episode()
+            for t in range(15):
+                s_next = s + 0.3 * rng.normal(size=2)
+                L.update(s, int(rng.integers(3)), -1.0, s_next, None, t == 14)
+                s = s_next
+            L.end_episode()
+        return L
+
+    L, plain = feed(greedy_values='kbrl', kbrl_variance=0.2), feed()
+    X = np.vstack([L.greedy_kbrl_.store.arrays()[0][:4], [[40.0, 40.0]]])
+    fixed = KBRLValues(L.greedy_kbrl_.store, 0.95, 0.2, 0.5, unknown='ignore', tol=1e-9,
+                       max_iter=20000).q_values(X, np.nan)
+    known = ~np.isnan(fixed)
+    assert known[:4].any() and not known[4].any()
+    greedy = L.q_values_batch(X, explore=False)
+    np.testing.assert_allclose(greedy[known], fixed[known], atol=5e-3)
+    np.testing.assert_allclose(greedy[~known], plain.q_values_batch(X)[~known], atol=1e-9)
+    np.testing.assert_allclose(L.q_values_batch(X), plain.q_values_batch(X), atol=1e-9)
+    np.testing.assert_allclose(L.q_values(X[0], explore=False), greedy[0])
+    save_model(tmp_path / 'g.npz', L)
+    loaded, _ = load_model(tmp_path / 'g.npz')
     np.testing.assert_allclose(loaded.q_values_batch(X, explore=False), greedy, atol=1e-6)
