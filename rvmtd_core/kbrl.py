@@ -195,8 +195,33 @@ class KBRLValues:
         point, shape ``(m, n_actions)``; unknown pairs at ``unknown_value`` (default the
         optimistic bound)."""
         X = np.atleast_2d(np.asarray(X, float))
+        if len(X) <= self.FEW:
+            return self._q_few(X, unknown_value)
         return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_,
                             unknown_value)
+
+    #: at most this many states, :meth:`q_values` takes dense neighbour lists rather than
+    #: sparse matrices (a greedy step asks for one state, and the sparse matrices' own
+    #: overhead is most of its time)
+    FEW = 16
+
+    def _q_few(self, X, unknown_value):
+        fill = self.optimistic if unknown_value is None else unknown_value
+        Q = np.full((len(X), self.n_actions), fill)
+        cut = self.radius * np.sqrt(self.variance)
+        for a, J in enumerate(self.by_action):
+            if not J.size:
+                continue
+            y = self.R[J] + self.gamma * np.where(self.T[J], 0.0, self.V_[J])
+            for i, near in enumerate(self._trees[a].query_ball_point(X, cut)):
+                if not near:
+                    continue
+                near = np.asarray(near)
+                k = np.exp(-((self.S[J[near]] - X[i]) ** 2).sum(1) / (2.0 * self.variance))
+                mass = k.sum()
+                if mass >= self.min_mass:
+                    Q[i, a] = k @ y[near] / mass
+        return Q
 
     def q_stored(self):
         """``Q(s_j, a_j)`` of every stored transition's own pair, shape ``(n,)``."""

@@ -180,3 +180,21 @@ def test_kbrl_policy_acts_on_known_values_and_falls_back_elsewhere():
     kb = KBRLValues(st, GAMMA, variance=0.01, min_mass=0.5)
     np.testing.assert_allclose(KBRLPolicy(kb, Fallback()).q_values([0.0]), [-7.0, -1.0])
     np.testing.assert_allclose(KBRLPolicy(kb).q_values([0.0]), [0.0, -1.0])
+
+
+@pytest.mark.parametrize('unknown', ['optimistic', 'ignore'])
+def test_values_of_a_few_states_are_those_of_the_sparse_path(unknown):
+    rng = np.random.default_rng(8)
+    store = TransitionStore(2, 3)
+    for _ in range(400):
+        s = rng.uniform(0, 3, size=2)
+        store.add(s, int(rng.integers(3)), -1.0, s + rng.normal(scale=0.2, size=2),
+                  rng.random() < 0.05, rng.random(3) < 0.8)
+    kv = KBRLValues(store, 0.9, 0.05, 0.5, unknown=unknown)
+    X = rng.uniform(-0.5, 3.5, size=(3 * KBRLValues.FEW, 2))  # some with no data near
+    many = kv.q_values(X, np.nan)
+    few = np.vstack([kv.q_values(X[i:i + 4], np.nan) for i in range(0, len(X), 4)])
+    assert np.isnan(many).any() and (~np.isnan(many)).any()
+    np.testing.assert_array_equal(np.isnan(few), np.isnan(many))
+    np.testing.assert_allclose(few[~np.isnan(many)], many[~np.isnan(many)], rtol=1e-12)
+    np.testing.assert_allclose(kv.q_values(X[:2]), np.where(np.isnan(many[:2]), 0.0, many[:2]))
