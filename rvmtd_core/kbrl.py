@@ -125,12 +125,15 @@ class KBRLValues:
     :param tol: stop when no value changes by more than this. :param max_iter: cap on
         sweeps. :param V0: values of the next states to start from (e.g. an earlier
         solution's, for the transitions it had); default ``optimistic``.
+    :param fallback: ``(n,)``, with ``unknown='ignore'``: the value of each transition's
+        next state where none of its allowed actions is known (e.g. another model's),
+        in place of the optimistic bound.
     :ivar V_: ``V(s'_j)`` at the fixed point. :ivar iterations_: sweeps taken.
     :ivar residual_: the last sweep's largest change.
     """
 
     def __init__(self, store, gamma, variance, min_mass, optimistic=0.0, radius=3.0,
-                 tol=1e-4, max_iter=5000, V0=None, unknown='optimistic'):
+                 tol=1e-4, max_iter=5000, V0=None, unknown='optimistic', fallback=None):
         if unknown not in ('optimistic', 'ignore'):
             raise ValueError(f"unknown must be 'optimistic' or 'ignore', got {unknown!r}")
         self.unknown = unknown
@@ -143,6 +146,10 @@ class KBRLValues:
         M[~M.any(1)] = True
         self.M = M
         self.by_action = [np.flatnonzero(A == a) for a in range(self.n_actions)]
+        #: the value of a next state with no known allowed action (``unknown='ignore'``):
+        #: ``fallback`` per transition, else the optimistic bound
+        self._none_known = (np.full(A.size, self.optimistic) if fallback is None
+                            else np.asarray(fallback, float).reshape(A.size))
         self._trees = [cKDTree(S[J]) if J.size else None for J in self.by_action]
         V = np.full(A.size, self.optimistic)
         if V0 is not None:
@@ -188,7 +195,7 @@ class KBRLValues:
     def _greedy(self, Q):
         ok = self._ok
         V = np.where(ok, Q, -np.inf).max(1, initial=-np.inf)
-        return np.where(ok.any(1), V, self.optimistic)
+        return np.where(ok.any(1), V, self._none_known)
 
     def q_values(self, X, unknown_value=None):
         """``Q(x, a)`` at states ``X`` ``(m, d)`` for every action: one backup of the fixed
@@ -256,20 +263,28 @@ class GreedyKBRL:
     def add(self, s, a, r, s_next, terminal, allowed_next=None):
         self.store.add(s, a, r, s_next, terminal, allowed_next)
 
-    def solution(self):
-        """The :class:`KBRLValues` of the transitions so far."""
+    def solution(self, model=None):
+        """The :class:`KBRLValues` of the transitions so far; ``model(S)``, when given,
+        values ``(m, n_actions)`` the next states where no allowed action is known (their
+        max over the allowed actions), in place of the optimistic bound."""
         n = len(self.store)
         if self._solved is None or self._solved[0] != n:
             old = None if self._solved is None else self._solved[1].V_
+            fallback = None
+            if model is not None and n:
+                _, _, _, S2, _, M = self.store.arrays()
+                M = np.where(M.any(1, keepdims=True), M, True)
+                fallback = np.where(M, model(S2), -np.inf).max(1)
             self._solved = (n, KBRLValues(self.store, self.gamma, self.variance,
                                           self.min_mass, optimistic=self.optimistic,
-                                          unknown='ignore', V0=old, tol=1e-4))
+                                          unknown='ignore', V0=old, tol=1e-4,
+                                          fallback=fallback))
         return self._solved[1]
 
-    def values(self, S, fallback):
+    def values(self, S, fallback, model=None):
         """``Q`` ``(m, n_actions)`` at states ``S``: the fixed point's where a pair is known,
-        ``fallback``'s (same shape) where not."""
-        Q = self.solution().q_values(S, np.nan)
+        ``fallback``'s (same shape) where not (``model``: see :meth:`solution`)."""
+        Q = self.solution(model).q_values(S, np.nan)
         return np.where(np.isnan(Q), fallback, Q)
 
     def to_arrays(self):

@@ -198,3 +198,29 @@ def test_values_of_a_few_states_are_those_of_the_sparse_path(unknown):
     np.testing.assert_array_equal(np.isnan(few), np.isnan(many))
     np.testing.assert_allclose(few[~np.isnan(many)], many[~np.isnan(many)], rtol=1e-12)
     np.testing.assert_allclose(kv.q_values(X[:2]), np.where(np.isnan(many[:2]), 0.0, many[:2]))
+
+
+def test_a_next_state_with_no_known_action_takes_the_fallback_value():
+    st = TransitionStore(1, 2)
+    st.add([0.0], 0, -1.0, [5.0], False)  # nothing is known at 5
+    st.add([0.0], 1, -1.0, [0.0], False)
+    bare = KBRLValues(st, GAMMA, 0.05, 0.5, unknown='ignore')
+    fell = KBRLValues(st, GAMMA, 0.05, 0.5, unknown='ignore', fallback=[-50.0, 0.0])
+    assert bare.q_values([[0.0]])[0, 0] == pytest.approx(-1.0)  # the bound, 0, at 5
+    assert fell.q_values([[0.0]])[0, 0] == pytest.approx(-1.0 + GAMMA * -50.0)
+    # at 0 an action is known, so it keeps its fixed point: staying (-1 a step for ever)
+    # now beats the step to 5, where the bound made the step look best
+    assert fell.q_values([[0.0]])[0].max() == pytest.approx(-1.0 / (1.0 - GAMMA), abs=1e-3)
+    assert bare.q_values([[0.0]])[0].argmax() == 0
+
+
+def test_greedy_kbrl_takes_the_model_where_nothing_is_known():
+    from rvmtd_core.kbrl import GreedyKBRL
+
+    g = GreedyKBRL(1, 2, GAMMA, 0.05, 0.5)
+    g.add([0.0], 0, -1.0, [5.0], False)
+    model = lambda S: np.full((len(S), 2), -50.0)  # noqa: E731
+    far = np.array([[9.0]])
+    np.testing.assert_allclose(g.values(far, np.full((1, 2), -7.0), model), [[-7.0, -7.0]])
+    assert g.values(np.array([[0.0]]), np.zeros((1, 2)), model)[0, 0] == pytest.approx(
+        -1.0 + GAMMA * -50.0)
