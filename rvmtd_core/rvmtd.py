@@ -192,11 +192,13 @@ class RVMTDConfig:
         "model's greedy policy from one episode to the next; 1: the latest fit; training "
         'acts on the latest fit whatever this is', count)
     greedy_values: str = option(
-        'model', "the greedy values (explore=False): 'model', the RVM's (see greedy_models); "
-        "'kbrl', the fixed point of kernel-based RL (Ormoneit & Sen 2002) over every "
-        'transition the learner saw, with its true rewards (kbrl_variance, kbrl_min_mass, '
-        "kbrl_unknown='ignore' as for targets='kbrl'), the RVM's where a pair is unknown; "
-        'training acts on the RVM whatever this is', choices=('model', 'kbrl'))
+        'model', "the greedy values (explore=False: evaluation, the deployed policy): 'model', "
+        "the learner's own fit (see greedy_models); 'kbrl', the fixed point of kernel-based "
+        'RL (Ormoneit & Sen 2002) over every transition seen, with the rewards as the task '
+        'gave them (before reward_floor), a Gaussian state kernel of variance kbrl_variance, '
+        'pairs under kbrl_min_mass unknown and left out of the max over actions, and the '
+        "learner's own fit where a pair is unknown; training acts on the learner's own fit "
+        'whatever this is', choices=('model', 'kbrl'))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '

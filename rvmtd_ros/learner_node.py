@@ -77,7 +77,7 @@ _RVMTD, _GPTD = nav_learner_configs()
 #: The learner options that are node parameters (RVMTD's; ``sigma`` GPTD's).
 LEARNER_PARAMS = ('nu', 'gamma', 'targets', 'lam', 'forget', 'cut_forget', 'refit_every',
                   'novelty', 'novelty_cell', 'optimistic_cut', 'cut_refit', 'greedy_models',
-                  'reward_floor')
+                  'reward_floor', 'greedy_values')
 
 PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd', one_of(*METHODS)),
@@ -450,7 +450,9 @@ class LearnerNode(Node):
         # so the results and the model always agree.
         self._append_result(stats)
         self._snapshot_now()
-        self.pub_markers.publish(self._markers())
+        if self.pub_markers.get_subscription_count():
+            # drawn only when watched: the greedy values may need a solve (greedy_values)
+            self.pub_markers.publish(self._markers())
         self.get_logger().info(f'{link.say}episode {ended.episode}: {ended.outcome} in '
                                f'{ended.steps} steps, return {ended.ret:.0f}, dictionary '
                                f'{stats["dictionary_size"]}')
