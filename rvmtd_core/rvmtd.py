@@ -179,7 +179,8 @@ class RVMTDConfig:
         'side in standard deviations of the state kernel per dimension, and its mean per '
         'pair is added to the action values the robot acts on; so a pair that collided '
         'costs its full penalty there while the kernel only spreads the floored reward '
-        '(pairs not yet tried: nothing added); None: the clipped part is dropped',
+        '(pairs not yet tried: nothing added); None: the clipped part is dropped; without a '
+        'reward_floor nothing is clipped and nothing kept',
         optional(positive))
     explore_goals: int | None = option(
         None, 'the optimism (novel pairs valued at the optimistic bound, and the cuts) stops '
@@ -262,9 +263,6 @@ class RVMTDConfig:
         if self.posterior_sample and self.rvm_basis != 'kernel':
             raise ValueError("RVMTDConfig: posterior_sample needs rvm_basis='kernel' (the "
                              "weights' posterior is over the kernel columns)")
-        if self.floor_cell is not None and self.reward_floor is None:
-            raise ValueError('RVMTDConfig: floor_cell needs a reward_floor (it keeps what '
-                             'the floor takes off the rewards)')
         if self.goal_forget is not None and self.targets != 'joint':
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',

@@ -54,7 +54,7 @@ NAV_ACTION_SHIFT = 0.5
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
-                    'reward_floor': -10.0, 'greedy_values': 'kbrl'}
+                    'reward_floor': -10.0, 'floor_cell': 0.35, 'greedy_values': 'kbrl'}
 
 
 def nav_learner_configs():

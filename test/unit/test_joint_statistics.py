@@ -412,9 +412,8 @@ def test_floor_table_adds_the_clipped_part_per_cell_and_action_to_the_acted_on_v
     np.testing.assert_allclose(loaded.q_values(s), acted)
 
 
-def test_floor_table_needs_a_floor_and_a_sound_file(tmp_path):
-    with pytest.raises(ValueError, match='floor_cell needs a reward_floor'):
-        RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', floor_cell=0.5)
+def test_floor_table_keeps_nothing_without_a_floor_and_needs_a_sound_file(tmp_path):
+    assert _feed_penalised(-100.0, floor_cell=0.5).floor_table_ == {}
     L = _feed_penalised(-100.0, reward_floor=-10.0, floor_cell=0.5)
     arrays = L.get_arrays()
     arrays['floor_tries'] = np.zeros_like(arrays['floor_tries'])
