@@ -1416,10 +1416,9 @@ class RVMTD(Learner):
     def floor_penalties(self, S):
         """``(m, n_actions)``: per state of ``S`` and action, the mean of what the reward
         floor took off that pair's rewards in its ``floor_cell`` cell (0 untried)."""
-        side = self.config.floor_cell * np.sqrt(self.kernel.state_kernel.variances)
         out = np.zeros((S.shape[0], self.n_actions))
         table = self.floor_table_
-        for i, key in enumerate(map(tuple, np.floor(S / side).astype(np.int64).tolist())):
+        for i, key in enumerate(map(tuple, self._cells(S, self.config.floor_cell).tolist())):
             for a in range(self.n_actions):
                 entry = table.get((key, a))
                 if entry is not None:
@@ -1461,9 +1460,11 @@ class RVMTD(Learner):
         return (c.optimistic_value is not None and self.strategy.optimistic
                 and (c.explore_goals is None or self.goals_ < c.explore_goals))
 
-    def _cells(self, S):
-        """The novelty cells of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
-        side = self.config.novelty_cell * np.sqrt(self.kernel.state_kernel.variances)
+    def _cells(self, S, cell=None):
+        """The cells of side ``cell`` (state-kernel standard deviations; default
+        ``novelty_cell``) of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
+        cell = self.config.novelty_cell if cell is None else cell
+        side = cell * np.sqrt(self.kernel.state_kernel.variances)
         return np.floor(np.atleast_2d(S) / side).astype(np.int64)
 
     @property
@@ -1566,8 +1567,7 @@ class RVMTD(Learner):
         floor = self.config.reward_floor
         if floor is not None:
             if self.config.floor_cell is not None:
-                side = self.config.floor_cell * np.sqrt(self.kernel.state_kernel.variances)
-                key = (tuple(np.floor(s / side).astype(np.int64).tolist()), a)
+                key = (tuple(self._cells(s, self.config.floor_cell)[0].tolist()), a)
                 entry = self.floor_table_.setdefault(key, [0.0, 0])
                 entry[0] += min(r - floor, 0.0)
                 entry[1] += 1
