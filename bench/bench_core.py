@@ -32,7 +32,8 @@ def _job(args):
     rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99, nu=preset.nu,
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
-                       learner_opts=dict(optimistic_value=preset.optimistic_value,
+                       learner_opts=dict(preset.learner_opts,
+                                         optimistic_value=preset.optimistic_value,
                                          **(options if method.startswith('rvmtd') else {})))
     return rows, time.perf_counter() - t0
 

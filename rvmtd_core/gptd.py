@@ -24,7 +24,7 @@ from rvmtd_core.config import (
 )
 from rvmtd_core.control import argmax_random
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.kbrl import GreedyKBRL
+from rvmtd_core.kbrl import GreedyKBRL, relative_variance
 from rvmtd_core.learner import Learner, build_config, coerce_floats
 
 
@@ -43,7 +43,8 @@ class GPTDConfig:
         "where a pair is unknown (as RVMTD's option of the name); training acts on the GP",
         choices=('model', 'kbrl'))
     kbrl_variance: float = option(
-        0.075, "'kbrl' greedy values: variance of the Gaussian state kernel", positive)
+        0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
+        "of the GP's state kernel's variances per dimension", positive)
     kbrl_min_mass: float = option(
         0.5, "'kbrl' greedy values: kernel mass under which a pair is unknown", positive)
 
@@ -84,8 +85,8 @@ class GPTD(Learner):
         self._shared_model = None  # (alpha, C) of the shared model while a private one is in
         #: ``greedy_values='kbrl'``: every transition and their fixed point
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
-            self.n_dims, self.n_actions, config.gamma, config.kbrl_variance,
-            config.kbrl_min_mass)
+            self.n_dims, self.n_actions, config.gamma,
+            relative_variance(kernel, config.kbrl_variance), config.kbrl_min_mass)
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]

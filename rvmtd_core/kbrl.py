@@ -46,6 +46,18 @@ def kernel_matrix(X, Y, variance, radius=3.0, tree=None):
     return sparse.csr_matrix((k, (pairs['i'], pairs['j'])), shape=(len(X), len(Y)))
 
 
+def relative_variance(kernel, factor):
+    """The KBRL state kernel's variance as ``factor`` times ``kernel``'s state variances
+    (a :class:`~rvmtd_core.kernels.StateActionKernel` over a Gaussian state kernel): one
+    number when they are all equal, one per state dimension when not; ``factor`` itself for
+    a kernel without state variances."""
+    v = getattr(getattr(kernel, 'state_kernel', None), 'variances', None)
+    if v is None:
+        return float(factor)
+    v = float(factor) * np.asarray(v, float)
+    return float(v[0]) if np.all(v == v[0]) else v
+
+
 class TransitionStore:
     """The transitions observed so far, as growing arrays.
 
@@ -115,8 +127,8 @@ class KBRLValues:
     """The KBRL fixed point over a :class:`TransitionStore`'s transitions.
 
     :param store: the transitions. :param gamma: discount factor.
-    :param variance: the Gaussian state kernel's variance. :param radius: its truncation,
-        in standard deviations.
+    :param variance: the Gaussian state kernel's variance, or one variance per state
+        dimension. :param radius: its truncation, in standard deviations.
     :param min_mass: kernel mass of same-action transitions under which a pair is unknown.
     :param optimistic: the value of unknown pairs (an upper bound on the return).
     :param unknown: ``'optimistic'``: unknown pairs take part in ``V``'s max at the
@@ -137,11 +149,22 @@ class KBRLValues:
         if unknown not in ('optimistic', 'ignore'):
             raise ValueError(f"unknown must be 'optimistic' or 'ignore', got {unknown!r}")
         self.unknown = unknown
-        self.gamma, self.variance, self.radius = float(gamma), float(variance), float(radius)
+        self.gamma, self.radius = float(gamma), float(radius)
+        self.variance = float(variance) if np.ndim(variance) == 0 else None
         self.min_mass, self.optimistic = float(min_mass), float(optimistic)
         self.n_actions = store.n_actions
         S, A, R, S2, T, M = store.arrays()
         self.S, self.A, self.R, self.S2, self.T = S, A, R, S2, T
+        #: per-dimension variances: the kernel works on the states divided by their
+        #: standard deviations (``_Z``), isotropic of variance 1 over them
+        self._scale, self._Z = None, S
+        if self.variance is None:
+            v = np.asarray(variance, float)
+            if v.shape != (store.n_dims,) or not np.all(v > 0):
+                raise ValueError(f'kernel variances must be {store.n_dims} values > 0, got '
+                                 f'{variance!r}')
+            self._scale, self.variance = np.sqrt(v), 1.0
+            self._Z, S2 = S / self._scale, S2 / self._scale
         M = M.copy()
         M[~M.any(1)] = True
         self.M = M
@@ -150,7 +173,7 @@ class KBRLValues:
         #: ``fallback`` per transition, else the optimistic bound
         self._none_known = (np.full(A.size, self.optimistic) if fallback is None
                             else np.asarray(fallback, float).reshape(A.size))
-        self._trees = [cKDTree(S[J]) if J.size else None for J in self.by_action]
+        self._trees = [cKDTree(self._Z[J]) if J.size else None for J in self.by_action]
         V = np.full(A.size, self.optimistic)
         if V0 is not None:
             V0 = np.asarray(V0, float)
@@ -175,7 +198,7 @@ class KBRLValues:
         """Normalised weights ``(m, n_a)`` of action ``a``'s transitions at ``X`` and the
         rows that are known (mass at least ``min_mass``)."""
         J = self.by_action[a]
-        K = kernel_matrix(X, self.S[J], self.variance, self.radius, self._trees[a])
+        K = kernel_matrix(X, self._Z[J], self.variance, self.radius, self._trees[a])
         mass = np.asarray(K.sum(1)).ravel()
         known = mass >= self.min_mass
         inv = np.where(known, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
@@ -202,6 +225,8 @@ class KBRLValues:
         point, shape ``(m, n_actions)``; unknown pairs at ``unknown_value`` (default the
         optimistic bound)."""
         X = np.atleast_2d(np.asarray(X, float))
+        if self._scale is not None:
+            X = X / self._scale
         if len(X) <= self.FEW:
             return self._q_few(X, unknown_value)
         return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_,
@@ -224,7 +249,7 @@ class KBRLValues:
                 if not near:
                     continue
                 near = np.asarray(near)
-                k = np.exp(-((self.S[J[near]] - X[i]) ** 2).sum(1) / (2.0 * self.variance))
+                k = np.exp(-((self._Z[J[near]] - X[i]) ** 2).sum(1) / (2.0 * self.variance))
                 mass = k.sum()
                 if mass >= self.min_mass:
                     Q[i, a] = k @ y[near] / mass

@@ -85,6 +85,10 @@ _CORE_PRESETS = {
         optimistic_value=0.0,
         solved=_mountain_car_solved,
         note='optimum 104 steps from (-0.5, 0) with the 0.999 velocity factor',
+        # the deployed greedy policy: kernel-based RL over every transition, with a state
+        # kernel of 0.001 x the learner's variances (sigma 0.007 in position, 0.0007 in
+        # velocity), a nearest-neighbour average along the driven trajectories
+        learner_opts={'greedy_values': 'kbrl', 'kbrl_variance': 0.001, 'kbrl_min_mass': 1.0},
     ),
     'cart-pole': TaskPreset(
         make_env=CartPoleEnv,

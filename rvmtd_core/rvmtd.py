@@ -74,7 +74,7 @@ from rvmtd_core.config import (
 )
 from rvmtd_core.control import allowed_actions
 from rvmtd_core.dictionary import ALDDictionary
-from rvmtd_core.kbrl import GreedyKBRL, KBRLValues, TransitionStore
+from rvmtd_core.kbrl import GreedyKBRL, KBRLValues, TransitionStore, relative_variance
 from rvmtd_core.learner import Learner, build_config, coerce_floats, finite
 from rvmtd_core.sparse_bayes import FastRVM, WhitenedRVM
 from scipy.linalg import solve_banded
@@ -196,10 +196,10 @@ class RVMTDConfig:
         'model', "the greedy values (explore=False: evaluation, the deployed policy): 'model', "
         "the learner's own fit (see greedy_models); 'kbrl', the fixed point of kernel-based "
         'RL (Ormoneit & Sen 2002) over every transition seen, with the rewards as the task '
-        'gave them (before reward_floor), a Gaussian state kernel of variance kbrl_variance, '
-        'pairs under kbrl_min_mass unknown and left out of the max over actions, and the '
-        "learner's own fit where a pair is unknown; training acts on the learner's own fit "
-        'whatever this is', choices=('model', 'kbrl'))
+        'gave them (before reward_floor), a Gaussian state kernel of kbrl_variance times '
+        "the learner's state variances, pairs under kbrl_min_mass unknown and left out of "
+        "the max over actions, and the learner's own fit where a pair is unknown; training "
+        "acts on the learner's own fit whatever this is", choices=('model', 'kbrl'))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -231,8 +231,9 @@ class RVMTDConfig:
         "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
         'targets, so such a region is valued at the mean return', choices=('zero', 'mean'))
     kbrl_variance: float = option(
-        0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration (m^2 in "
-        'navigation; truncated at 3 standard deviations)', positive)
+        0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
+        "multiple of the learner's state kernel's variances per dimension (navigation: "
+        '0.075 m^2; truncated at 3 standard deviations)', positive)
     kbrl_min_mass: float = option(
         0.5, "'kbrl': kernel mass of same-action transitions under which a pair is unknown",
         positive)
@@ -1226,8 +1227,10 @@ class KBRLTargets(Targets):
     def _refit(self, model):
         c = self.config
         old = getattr(self, 'values_', None)
-        self.values_ = KBRLValues(self.store_, c.gamma, c.kbrl_variance, c.kbrl_min_mass,
-                                  optimistic=c.optimistic_value, unknown=c.kbrl_unknown,
+        self.values_ = KBRLValues(self.store_, c.gamma,
+                                  relative_variance(model.kernel, c.kbrl_variance),
+                                  c.kbrl_min_mass, optimistic=c.optimistic_value,
+                                  unknown=c.kbrl_unknown,
                                   V0=None if old is None else old.V_, tol=1e-3,
                                   max_iter=self.MAX_SWEEPS)
         y = self.values_.q_stored()
@@ -1294,9 +1297,9 @@ class RVMTD(Learner):
         self.visited_ = set()
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
-            self.n_dims, self.n_actions, config.gamma, config.kbrl_variance,
-            config.kbrl_min_mass, 0.0 if config.optimistic_value is None
-            else config.optimistic_value)
+            self.n_dims, self.n_actions, config.gamma,
+            relative_variance(kernel, config.kbrl_variance), config.kbrl_min_mass,
+            0.0 if config.optimistic_value is None else config.optimistic_value)
         #: ``floor_cell``: per (cell, action), [what the floor took off, tries]
         self.floor_table_ = {}
         #: every episode in progress (several robots share the learner: see

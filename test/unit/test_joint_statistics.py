@@ -431,7 +431,8 @@ def test_kbrl_greedy_values_are_the_fixed_point_of_the_true_rewards(tmp_path):
     assert store.arrays()[2].min() == -100.0  # the reward before the floor
     S = store.arrays()[0]
     X = np.vstack([S[:5] + 0.01, [[40.0, 40.0]]])  # near the data, and far from it
-    fixed = KBRLValues(store, L.gamma, 0.2, L.config.kbrl_min_mass,
+    # kbrl_variance is relative to the state kernel's variances (0.5 here)
+    fixed = KBRLValues(store, L.gamma, 0.2 * 0.5, L.config.kbrl_min_mass,
                        unknown='ignore', tol=1e-9, max_iter=20000).q_values(X, np.nan)
     greedy = L.q_values_batch(X, explore=False)
     known = ~np.isnan(fixed)
@@ -465,8 +466,8 @@ def test_gptd_kbrl_greedy_values_where_known_and_its_own_elsewhere(tmp_path):
 
     L, plain = feed(greedy_values='kbrl', kbrl_variance=0.2), feed()
     X = np.vstack([L.greedy_kbrl_.store.arrays()[0][:4], [[40.0, 40.0]]])
-    fixed = KBRLValues(L.greedy_kbrl_.store, 0.95, 0.2, 0.5, unknown='ignore', tol=1e-9,
-                       max_iter=20000).q_values(X, np.nan)
+    fixed = KBRLValues(L.greedy_kbrl_.store, 0.95, 0.2 * 0.5, 0.5, unknown='ignore',
+                       tol=1e-9, max_iter=20000).q_values(X, np.nan)
     known = ~np.isnan(fixed)
     assert known[:4].any() and not known[4].any()
     greedy = L.q_values_batch(X, explore=False)

@@ -224,3 +224,68 @@ def test_greedy_kbrl_takes_the_model_where_nothing_is_known():
     np.testing.assert_allclose(g.values(far, np.full((1, 2), -7.0), model), [[-7.0, -7.0]])
     assert g.values(np.array([[0.0]]), np.zeros((1, 2)), model)[0, 0] == pytest.approx(
         -1.0 + GAMMA * -50.0)
+
+
+def test_per_dimension_variances_are_the_isotropic_kernel_over_scaled_states():
+    """Variances (v1, v2) over states (x, y) are variance 1 over (x / sqrt v1, y / sqrt v2):
+    the same fixed point and the same values, by either of q_values' paths."""
+    rng = np.random.default_rng(3)
+    var = np.array([0.04, 1e-4])
+    S = rng.uniform([-1, -0.05], [1, 0.05], (300, 2))
+    A = rng.integers(0, 2, 300)
+    S2 = S + rng.normal(0, [0.1, 0.005], (300, 2))
+    R, T = -np.ones(300), rng.random(300) < 0.05
+    raw, scaled = TransitionStore(2, 2), TransitionStore(2, 2)
+    for j in range(300):
+        raw.add(S[j], A[j], R[j], S2[j], T[j])
+        scaled.add(S[j] / np.sqrt(var), A[j], R[j], S2[j] / np.sqrt(var), T[j])
+    kb = KBRLValues(raw, GAMMA, var, min_mass=0.5, unknown='ignore', tol=1e-10)
+    ref = KBRLValues(scaled, GAMMA, 1.0, min_mass=0.5, unknown='ignore', tol=1e-10)
+    np.testing.assert_allclose(kb.V_, ref.V_, atol=1e-8)
+    X = rng.uniform([-1, -0.05], [1, 0.05], (40, 2))
+    for rows in (X, X[:3]):  # the sparse path and the few-state path
+        np.testing.assert_allclose(kb.q_values(rows), ref.q_values(rows / np.sqrt(var)),
+                                   atol=1e-8)
+    np.testing.assert_allclose(kb.q_stored(), ref.q_stored(), atol=1e-8)
+    # an isotropic kernel of the first variance would mix states the second keeps apart
+    iso = KBRLValues(raw, GAMMA, 0.04, min_mass=0.5, unknown='ignore', tol=1e-10)
+    assert np.abs(iso.V_ - ref.V_).max() > 1e-3
+    with pytest.raises(ValueError, match='kernel variances must be 2 values > 0'):
+        KBRLValues(raw, GAMMA, [0.04, 0.0], min_mass=0.5)
+    with pytest.raises(ValueError, match='kernel variances must be 2 values > 0'):
+        KBRLValues(raw, GAMMA, [0.04, 1e-4, 1.0], min_mass=0.5)
+
+
+def test_relative_variance_scales_the_learners_state_kernel():
+    from rvmtd_core.kbrl import relative_variance
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, discrete_action_kernel
+
+    def kern(v):
+        return StateActionKernel(GaussianKernel(v), discrete_action_kernel(3))
+
+    assert relative_variance(kern([1.0, 1.0]), 0.075) == pytest.approx(0.075)
+    assert isinstance(relative_variance(kern([2.0, 2.0]), 0.5), float)
+    np.testing.assert_allclose(relative_variance(kern([5e-2, 5e-4]), 0.1), [5e-3, 5e-5])
+    assert relative_variance(object(), 0.3) == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize('method', ['rvmtd', 'gptd'])
+def test_the_mountain_car_preset_deploys_kbrl_over_its_own_state_scales(method):
+    """Mountain car's greedy values are KBRL's, with a state kernel of 0.001 x the task's
+    variances in each dimension (position and velocity differ 100-fold in scale), for
+    both learners, through the options ``rvmtd-experiment`` and ``bench_core`` use."""
+    from rvmtd_core.presets import PRESETS, make_learner, preset_learner_opts
+
+    preset = PRESETS['mountain-car']
+    env = preset.make_env()
+    learner = make_learner(method, preset.kernel(env), preset.nu,
+                           **preset_learner_opts(preset))
+    np.testing.assert_allclose(learner.greedy_kbrl_.variance,
+                               0.001 * np.asarray(preset.state_variances))
+    s = np.array([-0.5, 0.0])
+    learner.greedy_kbrl_.add(s, 2, -1.0, s + [0.0, 0.001], False)
+    # the pushed-right pair is known at its own state and takes KBRL's value there
+    q = learner.q_values(s, explore=False)
+    kb = learner.greedy_kbrl_.solution().q_values(s[None], np.nan)[0]
+    assert q[2] == pytest.approx(kb[2])
+    assert np.isnan(kb[[0, 1]]).all()  # untried here: the learner's fit values them
