@@ -145,7 +145,8 @@ class KBRLValues:
     """
 
     def __init__(self, store, gamma, variance, min_mass, optimistic=0.0, radius=3.0,
-                 tol=1e-4, max_iter=5000, V0=None, unknown='optimistic', fallback=None):
+                 tol=1e-4, max_iter=5000, V0=None, unknown='optimistic', fallback=None,
+                 merge=0.05):
         if unknown not in ('optimistic', 'ignore'):
             raise ValueError(f"unknown must be 'optimistic' or 'ignore', got {unknown!r}")
         self.unknown = unknown
@@ -156,34 +157,58 @@ class KBRLValues:
         S, A, R, S2, T, M = store.arrays()
         self.S, self.A, self.R, self.S2, self.T = S, A, R, S2, T
         #: per-dimension variances: the kernel works on the states divided by their
-        #: standard deviations (``_Z``), isotropic of variance 1 over them
-        self._scale, self._Z = None, S
+        #: standard deviations, isotropic of variance 1 over them
+        self._scale, Z, Z2 = None, S, S2
         if self.variance is None:
             v = np.asarray(variance, float)
             if v.shape != (store.n_dims,) or not np.all(v > 0):
                 raise ValueError(f'kernel variances must be {store.n_dims} values > 0, got '
                                  f'{variance!r}')
             self._scale, self.variance = np.sqrt(v), 1.0
-            self._Z, S2 = S / self._scale, S2 / self._scale
+            Z, Z2 = S / self._scale, S2 / self._scale
         M = M.copy()
         M[~M.any(1)] = True
         self.M = M
-        self.by_action = [np.flatnonzero(A == a) for a in range(self.n_actions)]
         #: the value of a next state with no known allowed action (``unknown='ignore'``):
         #: ``fallback`` per transition, else the optimistic bound
-        self._none_known = (np.full(A.size, self.optimistic) if fallback is None
-                            else np.asarray(fallback, float).reshape(A.size))
-        self._trees = [cKDTree(self._Z[J]) if J.size else None for J in self.by_action]
+        none_known = (np.full(A.size, self.optimistic) if fallback is None
+                      else np.asarray(fallback, float).reshape(A.size))
         V = np.full(A.size, self.optimistic)
         if V0 is not None:
             V0 = np.asarray(V0, float)
             V[:min(V0.size, V.size)] = V0[:V.size]
+        # transitions of one action and terminal flag whose state and next state share a
+        # cell of ``merge`` kernel standard deviations are one transition of their
+        # count's weight, at their mean (a robot at rest repeats one transition)
+        self._group = np.arange(A.size)
+        if merge and A.size:
+            cell = float(merge) * np.sqrt(self.variance)
+            key = np.column_stack([np.floor(Z / cell), np.floor(Z2 / cell), A, T, M])
+            _, self._group = np.unique(key, axis=0, return_inverse=True)
+            self._group = self._group.ravel()
+        g, n_groups = self._group, int(self._group.max()) + 1 if A.size else 0
+        self._w = np.bincount(g, minlength=n_groups).astype(float)
+
+        def mean(x):
+            x = np.asarray(x, float)
+            out = np.zeros((n_groups,) + x.shape[1:])
+            np.add.at(out, g, x)
+            return out / self._w.reshape((-1,) + (1,) * (x.ndim - 1))
+
+        first = np.zeros(n_groups, int)
+        first[g[::-1]] = np.arange(A.size)[::-1]
+        self._Z, Z2, self._R = mean(Z), mean(Z2), mean(R)
+        self._A, self._T, self._M = A[first], T[first], M[first]
+        none_known, V = mean(none_known), mean(V)
+        self._none_known = none_known
+        self.by_action = [np.flatnonzero(self._A == a) for a in range(self.n_actions)]
+        self._trees = [cKDTree(self._Z[J]) if J.size else None for J in self.by_action]
         # weights from the next states to each action's transitions, computed once
-        self._W = [self._weights(S2, a) for a in range(self.n_actions)]
+        self._W = [self._weights(Z2, a) for a in range(self.n_actions)]
         if unknown == 'ignore':
-            self._ok = self.M & np.stack([k for _, k in self._W], 1).reshape(self.M.shape)
+            self._ok = self._M & np.stack([k for _, k in self._W], 1).reshape(self._M.shape)
         else:
-            self._ok = self.M
+            self._ok = self._M
         self.iterations_, self.residual_ = 0, 0.0
         for _ in range(max_iter):
             V_new = self._greedy(self._q_from(self._W, V))
@@ -192,13 +217,21 @@ class KBRLValues:
             self.iterations_ += 1
             if self.residual_ <= tol:
                 break
-        self.V_ = V
+        self._V = V
+        #: ``V(s'_j)`` per stored transition (its merged group's)
+        self.V_ = V[g]
+
+    @property
+    def groups_(self):
+        """The number of transitions after merging."""
+        return self._w.size
 
     def _weights(self, X, a):
         """Normalised weights ``(m, n_a)`` of action ``a``'s transitions at ``X`` and the
         rows that are known (mass at least ``min_mass``)."""
         J = self.by_action[a]
         K = kernel_matrix(X, self._Z[J], self.variance, self.radius, self._trees[a])
+        K = K @ sparse.diags(self._w[J])
         mass = np.asarray(K.sum(1)).ravel()
         known = mass >= self.min_mass
         inv = np.where(known, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
@@ -211,7 +244,7 @@ class KBRLValues:
         for a, (W, known) in enumerate(weights):
             J = self.by_action[a]
             if J.size:
-                y = self.R[J] + self.gamma * np.where(self.T[J], 0.0, V[J])
+                y = self._R[J] + self.gamma * np.where(self._T[J], 0.0, V[J])
                 Q[:, a] = np.where(known, W @ y, fill)
         return Q
 
@@ -229,7 +262,7 @@ class KBRLValues:
             X = X / self._scale
         if len(X) <= self.FEW:
             return self._q_few(X, unknown_value)
-        return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self.V_,
+        return self._q_from([self._weights(X, a) for a in range(self.n_actions)], self._V,
                             unknown_value)
 
     #: at most this many states, :meth:`q_values` takes dense neighbour lists rather than
@@ -244,12 +277,13 @@ class KBRLValues:
         for a, J in enumerate(self.by_action):
             if not J.size:
                 continue
-            y = self.R[J] + self.gamma * np.where(self.T[J], 0.0, self.V_[J])
+            y = self._R[J] + self.gamma * np.where(self._T[J], 0.0, self._V[J])
             for i, near in enumerate(self._trees[a].query_ball_point(X, cut)):
                 if not near:
                     continue
                 near = np.asarray(near)
-                k = np.exp(-((self._Z[J[near]] - X[i]) ** 2).sum(1) / (2.0 * self.variance))
+                k = self._w[J[near]] * np.exp(-((self._Z[J[near]] - X[i]) ** 2).sum(1)
+                                              / (2.0 * self.variance))
                 mass = k.sum()
                 if mass >= self.min_mass:
                     Q[i, a] = k @ y[near] / mass
