@@ -33,6 +33,7 @@ def _job(args):
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
                        learner_opts=dict(preset.learner_opts,
+                                         **preset.method_opts.get(method, {}),
                                          optimistic_value=preset.optimistic_value,
                                          **(options if method.startswith('rvmtd') else {})))
     return rows, time.perf_counter() - t0

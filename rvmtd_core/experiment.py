@@ -62,7 +62,8 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
     nu = preset.nu if nu is None else nu
     state_variances = preset.state_variances if state_variances is None else state_variances
     schedule = default_schedule(method) if schedule is None else schedule
-    learner_opts = preset_learner_opts(preset) if learner_opts is None else learner_opts
+    learner_opts = (preset_learner_opts(preset, method) if learner_opts is None
+                    else learner_opts)
     env = preset.make_env()
     eval_env = preset.make_env()
     kernel = preset.kernel(env, state_variances)
@@ -171,7 +172,7 @@ def run_experiment(args, presets=PRESETS):
     schedule = EpsilonSchedule(eps0, args.epsilon_decay, args.epsilon_min)
     optimistic = (preset.optimistic_value if args.optimistic_value is None
                   else args.optimistic_value)
-    task_opts = preset_learner_opts(preset)
+    task_opts = preset_learner_opts(preset, args.method)
     # the task's own options (the navigation preset's exploration, say), the flags over them
     opts = dict(task_opts, optimistic_value=optimistic, lam=args.lam,
                 forget=task_opts['forget'] if args.forget is None else args.forget,

@@ -15,9 +15,12 @@ A pair ``(s, a)`` whose kernel mass ``sum_{j: a_j = a} k(s, s_j)`` is under ``mi
 *unknown* and valued at the optimistic bound (R-max style): with rewards that are never
 positive that is 0, so the untried side of a doorway stays attractive until it is tried.
 
-The state kernel is an isotropic Gaussian ``exp(-|s - s'|^2 / (2 variance))`` truncated at
-``radius`` standard deviations, so the weight matrices are sparse (``scipy.sparse``) and a
-narrow kernel does not reach through walls as a wide one does.
+The state kernel is a Gaussian ``exp(-|s - s'|^2 / (2 variance))`` (one variance, or one per
+dimension) truncated at ``radius`` standard deviations, so the weight matrices are sparse
+(``scipy.sparse``) and a narrow kernel does not reach through walls as a wide one does.
+Transitions that repeat one another (the same action, terminal flag and mask, state and
+next state within one cell of ``merge`` standard deviations) are one transition weighted
+by their number, so an agent at rest for thousands of steps costs one.
 """
 
 from __future__ import annotations
@@ -140,6 +143,8 @@ class KBRLValues:
     :param fallback: ``(n,)``, with ``unknown='ignore'``: the value of each transition's
         next state where none of its allowed actions is known (e.g. another model's),
         in place of the optimistic bound.
+    :param merge: the cell, in kernel standard deviations, within which repeated
+        transitions merge (0: none).
     :ivar V_: ``V(s'_j)`` at the fixed point. :ivar iterations_: sweeps taken.
     :ivar residual_: the last sweep's largest change.
     """

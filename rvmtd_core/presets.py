@@ -38,6 +38,8 @@ class TaskPreset:
     :param solved: ``solved(greedy_steps, greedy_return)`` says whether a greedy episode is
         within the benchmark's reach of the optimum.
     :param learner_opts: learner options this task needs other than the defaults.
+    :param method_opts: options for one method only, by method name, over
+        ``learner_opts``.
     :param action_shifts: optional ``action_shifts(env)``, the state offset of each action
         for an afterstate kernel (:class:`~rvmtd_core.kernels.StateActionKernel`).
     :param evaluate: optional ``evaluate(learner)`` giving a dict of figures of the trained
@@ -53,6 +55,7 @@ class TaskPreset:
     solved: object = field(default=None)
     note: str = ''
     learner_opts: dict = field(default_factory=dict)  # e.g. refit_every, forget
+    method_opts: dict = field(default_factory=dict)
     evaluate: object = field(default=None)
     action_shifts: object = field(default=None)
     #: the afterstate kernel's weight beside the product kernel (see StateActionKernel)
@@ -85,10 +88,13 @@ _CORE_PRESETS = {
         optimistic_value=0.0,
         solved=_mountain_car_solved,
         note='optimum 104 steps from (-0.5, 0) with the 0.999 velocity factor',
-        # the deployed greedy policy: kernel-based RL over every transition, with a state
-        # kernel of 0.001 x the learner's variances (sigma 0.007 in position, 0.0007 in
-        # velocity), a nearest-neighbour average along the driven trajectories
-        learner_opts={'greedy_values': 'kbrl', 'kbrl_variance': 0.001, 'kbrl_min_mass': 1.0},
+        # RVMTD's deployed greedy policy: kernel-based RL over every transition, with a
+        # state kernel of 0.001 x the learner's variances (sigma 0.007 in position, 0.0007
+        # in velocity), a nearest-neighbour average along the driven trajectories. GPTD
+        # keeps its posterior mean: it parks the car at the rest point for most of its
+        # episodes, where the solve costs 15-60 s per evaluation and gained nothing
+        method_opts={m: {'greedy_values': 'kbrl', 'kbrl_variance': 0.001,
+                         'kbrl_min_mass': 1.0} for m in ('rvmtd', 'rvmtd-paper')},
     ),
     'cart-pole': TaskPreset(
         make_env=CartPoleEnv,
@@ -175,9 +181,11 @@ def make_learner(method, kernel, nu, gamma=None, **options):
     return RVMTD(kernel, **options)
 
 
-def preset_learner_opts(preset):
+def preset_learner_opts(preset, method=None):
     """The learner options ``rvmtd-experiment`` gives ``preset``'s task when none is given
-    on the command line: its optimistic value and its options over RVMTD's defaults."""
+    on the command line: its optimistic value and its options over RVMTD's defaults, and
+    ``method``'s own (``method_opts``) over those."""
     d = RVMTDConfig()
     return {'optimistic_value': preset.optimistic_value, 'forget': d.forget,
-            'refit_every': d.refit_every, 'targets': d.targets, **preset.learner_opts}
+            'refit_every': d.refit_every, 'targets': d.targets, **preset.learner_opts,
+            **preset.method_opts.get(method, {})}

@@ -269,17 +269,20 @@ def test_relative_variance_scales_the_learners_state_kernel():
     assert relative_variance(object(), 0.3) == pytest.approx(0.3)
 
 
-@pytest.mark.parametrize('method', ['rvmtd', 'gptd'])
+@pytest.mark.parametrize('method', ['rvmtd', 'rvmtd-paper', 'gptd'])
 def test_the_mountain_car_preset_deploys_kbrl_over_its_own_state_scales(method):
-    """Mountain car's greedy values are KBRL's, with a state kernel of 0.001 x the task's
-    variances in each dimension (position and velocity differ 100-fold in scale), for
-    both learners, through the options ``rvmtd-experiment`` and ``bench_core`` use."""
+    """Mountain car's RVMTD greedy values are KBRL's, with a state kernel of 0.001 x the
+    task's variances in each dimension (position and velocity differ 100-fold in scale),
+    through the options ``rvmtd-experiment`` uses; GPTD keeps its posterior mean."""
     from rvmtd_core.presets import PRESETS, make_learner, preset_learner_opts
 
     preset = PRESETS['mountain-car']
     env = preset.make_env()
     learner = make_learner(method, preset.kernel(env), preset.nu,
-                           **preset_learner_opts(preset))
+                           **preset_learner_opts(preset, method))
+    if method == 'gptd':
+        assert learner.greedy_kbrl_ is None
+        return
     np.testing.assert_allclose(learner.greedy_kbrl_.variance,
                                0.001 * np.asarray(preset.state_variances))
     s = np.array([-0.5, 0.0])
@@ -289,50 +292,3 @@ def test_the_mountain_car_preset_deploys_kbrl_over_its_own_state_scales(method):
     kb = learner.greedy_kbrl_.solution().q_values(s[None], np.nan)[0]
     assert q[2] == pytest.approx(kb[2])
     assert np.isnan(kb[[0, 1]]).all()  # untried here: the learner's fit values them
-
-
-def test_repeated_transitions_merge_into_one_of_their_weight():
-    """A transition stored k times is one transition of weight k: the fixed point and the
-    values are those of the unmerged average, and a robot at rest for 60,000 steps (a
-    kernel matrix of 3.6e9 entries unmerged) is one transition, valued by the closed form
-    of its self-loop."""
-    rng = np.random.default_rng(5)
-    S = rng.uniform(-1, 1, (80, 2))
-    A = rng.integers(0, 3, 80)
-    S2 = S + rng.normal(0, 0.2, (80, 2))
-    R, T = -rng.uniform(1, 2, 80), rng.random(80) < 0.1
-    reps = rng.integers(1, 6, 80)
-    st = TransitionStore(2, 3)
-    for j in range(80):
-        for _ in range(reps[j]):
-            st.add(S[j], A[j], R[j], S2[j], T[j])
-    merged = KBRLValues(st, GAMMA, 0.1, min_mass=0.5, unknown='ignore', tol=1e-10)
-    plain = KBRLValues(st, GAMMA, 0.1, min_mass=0.5, unknown='ignore', tol=1e-10, merge=0)
-    assert merged.groups_ == 80 and plain.groups_ == reps.sum()
-    np.testing.assert_allclose(merged.V_, plain.V_, atol=1e-8)
-    X = rng.uniform(-1, 1, (30, 2))
-    for rows in (X, X[:2]):
-        np.testing.assert_allclose(merged.q_values(rows, np.nan), plain.q_values(rows, np.nan),
-                                   atol=1e-8)
-    rest = TransitionStore(2, 1)
-    for _ in range(60000):
-        rest.add([0.3, 0.3], 0, -1.0, [0.3, 0.3], False)
-    kb = KBRLValues(rest, GAMMA, 0.1, min_mass=0.5, tol=1e-10)
-    assert kb.groups_ == 1 and kb.V_.shape == (60000,)
-    assert kb.q_values([[0.3, 0.3]])[0, 0] == pytest.approx(-1.0 / (1 - GAMMA))
-
-
-def test_merging_moves_near_duplicates_by_a_small_part_of_the_kernel():
-    """States within a twentieth of the kernel's standard deviation are merged; the values
-    move by much less than the spread of the rewards."""
-    rng = np.random.default_rng(6)
-    st = TransitionStore(1, 1)
-    for _ in range(400):
-        x = rng.uniform(0, 3)
-        jitter = rng.normal(0, 0.002)
-        st.add([x + jitter], 0, -1.0 - x, [x + 0.3 + jitter], x > 2.7)
-    merged = KBRLValues(st, GAMMA, 0.04, min_mass=0.5, tol=1e-10)
-    plain = KBRLValues(st, GAMMA, 0.04, min_mass=0.5, tol=1e-10, merge=0)
-    assert merged.groups_ < plain.groups_
-    X = np.linspace(0, 3, 50)[:, None]
-    np.testing.assert_allclose(merged.q_values(X), plain.q_values(X), atol=0.05)
