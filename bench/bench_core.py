@@ -19,7 +19,7 @@ from multiprocessing import Pool
 from bench_nav import parse_set
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.experiment import run_seed
-from rvmtd_core.presets import METHODS, PRESETS
+from rvmtd_core.presets import METHODS, PRESETS, preset_learner_opts
 from rvmtd_core.results import merge_rows, read_results, summarise, write_results
 from rvmtd_core.threads import limit_blas_threads
 
@@ -32,9 +32,7 @@ def _job(args):
     rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99, nu=preset.nu,
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
-                       learner_opts=dict(preset.learner_opts,
-                                         **preset.method_opts.get(method, {}),
-                                         optimistic_value=preset.optimistic_value,
+                       learner_opts=dict(preset_learner_opts(preset, method),
                                          **(options if method.startswith('rvmtd') else {})))
     return rows, time.perf_counter() - t0
 

@@ -185,13 +185,12 @@ class KBRLValues:
         # transitions of one action and terminal flag whose state and next state share a
         # cell of ``merge`` kernel standard deviations are one transition of their
         # count's weight, at their mean (a robot at rest repeats one transition)
-        self._group = np.arange(A.size)
+        g = np.arange(A.size)
         if merge and A.size:
             cell = float(merge) * np.sqrt(self.variance)
             key = np.column_stack([np.floor(Z / cell), np.floor(Z2 / cell), A, T, M])
-            _, self._group = np.unique(key, axis=0, return_inverse=True)
-            self._group = self._group.ravel()
-        g, n_groups = self._group, int(self._group.max()) + 1 if A.size else 0
+            g = np.unique(key, axis=0, return_inverse=True)[1].ravel()
+        n_groups = int(g.max()) + 1 if A.size else 0
         self._w = np.bincount(g, minlength=n_groups).astype(float)
 
         def mean(x):
@@ -204,8 +203,7 @@ class KBRLValues:
         first[g[::-1]] = np.arange(A.size)[::-1]
         self._Z, Z2, self._R = mean(Z), mean(Z2), mean(R)
         self._A, self._T, self._M = A[first], T[first], M[first]
-        none_known, V = mean(none_known), mean(V)
-        self._none_known = none_known
+        self._none_known, V = mean(none_known), mean(V)
         self.by_action = [np.flatnonzero(self._A == a) for a in range(self.n_actions)]
         self._trees = [cKDTree(self._Z[J]) if J.size else None for J in self.by_action]
         # weights from the next states to each action's transitions, computed once
