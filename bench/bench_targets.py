@@ -66,7 +66,7 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=(), kernel=None, eval_last=1, eval_every=0):
+        variants=(), kernel=None, eval_last=1, eval_every=0, loop_cells=()):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
     :func:`refit_variants`; ``kernel``: the action kernel's settings, see
@@ -97,6 +97,13 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     wall -= eval_s[0]
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
+    if loop_cells:
+        extra['loop_guard'] = {}
+        for cell in loop_cells:
+            g = evaluate_greedy(learner, world_path(world), starts, loop_cell=cell)
+            extra['loop_guard'][str(cell)] = {
+                'greedy_reach': g.reached_fraction, 'within_10pct': g.within_10pct,
+                'steps_over_optimal': g.figures()['greedy_steps_over_optimal']}
     if eval_every:
         extra['greedy_reach_every'] = {**every, episodes: ev.reached_fraction}
     if eval_last > 1:
@@ -160,6 +167,9 @@ def main():
     ap.add_argument('--eval-every', type=int, default=0, metavar='N',
                     help='also the greedy reach after every N-th episode (the reach of one '
                     'model plateaus and swings over training)')
+    ap.add_argument('--loop-cells', type=float, nargs='*', default=[], metavar='M',
+                    help='also the final greedy figures with the navigation option '
+                    'loop_cell at each of these (0: none)')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
                     help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
@@ -170,7 +180,7 @@ def main():
                                 ('shift_weight', a.shift_weight)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
-             max(1, a.eval_last), max(0, a.eval_every))
+             max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells))
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):

@@ -53,14 +53,70 @@ def allowed_actions(mask, n_actions):
     return m if m.any() else np.ones(n_actions, dtype=bool)
 
 
-def select_action(learner, s, epsilon, rng, explore=True, mask=None):
+class LoopGuard:
+    """Keeps a greedy policy out of loops within one episode: from a cell of the state
+    space, an action already taken from that cell is not taken again while the mask
+    allows another one never taken from it.
+
+    A deterministic greedy policy on approximate values can cycle for ever where two or
+    three actions' values lie within the approximation's error of one another (a robot
+    swinging between two poses until the episode times out). The guard makes the policy
+    depend on the episode's history, so it is a deployment rule: the values, and
+    training, are unchanged.
+
+    :param cell: the cell's side in state units, > 0: one number for every dimension of
+        the state, or one per dimension (a state with more dimensions is cut to as many).
+    """
+
+    def __init__(self, cell):
+        self.cell = np.asarray(cell, dtype=float)
+        if (self.cell.ndim > 1 or self.cell.size == 0 or not np.all(np.isfinite(self.cell))
+                or np.any(self.cell <= 0)):
+            raise ValueError(f'loop guard cell must be positive and finite, got {cell!r}')
+        self.taken = {}
+
+    def reset(self):
+        """Forget the episode's history (call at each episode's start)."""
+        self.taken.clear()
+
+    def _key(self, s):
+        s = np.asarray(s, dtype=float).reshape(-1)
+        if self.cell.ndim:
+            if s.size < self.cell.size:
+                raise ValueError(f'loop guard cell has {self.cell.size} entries, the state '
+                                 f'only {s.size}')
+            s = s[:self.cell.size]
+        return tuple(np.floor(s / self.cell).astype(np.int64).tolist())
+
+    def allowed(self, s, ok):
+        """The actions of ``ok`` (a boolean array) not yet taken from ``s``'s cell; ``ok``
+        itself when every one of them was."""
+        taken = self.taken.get(self._key(s))
+        if not taken:
+            return ok
+        left = ok.copy()
+        left[list(taken)] = False
+        return left if left.any() else ok
+
+    def record(self, s, a):
+        """Action ``a`` was taken from state ``s``."""
+        self.taken.setdefault(self._key(s), set()).add(int(a))
+
+
+def select_action(learner, s, epsilon, rng, explore=True, mask=None, guard=None):
     """Epsilon-greedy action of ``learner`` in state ``s``, among the actions ``mask``
-    allows (see :func:`allowed_actions`)."""
+    allows (see :func:`allowed_actions`) and, with a :class:`LoopGuard` ``guard``, not
+    yet taken from ``s``'s cell (the choice is recorded in it)."""
     ok = allowed_actions(mask, learner.n_actions)
+    if guard is not None:
+        ok = guard.allowed(s, ok)
     if epsilon > 0 and rng.random() < epsilon:
-        return int(rng.choice(np.flatnonzero(ok)))
-    q = np.where(ok, learner.q_values(s, explore=explore), -np.inf)
-    return argmax_random(q, rng)
+        a = int(rng.choice(np.flatnonzero(ok)))
+    else:
+        a = argmax_random(np.where(ok, learner.q_values(s, explore=explore), -np.inf), rng)
+    if guard is not None:
+        guard.record(s, a)
+    return a
 
 
 @dataclass
@@ -88,13 +144,16 @@ class Episode:
     :param epsilon: exploration rate of this episode.
     :param learn: update the learner (``False`` evaluates without changing it, acting on
         its values without exploration bonuses).
+    :param loop_guard: a :class:`LoopGuard` the actions go through (reset at
+        :meth:`begin`); ``None`` for none.
 
     Action masks (Gymnasium's ``info['action_mask']``, 1 = allowed) restrict the actions
     chosen, and the learner's bootstrap with them.
     """
 
-    def __init__(self, learner, rng, epsilon=0.0, learn=True):
+    def __init__(self, learner, rng, epsilon=0.0, learn=True, loop_guard=None):
         self.learner = learner
+        self.loop_guard = loop_guard
         self.rng = rng
         self.epsilon = epsilon
         self.learn_enabled = learn
@@ -112,11 +171,13 @@ class Episode:
 
     def _select(self, s, mask):
         return select_action(self.learner, s, self.epsilon, self.rng,
-                             explore=self.learn_enabled, mask=mask)
+                             explore=self.learn_enabled, mask=mask, guard=self.loop_guard)
 
     def begin(self, s, mask=None):
         """Start at state ``s`` (with its action mask); return the first action."""
         self.s = np.asarray(s, dtype=float)
+        if self.loop_guard is not None:
+            self.loop_guard.reset()
         self.a = self._select(self.s, mask)
         if self.learn_enabled:
             self.learner.begin_episode()

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core.control import select_action
+from rvmtd_core.control import LoopGuard, select_action
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
@@ -138,31 +138,44 @@ class GreedyEvaluation:
                 f'{self.within_10pct:.0%}')
 
 
-def greedy_rollout(learner, env, rng, pose=None, seed=None):
+def loop_guard(cell):
+    """A :class:`~rvmtd_core.control.LoopGuard` over the robot's ``(x, y)`` in square
+    cells of side ``cell`` metres, or ``None`` for ``cell`` 0 (the navigation option
+    ``loop_cell``)."""
+    return LoopGuard(float(cell)) if cell else None
+
+
+def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
     """One episode of ``learner``'s greedy policy (posterior mean, no exploration) in the
     headless ``env``, from ``pose`` or from a seeded random start, among the headings the
     environment's action mask allows.
 
+    :param loop_cell: see the navigation option ``loop_cell``; default the environment's.
     :return: ``(path (n + 1, 2), outcome)``, outcome ``'goal'`` or ``'timeout'`` (or the
         last step's label).
     """
+    if loop_cell is None:
+        loop_cell = env.config.loop_cell
+    guard = loop_guard(loop_cell)
     options = None if pose is None else {'pose': tuple(float(v) for v in pose)}
     s, info = env.reset(seed=seed, options=options)
     path, term, trunc = [s], False, False
     while not (term or trunc):
-        a = select_action(learner, s, 0.0, rng, explore=False, mask=info.get('action_mask'))
+        a = select_action(learner, s, 0.0, rng, explore=False, mask=info.get('action_mask'),
+                          guard=guard)
         s, _, term, trunc, info = env.step(a)
         path.append(s)
     return np.array(path), info.get('outcome', 'timeout')
 
 
 def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_paths=False,
-                    optimum=None):
+                    optimum=None, loop_cell=None):
     """Roll out ``learner``'s greedy policy (posterior mean, no exploration) headless.
 
     :param starts: a number of starts (see :func:`evaluation_starts`), an
         :class:`EvaluationStarts`, or ``(starts, optimal)`` arrays.
     :param optimum: passed to :func:`evaluation_starts` when ``starts`` is a number.
+    :param loop_cell: see :func:`greedy_rollout`.
     """
     env = env or NavigationEnv(world)
     if isinstance(starts, int):
@@ -174,7 +187,8 @@ def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_pat
     reached = np.zeros(len(pts), dtype=bool)
     paths = []
     for k, p in enumerate(pts):
-        path, outcome = greedy_rollout(learner, env, rng, pose=(p[0], p[1], 0.0))
+        path, outcome = greedy_rollout(learner, env, rng, pose=(p[0], p[1], 0.0),
+                                       loop_cell=loop_cell)
         steps[k], reached[k] = len(path) - 1, outcome == 'goal'
         if keep_paths:
             paths.append(path)
