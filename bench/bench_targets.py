@@ -20,6 +20,7 @@ import numpy as np
 from bench_nav import ALL_WORLDS, parse_set, train_headless, world_path
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kbrl import KBRLPolicy
+from rvmtd_core.persistence import save_model
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
@@ -66,7 +67,7 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=(), kernel=None, eval_last=1, eval_every=0, loop_cells=()):
+        variants=(), kernel=None, eval_last=1, eval_every=0, loop_cells=(), save_dir=None):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
     :func:`refit_variants`; ``kernel``: the action kernel's settings, see
@@ -95,6 +96,10 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
                                          on_episode=on_episode
                                          if eval_last > 1 or eval_every else None)
     wall -= eval_s[0]
+    if save_dir:
+        os.makedirs(save_dir, exist_ok=True)
+        name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
+        save_model(os.path.join(save_dir, name), learner)
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
     if loop_cells:
@@ -170,6 +175,8 @@ def main():
     ap.add_argument('--loop-cells', type=float, nargs='*', default=[], metavar='M',
                     help='also the final greedy figures with the navigation option '
                     'loop_cell at each of these (0: none)')
+    ap.add_argument('--save-models', default=None, metavar='DIR',
+                    help='save each trained model in DIR as WORLD_METHOD_sSEED.npz')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
                     help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
@@ -180,7 +187,7 @@ def main():
                                 ('shift_weight', a.shift_weight)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
-             max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells))
+             max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells), a.save_models)
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):

@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from rvmtd_core.control import Episode
+from rvmtd_core.control import Episode, LoopGuard
 from rvmtd_ros.task import (
     MASK_SONAR_WINDOW,
     HeadingController,
@@ -146,6 +146,13 @@ class EpisodeEnd:
     robot: int = 0
 
 
+def loop_guard(cell):
+    """The greedy deployment's :class:`~rvmtd_core.control.LoopGuard` over the robot's
+    ``(x, y)`` in square cells of side ``cell`` metres, or ``None`` for ``cell`` 0 (the
+    navigation option ``loop_cell``)."""
+    return LoopGuard(float(cell)) if cell else None
+
+
 class NavigationAgent:
     """Learns the navigation task from observations, one control period at a time.
 
@@ -160,9 +167,12 @@ class NavigationAgent:
         :class:`EpisodeCount` shared with the other robots of one learner (each robot's
         agent then drives an :class:`~rvmtd_core.learner.EpisodeView` of it).
     :param robot: this robot's index (in :class:`EpisodeEnd` and the count).
+    :param loop_cell: with ``learn=False``, the navigation option ``loop_cell`` (see
+        :func:`loop_guard`); training ignores it.
     """
 
-    def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0, robot=0):
+    def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0, robot=0,
+                 loop_cell=0.0):
         self.learner = learner
         self.stepper = stepper
         self.task = stepper.task
@@ -171,6 +181,7 @@ class NavigationAgent:
         self.learn_enabled = bool(learn)
         self.count = episode if isinstance(episode, EpisodeCount) else EpisodeCount(episode)
         self.robot = int(robot)
+        self.loop_cell = float(loop_cell)
         self.current = None  # the Episode in progress
         self._wall0 = None
         self._finished_step = False
@@ -235,7 +246,9 @@ class NavigationAgent:
 
     def _begin(self, pose, t, mask):
         eps = self.schedule(self.episode) if self.learn_enabled else 0.0
-        self.current = Episode(self.learner, self.rng, eps, learn=self.learn_enabled)
+        guard = None if self.learn_enabled else loop_guard(self.loop_cell)
+        self.current = Episode(self.learner, self.rng, eps, learn=self.learn_enabled,
+                               loop_guard=guard)
         self._wall0 = time.monotonic()
         a = self.current.begin(np.array(pose[:2], dtype=float), mask)
         return self.stepper.start(a, pose, t)

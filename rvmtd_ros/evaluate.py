@@ -17,7 +17,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core.control import LoopGuard, select_action
+from rvmtd_core.control import select_action
+from rvmtd_ros.agent import loop_guard
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
@@ -136,13 +137,6 @@ class GreedyEvaluation:
                 f'mean steps/optimal {self.steps_over_optimal:.2f} over those (steps/lattice '
                 f'count {self.steps_over_lattice:.2f}), within 10% of the optimal steps from '
                 f'{self.within_10pct:.0%}')
-
-
-def loop_guard(cell):
-    """A :class:`~rvmtd_core.control.LoopGuard` over the robot's ``(x, y)`` in square
-    cells of side ``cell`` metres, or ``None`` for ``cell`` 0 (the navigation option
-    ``loop_cell``)."""
-    return LoopGuard(float(cell)) if cell else None
 
 
 def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):

@@ -215,7 +215,8 @@ class LearnerNode(Node):
             learner = self.learner if len(prefixes) == 1 else shared.view()
             agent = NavigationAgent(learner, stepper, self.schedule, self.rng,
                                     learn=cfg['mode'] == 'train', episode=count,
-                                    robot=cfg['robot_offset'] + i)
+                                    robot=cfg['robot_offset'] + i,
+                                    loop_cell=self.nav.loop_cell)
             self.links.append(_Link(cfg['robot_offset'] + i, prefix, agent))
         self.finished = self.episode >= cfg['episodes']
 

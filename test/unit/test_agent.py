@@ -120,3 +120,29 @@ def test_an_evaluating_agent_does_not_learn_and_a_resumed_one_counts_on():
     assert end.episode == 8 and end.steps == 3
     assert not {'update', 'begin_episode', 'end_episode'} & set(log)
     assert learner.episodes_ == 0
+
+
+class _Swing:
+    """East, except one step east of x = 3.25, where west beats east by a hair; second
+    best everywhere: north-east."""
+
+    n_actions, gamma = 8, 0.99
+
+    def q_values(self, s, explore=True):
+        q = np.zeros(8)
+        q[0], q[1] = 1.0, 0.5
+        if abs(s[0] - 3.75) < 0.2:
+            q[4] = 1.01
+        return q
+
+
+@pytest.mark.parametrize('loop_cell, headings', [(0.0, [0, 4, 0]), (0.5, [0, 4, 1])])
+def test_an_evaluating_agent_deploys_through_the_loop_guard(loop_cell, headings):
+    stepper = CompassStepper(TASK)
+    chosen = []
+    start = stepper.start
+    stepper.start = lambda a, pose, t: (chosen.append(a), start(a, pose, t))[1]
+    agent = NavigationAgent(_Swing(), stepper, EpsilonSchedule(0.0, 0.9, 0.0),
+                            np.random.default_rng(0), learn=False, loop_cell=loop_cell)
+    (end,) = _drive(agent, [], x0=3.25)
+    assert end.steps == 3 and chosen == headings

@@ -59,3 +59,40 @@ def test_a_policy_straight_at_the_goal_is_optimal_and_a_wrong_one_is_not():
                            starts=(pts, opt))
     assert not west.reached.any() and west.within_10pct == 0.0
     assert list(west.steps) == [env.task.max_steps] * 2
+
+
+class SwingEast:
+    """East towards the goal, except one step east of ``x0`` on the row ``y0``, where west
+    beats east by a hair: greedy, the robot swings between two poses for ever. Second
+    best everywhere: north-east."""
+
+    n_actions = 8
+
+    def __init__(self, x0, y0):
+        self.x0, self.y0 = x0, y0
+
+    def q_values(self, s, explore=False):
+        q = np.zeros(8)
+        q[0], q[1] = 1.0, 0.5
+        if abs(s[0] - self.x0 - 0.5) < 0.2 and abs(s[1] - self.y0) < 0.1:
+            q[4] = 1.01
+        return q
+
+
+def test_the_loop_guard_takes_a_swinging_greedy_policy_out_of_its_loop():
+    env = NavigationEnv('s1')
+    gx, gy = env.task.goal
+    x0 = 0.5 * np.floor((gx - 3.1) / 0.5) + 0.25  # mid-cell for a 0.5 m guard
+    pts, opt = np.array([[x0, gy]]), np.array([5])
+    plain = evaluate_greedy(SwingEast(x0, gy), env=env, starts=(pts, opt))
+    assert not plain.reached.any() and plain.steps[0] == env.task.max_steps
+    guarded = evaluate_greedy(SwingEast(x0, gy), env=env, starts=(pts, opt), loop_cell=0.5)
+    assert guarded.reached.all() and guarded.steps[0] <= 10
+    # the environment's option is the default
+    by_env = evaluate_greedy(SwingEast(x0, gy), env=NavigationEnv('s1', loop_cell=0.5),
+                             starts=(pts, opt), keep_paths=True)
+    assert list(by_env.steps) == list(guarded.steps)
+    assert by_env.paths[0][1][0] == pytest.approx(x0 + 0.5, abs=0.1)  # east, then back
+    assert by_env.paths[0][2][0] == pytest.approx(x0, abs=0.1)
+    with pytest.raises(ValueError, match='loop_cell'):
+        NavigationEnv('s1', loop_cell=-0.1)

@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+from rvmtd_core.control import Episode, LoopGuard, select_action
+
+
+class Swing:
+    """Greedy values on a line of unit cells 0..5 (goal at 5) that hold a greedy policy
+    in a loop: at cell 1 'left' (0) beats 'right' (1) by a hair, at cell 0 'right' wins."""
+
+    n_actions = 2
+    gamma = 1.0
+
+    def q_values(self, s, explore=True):
+        x = int(s[0])
+        return np.array([1.0, 0.99]) if x == 1 else np.array([0.0, 1.0])
+
+
+def _run(guard, start=1, max_steps=50):
+    ep = Episode(Swing(), np.random.default_rng(0), learn=False, loop_guard=guard)
+    x, a, visits = start, ep.begin([start]), []
+    while a is not None:
+        visits.append((x, a))
+        x = max(0, x - 1) if a == 0 else x + 1
+        a = ep.step(-1.0, [x], x == 5, ep.steps + 1 >= max_steps)
+    return ep, visits
+
+
+def test_the_guard_removes_what_was_taken_from_the_cell_and_never_everything():
+    g = LoopGuard(0.5)
+    ok = np.array([True, True, False, True])
+    g.record([0.1, 0.2], 0)
+    assert list(g.allowed([0.4, 0.45], ok)) == [False, True, False, True]  # same cell
+    assert list(g.allowed([0.6, 0.2], ok)) == list(ok)  # the next cell east
+    g.record([0.3, 0.3], 1)
+    g.record([0.3, 0.3], 3)
+    assert list(g.allowed([0.3, 0.3], ok)) == list(ok)  # all taken: the mask alone
+    g.reset()
+    assert list(g.allowed([0.1, 0.2], ok)) == list(ok)
+    # one side per dimension; a longer state is cut to the dimensions given
+    g = LoopGuard([1.0, 10.0])
+    g.record([0.5, 5.0, 99.0], 2)
+    assert not g.allowed([0.9, 9.0, -7.0], np.ones(4, bool))[2]
+    assert g.allowed([1.1, 9.0, -7.0], np.ones(4, bool))[2]
+
+
+@pytest.mark.parametrize('cell', [0, -1.0, float('nan'), float('inf'), [[1.0]], []])
+def test_a_bad_cell_is_refused_by_name(cell):
+    with pytest.raises(ValueError, match='loop guard cell'):
+        LoopGuard(cell)
+
+
+def test_select_action_records_its_choice_and_honours_the_guard():
+    g = LoopGuard(1.0)
+    rng = np.random.default_rng(0)
+    assert select_action(Swing(), [1.0], 0.0, rng, guard=g) == 0
+    assert select_action(Swing(), [1.5], 0.0, rng, guard=g) == 1  # 0 taken from cell 1
+    assert g.taken == {(1,): {0, 1}}
+
+
+def test_a_greedy_loop_times_out_and_the_guarded_episode_leaves_it():
+    ep, visits = _run(None)
+    assert ep.truncated and not ep.terminated and ep.steps == 50
+    assert set(visits) == {(1, 0), (0, 1)}
+    ep, visits = _run(LoopGuard(1.0))
+    assert ep.terminated and ep.steps == 6  # 1 -> 0 -> 1 -> 2 .. 5
+    assert len(visits) == len(set(visits))  # no (cell, action) twice
+    # the guard forgets at each episode's start: the same episode again, the same path
+    g = LoopGuard(1.0)
+    assert _run(g)[1] == _run(g)[1]
