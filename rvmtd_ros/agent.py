@@ -27,6 +27,7 @@ from rvmtd_core.control import Episode, LoopGuard
 from rvmtd_ros.task import (
     MASK_SONAR_WINDOW,
     HeadingController,
+    NavigationConfig,
     SonarReadings,
     action_mask,
     sensor_points,
@@ -172,7 +173,7 @@ class NavigationAgent:
     """
 
     def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0, robot=0,
-                 loop_cell=0.0):
+                 loop_cell=NavigationConfig.loop_cell):
         self.learner = learner
         self.stepper = stepper
         self.task = stepper.task

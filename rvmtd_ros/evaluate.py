@@ -83,13 +83,15 @@ def evaluation_starts(env, n=30, seed=123, optimum=None):
 @dataclass
 class GreedyEvaluation:
     """Per start: the optimal steps, the greedy policy's steps and whether it reached the
-    goal; ``lattice`` the disc-lattice count beside the optimum (``-1``: none)."""
+    goal; ``lattice`` the disc-lattice count beside the optimum (``-1``: none);
+    ``loop_cell`` the loop guard's cell the rollouts took (0: none)."""
 
     optimal: np.ndarray
     steps: np.ndarray
     reached: np.ndarray
     paths: list = field(default_factory=list, repr=False)
     lattice: np.ndarray = None
+    loop_cell: float = 0.0
 
     def __post_init__(self):
         if self.lattice is None:
@@ -172,6 +174,8 @@ def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_pat
     :param loop_cell: see :func:`greedy_rollout`.
     """
     env = env or NavigationEnv(world)
+    if loop_cell is None:
+        loop_cell = env.config.loop_cell
     if isinstance(starts, int):
         starts = evaluation_starts(env, starts, seed, optimum)
     lattice = starts.lattice if isinstance(starts, EvaluationStarts) else None
@@ -186,4 +190,5 @@ def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_pat
         steps[k], reached[k] = len(path) - 1, outcome == 'goal'
         if keep_paths:
             paths.append(path)
-    return GreedyEvaluation(np.asarray(optimal), steps, reached, paths, lattice)
+    return GreedyEvaluation(np.asarray(optimal), steps, reached, paths, lattice,
+                            float(loop_cell))

@@ -96,10 +96,12 @@ def greedy_figures(ev):
     """The summary figures of a :class:`~rvmtd_ros.evaluate.GreedyEvaluation` as JSON
     values: its :meth:`~rvmtd_ros.evaluate.GreedyEvaluation.figures` (``greedy_reach``,
     ``greedy_steps_over_optimal`` over the starts reached, ``greedy_within_10pct``, as
-    fractions; ``None`` for a figure without starts to average) and ``greedy_starts``."""
+    fractions; ``None`` for a figure without starts to average), ``greedy_starts`` and
+    ``greedy_loop_cell`` (the deployment's loop guard, metres; 0 for none)."""
     out = {k: (None if v is None or not np.isfinite(v) else float(v))
            for k, v in ev.figures().items()}
     out['greedy_starts'] = int(np.asarray(ev.reached).size)
+    out['greedy_loop_cell'] = float(ev.loop_cell)
     return out
 
 

@@ -42,7 +42,7 @@ class NavigationConfig:
     state_source: str = option('ground_truth', 'pose for the state: ground_truth or odom',
                                choices=('ground_truth', 'odom'))
     loop_cell: float = option(
-        0.0, 'greedy deployment (evaluation, no learning): never take a heading twice from '
+        0.1, 'greedy deployment (evaluation, no learning): never take a heading twice from '
         'the same square cell of this side (metres) in one episode while another allowed '
         'heading was not taken from it, so that near-tied values cannot hold the robot in '
         'a loop; 0 for none', non_negative)

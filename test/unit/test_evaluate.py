@@ -54,9 +54,10 @@ def test_a_policy_straight_at_the_goal_is_optimal_and_a_wrong_one_is_not():
     east = evaluate_greedy(Heading(0), env=env, starts=(pts, opt))
     assert east.reached.all() and list(east.steps) == [4, 5]
     assert east.within_10pct == 1.0 and east.median_ratio == 1.0
-    # without the action mask: west presses into the interior wall until the step limit
+    # without the action mask or the loop guard: west presses into the interior wall until
+    # the step limit
     west = evaluate_greedy(Heading(4), env=NavigationEnv('s1', action_mask=False),
-                           starts=(pts, opt))
+                           starts=(pts, opt), loop_cell=0)
     assert not west.reached.any() and west.within_10pct == 0.0
     assert list(west.steps) == [env.task.max_steps] * 2
 
@@ -80,7 +81,7 @@ class SwingEast:
 
 
 def test_the_loop_guard_takes_a_swinging_greedy_policy_out_of_its_loop():
-    env = NavigationEnv('s1')
+    env = NavigationEnv('s1', loop_cell=0)
     gx, gy = env.task.goal
     x0 = 0.5 * np.floor((gx - 3.1) / 0.5) + 0.25  # mid-cell for a 0.5 m guard
     pts, opt = np.array([[x0, gy]]), np.array([5])
@@ -88,6 +89,7 @@ def test_the_loop_guard_takes_a_swinging_greedy_policy_out_of_its_loop():
     assert not plain.reached.any() and plain.steps[0] == env.task.max_steps
     guarded = evaluate_greedy(SwingEast(x0, gy), env=env, starts=(pts, opt), loop_cell=0.5)
     assert guarded.reached.all() and guarded.steps[0] <= 10
+    assert (plain.loop_cell, guarded.loop_cell) == (0.0, 0.5)  # as the figures record it
     # the environment's option is the default
     by_env = evaluate_greedy(SwingEast(x0, gy), env=NavigationEnv('s1', loop_cell=0.5),
                              starts=(pts, opt), keep_paths=True)

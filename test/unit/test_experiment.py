@@ -2,6 +2,7 @@ import csv
 import json
 
 from rvmtd_core.experiment import main
+from rvmtd_ros.task import NavigationConfig
 
 
 def test_experiment_writes_results_summary_and_overlaid_plots(tmp_path, capsys):
@@ -134,6 +135,7 @@ def test_navigation_summaries_carry_the_greedy_policy_against_the_optimum(tmp_pa
     ratio = entry['greedy_steps_over_optimal']
     assert ratio is None or ratio >= 1.0  # never fewer steps than the fewest possible
     assert all(p['greedy_starts'] == 30 for p in entry['per_seed'])
+    assert entry['greedy_loop_cell'] == NavigationConfig.loop_cell > 0  # the deployment
 
 
 def test_rvmtd_train_evaluates_the_saved_model(tmp_path, capsys):
