@@ -246,10 +246,13 @@ class LearnerNode(Node):
         self._learn_timer = self.create_timer(1e-4, self._learn_due)
         self._learn_timer.cancel()
         robots = '' if len(self.links) == 1 else f', {len(self.links)} robots'
+        mode = '' if cfg['mode'] == 'train' else (
+            ', greedy' + (f' through a {self.nav.loop_cell:g} m loop guard'
+                          if self.nav.loop_cell else ''))
         self.get_logger().info(
             f'{self.learner.method} on {cfg["world"]}, goal ({goal[0]:.2f}, {goal[1]:.2f}), '
-            f'episode {self.episode + 1} of {cfg["episodes"]}{robots}; waiting for scan and '
-            f'{cfg["state_source"]}')
+            f'episode {self.episode + 1} of {cfg["episodes"]}{robots}{mode}; waiting for '
+            f'scan and {cfg["state_source"]}')
 
     # the first robot's, as a single-robot node has them
     @property

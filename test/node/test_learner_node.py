@@ -102,10 +102,27 @@ def test_learner_against_a_free_running_simulator(ros, tmp_path):
     (dict(mask_sonar_window=-1.0), 'mask_sonar_window'),
     (dict(state_source='imu'), 'state_source'), (dict(sigma=-1.0), 'sigma'),
     (dict(targets='paper'), 'targets'), (dict(forget=0.0), 'forget'),
+    (dict(loop_cell=-0.5), 'loop_cell'),
 ])
 def test_invalid_learner_parameters_name_the_parameter(ros, params, name):
     with pytest.raises(ValueError, match=name):
         _node(LearnerNode, ros, **params)
+
+
+def test_an_evaluating_node_deploys_through_the_loop_guard(ros, tmp_path):
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
+    from rvmtd_core.persistence import save_model
+    from rvmtd_core.presets import make_learner
+    from rvmtd_ros.task import NavigationConfig
+
+    path = str(tmp_path / 'model.npz')
+    kernel = StateActionKernel(GaussianKernel([1.0, 1.0]), compass_action_kernel())
+    save_model(path, make_learner('gptd', kernel, 0.1))
+    node = _node(LearnerNode, ros, mode='evaluate', model_path=path)
+    assert not node.agent.learn_enabled
+    assert node.agent.loop_cell == NavigationConfig.loop_cell > 0
+    assert _node(LearnerNode, ros, mode='evaluate', model_path=path,
+                 loop_cell=0.0).agent.loop_cell == 0.0
 
 
 @pytest.mark.parametrize('method, eps', [('rvmtd', 0.0), ('gptd', 0.1)])
