@@ -34,6 +34,12 @@ def collisions(row, task=NavigationTask):
     return round(lost / (task.step_reward - task.collision_reward))
 
 
+def greedy_row(ev):
+    """The greedy figures of one evaluation as this bench prints them."""
+    return {'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
+            'steps_over_optimal': ev.figures()['greedy_steps_over_optimal']}
+
+
 def refit_variants(learner, world, starts, variants):
     """Greedy reach of other regressions on ``learner``'s own committed rows (RVMTD row
     targets): the same data, another fit. ``variants``: ``'rvm'`` (a cold fast-RVM fit,
@@ -60,9 +66,7 @@ def refit_variants(learner, world, starts, variants):
         model._publish_model(model.offset)
         model._keep_greedy([])  # greedy on this fit, not on the mean of the kept models
         ev = evaluate_greedy(model, world_path(world), starts)
-        out[v] = {'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
-                  'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
-                  'relevance_vectors': model.relevance_vectors}
+        out[v] = {**greedy_row(ev), 'relevance_vectors': model.relevance_vectors}
     return out
 
 
@@ -103,12 +107,10 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     ev = evaluate_greedy(learner, world_path(world), starts)
     extra = {}
     if loop_cells:
-        extra['loop_guard'] = {}
-        for cell in loop_cells:
-            g = evaluate_greedy(learner, world_path(world), starts, loop_cell=cell)
-            extra['loop_guard'][str(cell)] = {
-                'greedy_reach': g.reached_fraction, 'within_10pct': g.within_10pct,
-                'steps_over_optimal': g.figures()['greedy_steps_over_optimal']}
+        extra['loop_guard'] = {
+            str(cell): greedy_row(evaluate_greedy(learner, world_path(world), starts,
+                                                  loop_cell=cell))
+            for cell in loop_cells}
     if eval_every:
         extra['greedy_reach_every'] = {**every, episodes: ev.reached_fraction}
     if eval_last > 1:
@@ -136,9 +138,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
             'last100_goals': int(sum(r['outcome'] == 'goal' for r in last)),
             'last100_collisions': float(np.mean([collisions(r) for r in last])),
-            'greedy_reach': ev.reached_fraction, 'within_10pct': ev.within_10pct,
-            'steps_over_optimal': ev.figures()['greedy_steps_over_optimal'],
-            'steps_per_s': steps / wall, 'wall_s': wall,
+            **greedy_row(ev), 'steps_per_s': steps / wall, 'wall_s': wall,
             'relevance_vectors': learner.relevance_vectors,
             **extra}
 
