@@ -60,6 +60,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from rvmtd_core.cellmodel import CellRMax
 from rvmtd_core.config import (
     as_dict,
     count,
@@ -230,6 +231,13 @@ class RVMTDConfig:
         'zero', "'zero': the RVM models Q itself, so a region without relevance vectors is "
         "valued 0; 'mean' ('lambda' only): Q minus the running (forgotten) mean of the "
         'targets, so such a region is valued at the mean return', choices=('zero', 'mean'))
+    explore_values: str = option(
+        'model', "the values the robot acts on in training while the optimism holds: "
+        "'model', the RVM's, novel pairs at the optimistic bound; 'cells', R-max over a "
+        'model of (cell, action) transitions on the novelty_cell cells (untried pairs at the '
+        'bound, a tried one the mean of r + gamma V(next cell) over its transitions, solved '
+        'by value iteration), through which the optimism of every frontier reached '
+        'propagates back exactly', choices=('model', 'cells'))
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
         "multiple of the learner's state kernel's variances per dimension (navigation: "
@@ -247,6 +255,9 @@ class RVMTDConfig:
         if self.targets == 'kbrl' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: targets='kbrl' needs optimistic_value (the value "
                              'of unknown pairs)')
+        if self.explore_values == 'cells' and self.optimistic_value is None:
+            raise ValueError("RVMTDConfig: explore_values='cells' needs an optimistic_value "
+                             '(the value of the untried pairs)')
         if self.novelty == 'soft' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: novelty='soft' needs an optimistic_value (the "
                              'value the unknown pairs are drawn towards)')
@@ -1295,6 +1306,9 @@ class RVMTD(Learner):
         self.goals_ = 0
         #: the (cell, action) pairs tried (``novelty='visits'``)
         self.visited_ = set()
+        #: ``explore_values='cells'``: the cell model the robot explores on
+        self.cell_model_ = (CellRMax(self.n_actions, config.gamma, config.optimistic_value)
+                            if config.explore_values == 'cells' else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
             self.n_dims, self.n_actions, config.gamma,
@@ -1411,6 +1425,9 @@ class RVMTD(Learner):
     def q_values_batch(self, S, explore=True):
         """Action values of many states: :meth:`values_batch`, plus (``floor_cell``) the
         mean of what the reward floor took off each tried (cell, action) pair."""
+        if explore and self.cell_model_ is not None and self.exploring:
+            S = np.atleast_2d(np.asarray(S, dtype=float))
+            return self.cell_model_.q_values(list(map(tuple, self._cells(S).tolist())))
         Q = self.values_batch(S, explore)
         if self.floor_table_:
             Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
@@ -1567,6 +1584,9 @@ class RVMTD(Learner):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
+        if self.cell_model_ is not None:
+            self.cell_model_.add(tuple(self._cells(s)[0].tolist()), a, r,
+                                 tuple(self._cells(s_next)[0].tolist()), terminal, allowed_next)
         floor = self.config.reward_floor
         if floor is not None:
             if self.config.floor_cell is not None:
@@ -1682,6 +1702,8 @@ class RVMTD(Learner):
             arrays['floor_sums'] = np.array([self.floor_table_[k][0] for k in keys])
             arrays['floor_tries'] = np.array([self.floor_table_[k][1] for k in keys],
                                              dtype=np.int64)
+        if self.cell_model_ is not None:
+            arrays.update(self.cell_model_.to_arrays('explore_cells_'))
         if self.visited_:
             arrays['visited'] = np.array([(*cell, a) for cell, a in sorted(self.visited_)],
                                          dtype=np.int64)
@@ -1702,6 +1724,8 @@ class RVMTD(Learner):
         self.floor_table_ = self._floor_table_from(arrays)
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.set_arrays(arrays)
+        if self.cell_model_ is not None:
+            self.cell_model_.set_arrays(arrays, 'explore_cells_')
         self._keep_greedy(self._greedy_snapshots_from(arrays))
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')

@@ -1,0 +1,199 @@
+"""R-max over a model of cell-to-cell transitions, for exploration (Brafman & Tennenholtz
+2002), on the cells of the learner's tried-pairs novelty.
+
+The state space is cut into square cells (the RVMTD option ``novelty_cell``). Every
+transition observed adds to its ``(cell, action)`` pair: its count, the sum of its rewards
+and the count of each next cell (or of the terminal state). The model's action values are
+
+    ``Q(c, a) = optimistic`` for a pair not yet tried,
+    ``Q(c, a) = mean r + gamma sum_c' P(c' | c, a) V(c')`` for a tried one,
+
+with ``V(c)`` the mean, over the action masks the robot met on arriving in ``c``, of the
+best value among each mask's allowed actions (the mask is part of what the robot meets in
+a cell: an untried heading that a wall masks where the robot stands is no frontier
+there), and every action's best for a cell never arrived in; solved by value iteration (a
+``gamma``-contraction) from the last solution, when asked for after new transitions.
+
+The optimism of every untried pair the robot can reach propagates back through the
+transitions it drove to wherever it starts, where a least-squares fit of the returns
+averages it with those of the episodes that did not go there. The cells alias, though:
+one cell's transitions mix positions from which different headings are open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+
+
+class CellRMax:
+    """R-max values over a cell model.
+
+    :param n_actions: number of actions. :param gamma: discount factor.
+    :param optimistic: the value of an untried pair (an upper bound on the return).
+    :param tol: value iteration stops when no value changes by more than this.
+    :param max_iter: cap on sweeps per solve.
+    """
+
+    TERMINAL = -1
+
+    def __init__(self, n_actions, gamma, optimistic=0.0, tol=1e-3, max_iter=2000):
+        self.n_actions, self.gamma = int(n_actions), float(gamma)
+        self.optimistic, self.tol, self.max_iter = float(optimistic), float(tol), int(max_iter)
+        self.cells = {}          # cell key -> index
+        self.masks = {}          # (cell index, mask as a tuple of bools) -> arrivals
+        self.pairs = {}          # (cell index, action) -> pair index
+        self.count, self.reward = [], []
+        self.nexts = []          # per pair: {next cell index or TERMINAL: count}
+        self.V = np.zeros(0)
+        self._dirty = True
+        self._Q = None           # (n_cells, n_actions), the last solution's
+
+    def _cell(self, key):
+        i = self.cells.get(key)
+        if i is None:
+            i = self.cells[key] = len(self.cells)
+        return i
+
+    def add(self, cell, a, r, next_cell, terminal, allowed_next=None):
+        """One transition from ``cell`` (a hashable key) by action ``a`` with reward ``r``
+        to ``next_cell``; ``allowed_next``: the action mask there (``None``: all)."""
+        c = self._cell(cell)
+        key = (c, int(a))
+        p = self.pairs.get(key)
+        if p is None:
+            p = self.pairs[key] = len(self.count)
+            self.count.append(0)
+            self.reward.append(0.0)
+            self.nexts.append({})
+        self.count[p] += 1
+        self.reward[p] += float(r)
+        if terminal:
+            j = self.TERMINAL
+        else:
+            j = self._cell(next_cell)
+            mask = (np.ones(self.n_actions, bool) if allowed_next is None
+                    else np.asarray(allowed_next, bool).reshape(self.n_actions))
+            if not mask.any():
+                mask = np.ones(self.n_actions, bool)
+            key = (j, tuple(mask.tolist()))
+            self.masks[key] = self.masks.get(key, 0) + 1
+        self.nexts[p][j] = self.nexts[p].get(j, 0) + 1
+        self._dirty = True
+
+    def solve(self):
+        """The model's values ``(n_cells, n_actions)`` (see the module), from the last
+        solution's ``V``."""
+        if not self._dirty:
+            return self._Q
+        n_cells, n_pairs = len(self.cells), len(self.count)
+        pc = np.fromiter((c for c, _ in self.pairs), int, n_pairs)
+        pa = np.fromiter((a for _, a in self.pairs), int, n_pairs)
+        order = np.fromiter(self.pairs.values(), int, n_pairs)
+        cell_of, action_of = np.empty(n_pairs, int), np.empty(n_pairs, int)
+        cell_of[order], action_of[order] = pc, pa
+        count = np.asarray(self.count, float)
+        rows, cols, vals = [], [], []
+        for p, nx in enumerate(self.nexts):
+            for j, k in nx.items():
+                if j != self.TERMINAL:
+                    rows.append(p)
+                    cols.append(j)
+                    vals.append(k / count[p])
+        P = sparse.csr_matrix((vals, (rows, cols)), shape=(n_pairs, n_cells))
+        mean_r = np.asarray(self.reward) / count
+        n_pat = len(self.masks)
+        pat_cell = np.fromiter((c for c, _ in self.masks), int, n_pat)
+        pat_mask = np.array([m for _, m in self.masks], bool).reshape(n_pat, self.n_actions)
+        pat_w = np.fromiter(self.masks.values(), float, n_pat)
+        arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
+        V = np.full(n_cells, self.optimistic)
+        V[:self.V.size] = self.V
+        for _ in range(self.max_iter):
+            V_new = self._backup(V, P, mean_r, cell_of, action_of, pat_cell, pat_mask,
+                                 pat_w, arrived)
+            done = np.abs(V_new - V).max(initial=0.0) <= self.tol
+            V = V_new
+            if done:
+                break
+        self.V = V
+        Q = np.full((n_cells, self.n_actions), self.optimistic)
+        Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
+        self._Q, self._dirty = Q, False
+        return Q
+
+    def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
+                arrived):
+        Q = np.full((arrived.size, self.n_actions), self.optimistic)
+        Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
+        best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
+        V_new = Q.max(1)
+        met = arrived > 0
+        V_new[met] = (np.bincount(pat_cell, pat_w * best, minlength=arrived.size)[met]
+                      / arrived[met])
+        return V_new
+
+    def q_values(self, keys):
+        """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's for a cell seen,
+        the optimistic bound for every action of one never seen."""
+        Q = self.solve() if self.cells else None
+        out = np.full((len(keys), self.n_actions), self.optimistic)
+        for i, key in enumerate(keys):
+            c = self.cells.get(key)
+            if c is not None:
+                out[i] = Q[c]
+        return out
+
+    def __len__(self):
+        return len(self.count)
+
+    def to_arrays(self, prefix):
+        """The model's counts as named arrays, for a model file."""
+        if not self.cells:
+            return {}
+        nxt = [(p, j, k) for p, nx in enumerate(self.nexts) for j, k in nx.items()]
+        masks = [(c, *m, k) for (c, m), k in self.masks.items()]
+        pairs = [(c, a, n) for (c, a), n in zip(self.pairs, self.count)]
+        return {prefix + 'cells': np.array(list(self.cells), np.int64).reshape(len(self.cells),
+                                                                              -1),
+                prefix + 'pairs': np.array(pairs, np.int64).reshape(-1, 3),
+                prefix + 'rewards': np.asarray(self.reward, float),
+                prefix + 'next': np.array(nxt, np.int64).reshape(-1, 3),
+                prefix + 'masks': np.array(masks, np.int64).reshape(-1, self.n_actions + 2),
+                prefix + 'V': self.V.copy()}
+
+    def set_arrays(self, arrays, prefix):
+        """Take back what :meth:`to_arrays` wrote (an empty model when it wrote nothing),
+        checked for indices and shapes that fit together."""
+        self.__init__(self.n_actions, self.gamma, self.optimistic, self.tol, self.max_iter)
+        if prefix + 'cells' not in arrays:
+            return
+        cells = np.asarray(arrays[prefix + 'cells'])
+        pairs = np.asarray(arrays[prefix + 'pairs']).reshape(-1, 3)
+        rewards = np.asarray(arrays[prefix + 'rewards'], float).reshape(-1)
+        nxt = np.asarray(arrays[prefix + 'next']).reshape(-1, 3)
+        masks = np.asarray(arrays[prefix + 'masks']).reshape(-1, self.n_actions + 2)
+        n_cells, n_pairs = len(cells), len(pairs)
+        if (cells.ndim != 2 or rewards.size != n_pairs
+                or (n_pairs and (pairs[:, 0].min() < 0 or pairs[:, 0].max() >= n_cells
+                                 or pairs[:, 1].min() < 0 or pairs[:, 1].max() >= self.n_actions
+                                 or pairs[:, 2].min() < 1))
+                or (len(nxt) and (nxt[:, 0].min() < 0 or nxt[:, 0].max() >= n_pairs
+                                  or nxt[:, 1].min() < self.TERMINAL
+                                  or nxt[:, 1].max() >= n_cells or nxt[:, 2].min() < 1))
+                or (len(masks) and (masks[:, 0].min() < 0 or masks[:, 0].max() >= n_cells))):
+            raise ValueError('model file: the exploration cell model has counts or indices '
+                             'that do not fit together')
+        self.cells = {tuple(int(v) for v in row): i for i, row in enumerate(cells)}
+        for c, a, n in pairs.tolist():
+            self.pairs[(c, a)] = len(self.count)
+            self.count.append(n)
+            self.nexts.append({})
+        self.reward = rewards.tolist()
+        for p, j, k in nxt.tolist():
+            self.nexts[p][j] = k
+        for row in masks.tolist():
+            self.masks[(row[0], tuple(bool(v) for v in row[1:-1]))] = row[-1]
+        V = np.asarray(arrays.get(prefix + 'V', np.zeros(0)), float).reshape(-1)
+        self.V = V[:n_cells] if V.size <= n_cells else np.zeros(0)
+        self._dirty = True

@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+from rvmtd_core.cellmodel import CellRMax
+from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+from rvmtd_core.persistence import load_model, save_model
+from rvmtd_core.rvmtd import RVMTD
+
+
+def _chain(model):
+    """Cells 0 -> 1 -> 2 -> goal by action 1 (reward -1 each, the last terminal); action 0
+    stays in its cell (reward -1); both headings allowed everywhere."""
+    for c in (0, 1):
+        model.add(c, 1, -1.0, c + 1, False, [1, 1])
+        model.add(c, 0, -1.0, c, False, [1, 1])
+    model.add(2, 1, -1.0, None, True)
+    model.add(2, 0, -1.0, 2, False, [1, 1])
+
+
+def test_tried_pairs_take_the_bellman_fixed_point_and_untried_ones_the_bound():
+    g = 0.9
+    m = CellRMax(2, g, optimistic=0.0, tol=1e-10)
+    _chain(m)
+    Q = m.q_values([0, 1, 2, 'never seen'])
+    v2, v1 = -1.0, -1.0 - g * 1.0
+    v0 = -1.0 + g * v1
+    assert Q[:3, 1] == pytest.approx([v0, v1, v2])
+    assert Q[:3, 0] == pytest.approx([-1 + g * v0, -1 + g * v1, -1 + g * v2])
+    assert Q[3].tolist() == [0.0, 0.0]
+    # a frontier two steps on (cell 2, nothing tried): its optimism reaches the start
+    # through cell 1, whose one open heading is tried
+    m = CellRMax(2, g, optimistic=0.0, tol=1e-10)
+    m.add(0, 1, -1.0, 1, False, [0, 1])
+    m.add(1, 1, -1.0, 2, False, [1, 1])
+    assert m.q_values([0])[0, 1] == pytest.approx(-1.0 + g * -1.0)
+    assert m.q_values([1, 2]).tolist() == [[0.0, -1.0], [0.0, 0.0]]
+
+
+def test_a_heading_masked_where_the_robot_arrives_is_no_frontier_there():
+    g = 0.9
+    m = CellRMax(2, g, optimistic=0.0, tol=1e-10)
+    m.add(0, 1, -1.0, 1, False, [0, 1])  # in cell 1 heading 0 is masked
+    m.add(1, 1, -1.0, None, True)
+    assert m.q_values([0])[0, 1] == pytest.approx(-1.0 + g * -1.0)
+    # arriving half the time with heading 0 open: V(1) is the mean of the two cases
+    m.add(0, 1, -1.0, 1, False, [1, 1])
+    assert m.q_values([0])[0, 1] == pytest.approx(-1.0 + g * 0.5 * (-1.0 + 0.0))
+    # where the robot stands the untried heading still reads the bound (the mask that
+    # the robot acts through decides)
+    assert m.q_values([1])[0, 0] == 0.0
+
+
+def test_outcomes_average_by_their_counts_and_warm_solves_match_cold_ones():
+    g = 0.8
+    m = CellRMax(2, g, optimistic=0.0, tol=1e-12)
+    m.add(0, 0, -1.0, 1, False)
+    m.add(0, 0, -3.0, None, True)
+    m.add(1, 0, -2.0, None, True)
+    m.add(1, 1, -2.0, None, True)
+    assert m.q_values([0])[0, 0] == pytest.approx(0.5 * (-1.0 + g * -2.0) + 0.5 * -3.0)
+    cold = CellRMax(2, g, optimistic=0.0, tol=1e-12)
+    _chain(m)
+    for c, a, r, c2, t in [(0, 0, -1.0, 1, False), (0, 0, -3.0, None, True),
+                           (1, 0, -2.0, None, True), (1, 1, -2.0, None, True)]:
+        cold.add(c, a, r, c2, t)
+    _chain(cold)
+    keys = [0, 1, 2]
+    assert np.allclose(m.q_values(keys), cold.q_values(keys), atol=1e-9)
+
+
+def _cells_learner(**extra):
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    return RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                 novelty='visits', novelty_cell=0.5, explore_values='cells', **extra)
+
+
+def test_rvmtd_explores_on_the_cell_model_and_deploys_its_own_values(tmp_path):
+    L = _cells_learner()
+    L.begin_episode()
+    L.update([0.1], 1, -1.0, [0.6], 1, False, allowed_next=[1, 1])
+    L.update([0.6], 1, -5.0, [1.1], 0, True)
+    L.end_episode()
+    # training acts on R-max over cells of 0.5: [0, 0.5) -1 + 0.9 V([0.5, 1)) for action 1
+    assert L.q_values([0.2]).tolist() == pytest.approx([0.0, -1.0 + 0.9 * 0.0])
+    assert L.q_values([0.7])[1] == pytest.approx(-5.0)
+    # the deployment does not: the RVM's posterior mean, below the bound
+    assert L.q_values([0.2], explore=False)[1] != pytest.approx(L.q_values([0.2])[1])
+    save_model(tmp_path / 'm.npz', L)
+    L2, _ = load_model(tmp_path / 'm.npz')
+    S = np.array([[0.2], [0.7], [3.0]])
+    assert np.array_equal(L2.q_values_batch(S), L.q_values_batch(S))
+    L2.begin_episode()
+    L2.update([0.7], 0, -2.0, [0.2], 1, False)
+    L2.end_episode()
+    assert L2.q_values([0.7])[0] == pytest.approx(-2.0 + 0.9 * 0.0)
+
+
+def test_the_cell_model_needs_a_bound_and_refuses_a_damaged_file(tmp_path):
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    with pytest.raises(ValueError, match='explore_values'):
+        RVMTD(k, nu=0.1, explore_values='cells')
+    with pytest.raises(ValueError, match='explore_values'):
+        RVMTD(k, nu=0.1, optimistic_value=0.0, explore_values='cell')
+    m = CellRMax(2, 0.9)
+    _chain(m)
+    arrays = m.to_arrays('x_')
+    arrays['x_next'] = arrays['x_next'].copy()
+    arrays['x_next'][0, 1] = 99  # a next cell that does not exist
+    with pytest.raises(ValueError, match='cell model'):
+        CellRMax(2, 0.9).set_arrays(arrays, 'x_')
