@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import subprocess
@@ -37,6 +38,7 @@ from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
+from rvmtd_ros.nav_env import NavigationEnv
 from sim_bridge.worlds import maps_dir
 from tabular_q import TabularQ
 
@@ -74,7 +76,7 @@ def _train_tabular(preset, env_name, seed, episodes, schedule=None):
     rows = []
     for ep in range(episodes):
         res = run_episode(env, learner, rng, schedule(ep), learn=True,
-                          seed=seed * 100003 + ep)
+                          seed=seed * 100003 + ep, loop_guard=core.training_guard(env))
         rows.append({'method': TABULAR, 'env': env_name, 'seed': seed, 'episode': ep + 1,
                      'steps': res.steps, 'return': round(res.ret, 6),
                      'dictionary_size': learner.dictionary_size, 'relevance_vectors': '',
@@ -97,13 +99,17 @@ def parse_set(items):
 
 
 def train_headless(world, method, seed, episodes, overrides=None, on_episode=None,
-                   schedule=None, kernel=None):
+                   schedule=None, kernel=None, env_options=None):
     """Train one seed headless with ``rvmtd-experiment --env nav-<world>``'s settings
     (``overrides``: learner options to change; ``schedule``: exploration, default the
     method's; ``kernel``: :func:`~rvmtd_ros.experiment.nav_preset`'s action kernel
-    settings); return ``(rows, learner, wall seconds)``."""
+    settings; ``env_options``: navigation options of the training environment, e.g.
+    ``{'train_loop_guard': True}``); return ``(rows, learner, wall seconds)``."""
     env_name = env_name_of(world)
     preset = nav.get_preset(env_name)
+    if env_options:
+        preset = dataclasses.replace(preset, make_env=functools.partial(
+            NavigationEnv, world_path(world), **env_options))
     if kernel:
         preset = dataclasses.replace(preset, **_kernel_fields(kernel))
     t0 = time.perf_counter()

@@ -71,14 +71,16 @@ def refit_variants(learner, world, starts, variants):
 
 
 def run(world, method, seed, episodes, targets=None, starts=30, options=None, epsilon=None,
-        variants=(), kernel=None, eval_last=1, eval_every=0, loop_cells=(), save_dir=None):
+        variants=(), kernel=None, eval_last=1, eval_every=0, loop_cells=(), save_dir=None,
+        env_options=None):
     """Train and evaluate one seed (``options``: more learner options; ``epsilon``: the
     initial exploration rate, default the method's; ``variants``: see
     :func:`refit_variants`; ``kernel``: the action kernel's settings, see
     :func:`~rvmtd_ros.experiment.nav_kernel_parts`; ``eval_last``: also the mean greedy
     reach of the models after each of the last ``eval_last`` episodes; ``eval_every``: also
     the greedy reach after every ``eval_every``-th episode, ``greedy_reach_every``
-    ``{episode: reach}``); return a dict of the figures."""
+    ``{episode: reach}``; ``env_options``: navigation options of the training
+    environment); return a dict of the figures."""
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
     reaches, every, eval_s = [], {}, [0.0]
@@ -97,7 +99,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
 
     rows, learner, wall = train_headless(world, method, seed, episodes, overrides=overrides,
                                          schedule=schedule, kernel=kernel,
-                                         on_episode=on_episode
+                                         env_options=env_options, on_episode=on_episode
                                          if eval_last > 1 or eval_every else None)
     wall -= eval_s[0]
     if save_dir:
@@ -132,7 +134,8 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     steps = sum(int(r['steps']) for r in rows)
     last = rows[-100:]
     return {'world': world, 'method': method, 'targets': targets or 'default',
-            'options': options or {}, 'kernel': kernel or {}, 'epsilon': epsilon, 'seed': seed,
+            'options': options or {}, 'kernel': kernel or {}, 'env_options': env_options or {},
+            'epsilon': epsilon, 'seed': seed,
             'episodes': episodes, 'last50_return': float(np.mean(returns[-50:])),
             'last100_return': float(np.mean(returns[-100:])),
             'goals': int(sum(r['outcome'] == 'goal' for r in rows)),
@@ -175,6 +178,9 @@ def main():
     ap.add_argument('--loop-cells', type=float, nargs='*', default=[], metavar='M',
                     help='also the final greedy figures with the navigation option '
                     'loop_cell at each of these (0: none)')
+    ap.add_argument('--train-loop-guard', action='store_true',
+                    help='training episodes act through the loop guard as well (the '
+                    'navigation option train_loop_guard)')
     ap.add_argument('--save-models', default=None, metavar='DIR',
                     help='save each trained model in DIR as WORLD_METHOD_sSEED.npz')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
@@ -187,7 +193,8 @@ def main():
                                 ('shift_weight', a.shift_weight)) if v is not None}
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
-             max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells), a.save_models)
+             max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells), a.save_models,
+             {'train_loop_guard': True} if a.train_loop_guard else None)
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):

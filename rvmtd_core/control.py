@@ -213,7 +213,7 @@ class Episode:
                              self.truncated, time.perf_counter() - self._t0)
 
 
-def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None):
+def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None, loop_guard=None):
     """Run one episode (see :class:`Episode`).
 
     :param env: Gymnasium environment with a Box observation space and Discrete actions;
@@ -223,8 +223,9 @@ def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None):
     :param epsilon: exploration rate for this episode.
     :param learn: update the learner (``False`` evaluates without changing it).
     :param seed: passed to ``env.reset``.
+    :param loop_guard: a :class:`LoopGuard` the actions go through, or ``None``.
     """
-    episode = Episode(learner, rng, epsilon, learn)
+    episode = Episode(learner, rng, epsilon, learn, loop_guard)
     s, info = env.reset(seed=seed)
     a = episode.begin(s, info.get('action_mask'))
     while a is not None:

@@ -46,6 +46,13 @@ def outcome_of(result):
     return 'goal' if result.terminated else ('timeout' if result.truncated else 'stopped')
 
 
+def training_guard(env):
+    """The loop guard ``env`` has training episodes act through (its
+    ``training_loop_guard()``, when it has one), or ``None``."""
+    make = getattr(env, 'training_loop_guard', None)
+    return make() if callable(make) else None
+
+
 def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
              state_variances=None, schedule=None, eval_every=0, learner_opts=None,
              progress=None, on_episode=None):
@@ -58,6 +65,10 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
 
     :param on_episode: optional ``on_episode(episode, learner, result)``, called after each
         episode (numbered from 1) with its :class:`~rvmtd_core.control.EpisodeResult`.
+
+    An environment with a ``training_loop_guard()`` method (the navigation environment)
+    has each training episode act through the :class:`~rvmtd_core.control.LoopGuard` it
+    returns (``None``: none).
     """
     nu = preset.nu if nu is None else nu
     state_variances = preset.state_variances if state_variances is None else state_variances
@@ -72,7 +83,8 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
     rows = []
     for ep in range(episodes):
         eps = schedule(ep)
-        res = run_episode(env, learner, rng, eps, learn=True, seed=seed * 100003 + ep)
+        res = run_episode(env, learner, rng, eps, learn=True, seed=seed * 100003 + ep,
+                          loop_guard=training_guard(env))
         row = {
             'method': method, 'env': env_name, 'seed': seed, 'episode': ep + 1,
             'steps': res.steps, 'return': round(res.ret, 6),

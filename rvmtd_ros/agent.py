@@ -169,11 +169,14 @@ class NavigationAgent:
         agent then drives an :class:`~rvmtd_core.learner.EpisodeView` of it).
     :param robot: this robot's index (in :class:`EpisodeEnd` and the count).
     :param loop_cell: with ``learn=False``, the navigation option ``loop_cell`` (see
-        :func:`loop_guard`); training ignores it.
+        :func:`loop_guard`); training ignores it unless ``train_loop_guard``.
+    :param train_loop_guard: the navigation option of that name: training episodes act
+        through the guard as well.
     """
 
     def __init__(self, learner, stepper, schedule, rng, learn=True, episode=0, robot=0,
-                 loop_cell=NavigationConfig.loop_cell):
+                 loop_cell=NavigationConfig.loop_cell,
+                 train_loop_guard=NavigationConfig.train_loop_guard):
         self.learner = learner
         self.stepper = stepper
         self.task = stepper.task
@@ -183,6 +186,7 @@ class NavigationAgent:
         self.count = episode if isinstance(episode, EpisodeCount) else EpisodeCount(episode)
         self.robot = int(robot)
         self.loop_cell = float(loop_cell)
+        self.train_loop_guard = bool(train_loop_guard)
         self.current = None  # the Episode in progress
         self._wall0 = None
         self._finished_step = False
@@ -247,7 +251,8 @@ class NavigationAgent:
 
     def _begin(self, pose, t, mask):
         eps = self.schedule(self.episode) if self.learn_enabled else 0.0
-        guard = None if self.learn_enabled else loop_guard(self.loop_cell)
+        guard = (loop_guard(self.loop_cell)
+                 if self.train_loop_guard or not self.learn_enabled else None)
         self.current = Episode(self.learner, self.rng, eps, learn=self.learn_enabled,
                                loop_guard=guard)
         self._wall0 = time.monotonic()

@@ -216,7 +216,8 @@ class LearnerNode(Node):
             agent = NavigationAgent(learner, stepper, self.schedule, self.rng,
                                     learn=cfg['mode'] == 'train', episode=count,
                                     robot=cfg['robot_offset'] + i,
-                                    loop_cell=self.nav.loop_cell)
+                                    loop_cell=self.nav.loop_cell,
+                                    train_loop_guard=self.nav.train_loop_guard)
             self.links.append(_Link(cfg['robot_offset'] + i, prefix, agent))
         self.finished = self.episode >= cfg['episodes']
 

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from rvmtd_core.config import names, replace
-from rvmtd_ros.agent import CompassStepper
+from rvmtd_ros.agent import CompassStepper, loop_guard
 from rvmtd_ros.task import (
     N_HEADINGS,
     NavigationConfig,
@@ -176,6 +176,12 @@ class NavigationEnv(gym.Env):
         if self.action_mask:
             info['action_mask'] = self.allowed_headings()
         return info
+
+    def training_loop_guard(self):
+        """The :class:`~rvmtd_core.control.LoopGuard` training episodes act through (the
+        options ``train_loop_guard`` and ``loop_cell``), or ``None``."""
+        c = self.config
+        return loop_guard(c.loop_cell) if c.train_loop_guard else None
 
     def allowed_headings(self):
         """int8 mask of the 8 headings, 0 where the laser and the sonar of the last

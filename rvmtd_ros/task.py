@@ -46,6 +46,10 @@ class NavigationConfig:
         'the same square cell of this side (metres) in one episode while another allowed '
         'heading was not taken from it, so that near-tied values cannot hold the robot in '
         'a loop; 0 for none', non_negative)
+    train_loop_guard: bool = option(
+        False, 'training episodes act through the same loop guard (loop_cell) as the '
+        'deployment, so that the exploring policy does not spend its steps swinging between '
+        'two poses either')
 
     def __post_init__(self):
         validate(self)

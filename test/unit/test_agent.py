@@ -146,3 +146,29 @@ def test_an_evaluating_agent_deploys_through_the_loop_guard(loop_cell, headings)
                             np.random.default_rng(0), learn=False, loop_cell=loop_cell)
     (end,) = _drive(agent, [], x0=3.25)
     assert end.steps == 3 and chosen == headings
+
+
+class _SwingLearner(_Swing):
+    """:class:`_Swing` as a learner that learns nothing."""
+
+    def begin_episode(self):
+        pass
+
+    def update(self, *args, **kwargs):
+        pass
+
+    def end_episode(self):
+        pass
+
+
+@pytest.mark.parametrize('train_guard, headings', [(False, [0, 4, 0]), (True, [0, 4, 1])])
+def test_a_training_agent_acts_through_the_loop_guard_only_when_asked(train_guard, headings):
+    stepper = CompassStepper(TASK)
+    chosen = []
+    start = stepper.start
+    stepper.start = lambda a, pose, t: (chosen.append(a), start(a, pose, t))[1]
+    agent = NavigationAgent(_SwingLearner(), stepper, EpsilonSchedule(0.0, 0.9, 0.0),
+                            np.random.default_rng(0), learn=True, loop_cell=0.5,
+                            train_loop_guard=train_guard)
+    (end,) = _drive(agent, [], x0=3.25)
+    assert end.steps == 3 and chosen == headings

@@ -67,3 +67,59 @@ def test_a_greedy_loop_times_out_and_the_guarded_episode_leaves_it():
     # the guard forgets at each episode's start: the same episode again, the same path
     g = LoopGuard(1.0)
     assert _run(g)[1] == _run(g)[1]
+
+
+class _Line:
+    """The line of :class:`Swing` as an environment: cells 0..5, the goal at 5."""
+
+    def __init__(self, guard=None):
+        self.guard = guard
+
+    def reset(self, seed=None):
+        self.x = 1
+        return np.array([1.0]), {}
+
+    def step(self, a):
+        self.x = max(0, self.x - 1) if a == 0 else self.x + 1
+        return np.array([float(self.x)]), -1.0, self.x == 5, False, {}
+
+    def training_loop_guard(self):
+        return self.guard
+
+
+class _SwingLearner(Swing):
+    def begin_episode(self):
+        pass
+
+    def update(self, *args, **kwargs):
+        pass
+
+    def end_episode(self):
+        pass
+
+
+def test_training_episodes_act_through_the_guard_the_environment_gives():
+    from rvmtd_core.control import run_episode
+    from rvmtd_core.experiment import training_guard
+
+    rng = np.random.default_rng(0)
+    assert training_guard(_Line()) is None and training_guard(object()) is None
+    env = _Line(LoopGuard(1.0))
+    res = run_episode(env, _SwingLearner(), rng, loop_guard=training_guard(env))
+    assert res.terminated and res.steps == 6
+    # without the guard the same training episode swings between cells 0 and 1
+    plain = Episode(_SwingLearner(), rng)
+    a, x = plain.begin([1.0]), 1
+    for _ in range(50):
+        x = max(0, x - 1) if a == 0 else x + 1
+        a = plain.step(-1.0, [x], x == 5, False)
+    assert not plain.terminated and x in (0, 1)
+
+
+def test_the_navigation_environment_gives_its_training_guard_only_when_asked():
+    from rvmtd_ros.nav_env import NavigationEnv
+
+    assert NavigationEnv('s1').training_loop_guard() is None
+    g = NavigationEnv('s1', train_loop_guard=True, loop_cell=0.25).training_loop_guard()
+    assert isinstance(g, LoopGuard) and float(g.cell) == 0.25
+    assert NavigationEnv('s1', train_loop_guard=True, loop_cell=0).training_loop_guard() is None
