@@ -238,6 +238,9 @@ class RVMTDConfig:
         'bound, a tried one the mean of r + gamma V(next cell) over its transitions, solved '
         'by value iteration), through which the optimism of every frontier reached '
         'propagates back exactly', choices=('model', 'cells'))
+    explore_cell: float | None = option(
+        None, "explore_values='cells': the cell model's cell side, in standard deviations of "
+        'the state kernel per dimension; None: novelty_cell', optional(positive))
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
         "multiple of the learner's state kernel's variances per dimension (navigation: "
@@ -279,8 +282,8 @@ class RVMTDConfig:
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
-                             'novelty_cell', 'novelty_share', 'td_weight', 'floor_cell',
-                             'posterior_sample'))
+                             'novelty_cell', 'explore_cell', 'novelty_share', 'td_weight',
+                             'floor_cell', 'posterior_sample'))
 
     @property
     def method(self):
@@ -1427,7 +1430,8 @@ class RVMTD(Learner):
         mean of what the reward floor took off each tried (cell, action) pair."""
         if explore and self.cell_model_ is not None and self.exploring:
             S = np.atleast_2d(np.asarray(S, dtype=float))
-            return self.cell_model_.q_values(list(map(tuple, self._cells(S).tolist())))
+            keys = self._cells(S, self.config.explore_cell).tolist()
+            return self.cell_model_.q_values(list(map(tuple, keys)))
         Q = self.values_batch(S, explore)
         if self.floor_table_:
             Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
@@ -1585,8 +1589,10 @@ class RVMTD(Learner):
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
         if self.cell_model_ is not None:
-            self.cell_model_.add(tuple(self._cells(s)[0].tolist()), a, r,
-                                 tuple(self._cells(s_next)[0].tolist()), terminal, allowed_next)
+            cell = self.config.explore_cell
+            self.cell_model_.add(tuple(self._cells(s, cell)[0].tolist()), a, r,
+                                 tuple(self._cells(s_next, cell)[0].tolist()), terminal,
+                                 allowed_next)
         floor = self.config.reward_floor
         if floor is not None:
             if self.config.floor_cell is not None:

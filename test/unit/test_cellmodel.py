@@ -107,3 +107,15 @@ def test_the_cell_model_needs_a_bound_and_refuses_a_damaged_file(tmp_path):
     arrays['x_next'][0, 1] = 99  # a next cell that does not exist
     with pytest.raises(ValueError, match='cell model'):
         CellRMax(2, 0.9).set_arrays(arrays, 'x_')
+
+
+def test_the_cell_model_takes_cells_of_its_own_size():
+    L = _cells_learner(explore_cell=0.25)
+    L.begin_episode()
+    L.update([0.1], 1, -1.0, [0.3], 1, False, allowed_next=[1, 1])
+    L.end_episode()
+    # cells of 0.25: [0, 0.25) has heading 1 tried, [0.25, 0.5) nothing (the novelty's
+    # cell of 0.5 counts both as one)
+    assert L.q_values([0.2])[1] == pytest.approx(-1.0)
+    assert L.q_values([0.3]).tolist() == [0.0, 0.0]
+    assert not L.novel(np.array([[0.3]]))[0, 1]
