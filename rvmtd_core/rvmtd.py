@@ -234,7 +234,7 @@ class RVMTDConfig:
     explore_values: str = option(
         'model', "the values the robot acts on in training while the optimism holds: "
         "'model', the RVM's, novel pairs at the optimistic bound; 'cells', R-max over a "
-        'model of (cell, action) transitions on the novelty_cell cells (untried pairs at the '
+        'model of (cell, action) transitions on the explore_cell cells (untried pairs at the '
         'bound, a tried one the mean of r + gamma V(next cell) over its transitions, solved '
         'by value iteration), through which the optimism of every frontier reached '
         'propagates back exactly', choices=('model', 'cells'))

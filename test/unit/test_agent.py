@@ -9,6 +9,7 @@ from rvmtd_core.presets import make_learner
 from rvmtd_ros.agent import CompassStepper, NavigationAgent
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.task import NavigationTask
+from stub_learners import LearnsNothing
 
 TASK = NavigationTask((12.0, 2.0), 1.0, max_steps=3)
 
@@ -136,39 +137,23 @@ class _Swing:
         return q
 
 
-@pytest.mark.parametrize('loop_cell, headings', [(0.0, [0, 4, 0]), (0.5, [0, 4, 1])])
-def test_an_evaluating_agent_deploys_through_the_loop_guard(loop_cell, headings):
-    stepper = CompassStepper(TASK)
-    chosen = []
-    start = stepper.start
-    stepper.start = lambda a, pose, t: (chosen.append(a), start(a, pose, t))[1]
-    agent = NavigationAgent(_Swing(), stepper, EpsilonSchedule(0.0, 0.9, 0.0),
-                            np.random.default_rng(0), learn=False, loop_cell=loop_cell)
-    (end,) = _drive(agent, [], x0=3.25)
-    assert end.steps == 3 and chosen == headings
-
-
-class _SwingLearner(_Swing):
+class _SwingLearner(LearnsNothing, _Swing):
     """:class:`_Swing` as a learner that learns nothing."""
 
-    def begin_episode(self):
-        pass
 
-    def update(self, *args, **kwargs):
-        pass
-
-    def end_episode(self):
-        pass
-
-
-@pytest.mark.parametrize('train_guard, headings', [(False, [0, 4, 0]), (True, [0, 4, 1])])
-def test_a_training_agent_acts_through_the_loop_guard_only_when_asked(train_guard, headings):
+@pytest.mark.parametrize('learn, loop_cell, train_guard, headings', [
+    (False, 0.0, False, [0, 4, 0]),     # deploying, no guard: the swing
+    (False, 0.5, False, [0, 4, 1]),     # deploying through the guard
+    (True, 0.5, False, [0, 4, 0]),      # training: the guard only when asked
+    (True, 0.5, True, [0, 4, 1])])
+def test_an_agent_acts_through_the_loop_guard_deploying_and_when_asked_training(
+        learn, loop_cell, train_guard, headings):
     stepper = CompassStepper(TASK)
     chosen = []
     start = stepper.start
     stepper.start = lambda a, pose, t: (chosen.append(a), start(a, pose, t))[1]
     agent = NavigationAgent(_SwingLearner(), stepper, EpsilonSchedule(0.0, 0.9, 0.0),
-                            np.random.default_rng(0), learn=True, loop_cell=0.5,
+                            np.random.default_rng(0), learn=learn, loop_cell=loop_cell,
                             train_loop_guard=train_guard)
     (end,) = _drive(agent, [], x0=3.25)
     assert end.steps == 3 and chosen == headings

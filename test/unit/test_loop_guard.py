@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from rvmtd_core.control import Episode, LoopGuard, select_action
+from stub_learners import LearnsNothing
 
 
 class Swing:
@@ -87,15 +88,8 @@ class _Line:
         return self.guard
 
 
-class _SwingLearner(Swing):
-    def begin_episode(self):
-        pass
-
-    def update(self, *args, **kwargs):
-        pass
-
-    def end_episode(self):
-        pass
+class _SwingLearner(LearnsNothing, Swing):
+    pass
 
 
 def test_training_episodes_act_through_the_guard_the_environment_gives():
