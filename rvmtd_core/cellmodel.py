@@ -26,6 +26,26 @@ import numpy as np
 from scipy import sparse
 
 
+class _Rows:
+    """A numpy array that grows by rows, doubling its capacity, so that appending is
+    amortised O(1) and a view of the rows so far costs nothing."""
+
+    def __init__(self, dtype, width=None):
+        self.shape = () if width is None else (width,)
+        self.data = np.zeros((16, *self.shape), dtype)
+        self.n = 0
+
+    def append(self, value):
+        if self.n == len(self.data):
+            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
+        self.data[self.n] = value
+        self.n += 1
+        return self.n - 1
+
+    def view(self):
+        return self.data[:self.n]
+
+
 class CellRMax:
     """R-max values over a cell model.
 
@@ -33,6 +53,9 @@ class CellRMax:
     :param optimistic: the value of an untried pair (an upper bound on the return).
     :param tol: value iteration stops when no value changes by more than this.
     :param max_iter: cap on sweeps per solve.
+
+    The counts are kept in growing arrays, so a solve after a transition costs numpy
+    operations over the model, not a Python loop over it.
     """
 
     TERMINAL = -1
@@ -41,10 +64,15 @@ class CellRMax:
         self.n_actions, self.gamma = int(n_actions), float(gamma)
         self.optimistic, self.tol, self.max_iter = float(optimistic), float(tol), int(max_iter)
         self.cells = {}          # cell key -> index
-        self.masks = {}          # (cell index, mask as a tuple of bools) -> arrivals
         self.pairs = {}          # (cell index, action) -> pair index
-        self.count, self.reward = [], []
-        self.nexts = []          # per pair: {next cell index or TERMINAL: count}
+        self.edges = {}          # (pair index, next cell index or TERMINAL) -> edge index
+        self.masks = {}          # (cell index, mask as a tuple of bools) -> pattern index
+        self._pair_cell, self._pair_action = _Rows(np.int64), _Rows(np.int64)
+        self._count, self._reward = _Rows(np.float64), _Rows(np.float64)
+        self._edge_pair, self._edge_next = _Rows(np.int64), _Rows(np.int64)
+        self._edge_count = _Rows(np.float64)
+        self._pat_cell, self._pat_w = _Rows(np.int64), _Rows(np.float64)
+        self._pat_mask = _Rows(bool, self.n_actions)
         self.V = np.zeros(0)
         self._dirty = True
         self._Q = None           # (n_cells, n_actions), the last solution's
@@ -55,19 +83,38 @@ class CellRMax:
             i = self.cells[key] = len(self.cells)
         return i
 
+    def _pair(self, c, a):
+        p = self.pairs.get((c, a))
+        if p is None:
+            p = self.pairs[(c, a)] = self._pair_cell.append(c)
+            self._pair_action.append(a)
+            self._count.append(0.0)
+            self._reward.append(0.0)
+        return p
+
+    def _edge(self, p, j, k):
+        e = self.edges.get((p, j))
+        if e is None:
+            e = self.edges[(p, j)] = self._edge_pair.append(p)
+            self._edge_next.append(j)
+            self._edge_count.append(0.0)
+        self._edge_count.data[e] += k
+
+    def _pattern(self, c, mask, k):
+        key = (c, tuple(bool(v) for v in mask))
+        m = self.masks.get(key)
+        if m is None:
+            m = self.masks[key] = self._pat_cell.append(c)
+            self._pat_mask.append(key[1])
+            self._pat_w.append(0.0)
+        self._pat_w.data[m] += k
+
     def add(self, cell, a, r, next_cell, terminal, allowed_next=None):
         """One transition from ``cell`` (a hashable key) by action ``a`` with reward ``r``
         to ``next_cell``; ``allowed_next``: the action mask there (``None``: all)."""
-        c = self._cell(cell)
-        key = (c, int(a))
-        p = self.pairs.get(key)
-        if p is None:
-            p = self.pairs[key] = len(self.count)
-            self.count.append(0)
-            self.reward.append(0.0)
-            self.nexts.append({})
-        self.count[p] += 1
-        self.reward[p] += float(r)
+        p = self._pair(self._cell(cell), int(a))
+        self._count.data[p] += 1
+        self._reward.data[p] += float(r)
         if terminal:
             j = self.TERMINAL
         else:
@@ -76,9 +123,8 @@ class CellRMax:
                     else np.asarray(allowed_next, bool).reshape(self.n_actions))
             if not mask.any():
                 mask = np.ones(self.n_actions, bool)
-            key = (j, tuple(mask.tolist()))
-            self.masks[key] = self.masks.get(key, 0) + 1
-        self.nexts[p][j] = self.nexts[p].get(j, 0) + 1
+            self._pattern(j, mask, 1)
+        self._edge(p, j, 1)
         self._dirty = True
 
     def solve(self):
@@ -86,26 +132,17 @@ class CellRMax:
         solution's ``V``."""
         if not self._dirty:
             return self._Q
-        n_cells, n_pairs = len(self.cells), len(self.count)
-        pc = np.fromiter((c for c, _ in self.pairs), int, n_pairs)
-        pa = np.fromiter((a for _, a in self.pairs), int, n_pairs)
-        order = np.fromiter(self.pairs.values(), int, n_pairs)
-        cell_of, action_of = np.empty(n_pairs, int), np.empty(n_pairs, int)
-        cell_of[order], action_of[order] = pc, pa
-        count = np.asarray(self.count, float)
-        rows, cols, vals = [], [], []
-        for p, nx in enumerate(self.nexts):
-            for j, k in nx.items():
-                if j != self.TERMINAL:
-                    rows.append(p)
-                    cols.append(j)
-                    vals.append(k / count[p])
-        P = sparse.csr_matrix((vals, (rows, cols)), shape=(n_pairs, n_cells))
-        mean_r = np.asarray(self.reward) / count
-        n_pat = len(self.masks)
-        pat_cell = np.fromiter((c for c, _ in self.masks), int, n_pat)
-        pat_mask = np.array([m for _, m in self.masks], bool).reshape(n_pat, self.n_actions)
-        pat_w = np.fromiter(self.masks.values(), float, n_pat)
+        n_cells, n_pairs = len(self.cells), self._count.n
+        cell_of, action_of = self._pair_cell.view(), self._pair_action.view()
+        count = self._count.view()
+        e_pair, e_next = self._edge_pair.view(), self._edge_next.view()
+        keep = e_next != self.TERMINAL
+        P = sparse.csr_matrix(
+            (self._edge_count.view()[keep] / count[e_pair[keep]],
+             (e_pair[keep], e_next[keep])), shape=(n_pairs, n_cells))
+        mean_r = self._reward.view() / count
+        pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
+        pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
         V = np.full(n_cells, self.optimistic)
         V[:self.V.size] = self.V
@@ -145,21 +182,24 @@ class CellRMax:
         return out
 
     def __len__(self):
-        return len(self.count)
+        return self._count.n
 
     def to_arrays(self, prefix):
         """The model's counts as named arrays, for a model file."""
         if not self.cells:
             return {}
-        nxt = [(p, j, k) for p, nx in enumerate(self.nexts) for j, k in nx.items()]
-        masks = [(c, *m, k) for (c, m), k in self.masks.items()]
-        pairs = [(c, a, n) for (c, a), n in zip(self.pairs, self.count)]
         return {prefix + 'cells': np.array(list(self.cells), np.int64).reshape(len(self.cells),
                                                                               -1),
-                prefix + 'pairs': np.array(pairs, np.int64).reshape(-1, 3),
-                prefix + 'rewards': np.asarray(self.reward, float),
-                prefix + 'next': np.array(nxt, np.int64).reshape(-1, 3),
-                prefix + 'masks': np.array(masks, np.int64).reshape(-1, self.n_actions + 2),
+                prefix + 'pairs': np.column_stack([self._pair_cell.view(),
+                                                   self._pair_action.view(),
+                                                   self._count.view()]).astype(np.int64),
+                prefix + 'rewards': self._reward.view().copy(),
+                prefix + 'next': np.column_stack([self._edge_pair.view(),
+                                                  self._edge_next.view(),
+                                                  self._edge_count.view()]).astype(np.int64),
+                prefix + 'masks': np.column_stack([self._pat_cell.view(),
+                                                   self._pat_mask.view(),
+                                                   self._pat_w.view()]).astype(np.int64),
                 prefix + 'V': self.V.copy()}
 
     def set_arrays(self, arrays, prefix):
@@ -185,15 +225,14 @@ class CellRMax:
             raise ValueError('model file: the exploration cell model has counts or indices '
                              'that do not fit together')
         self.cells = {tuple(int(v) for v in row): i for i, row in enumerate(cells)}
-        for c, a, n in pairs.tolist():
-            self.pairs[(c, a)] = len(self.count)
-            self.count.append(n)
-            self.nexts.append({})
-        self.reward = rewards.tolist()
+        for (c, a, n), r in zip(pairs.tolist(), rewards.tolist()):
+            p = self._pair(c, a)
+            self._count.data[p] += n
+            self._reward.data[p] += r
         for p, j, k in nxt.tolist():
-            self.nexts[p][j] = k
+            self._edge(p, j, k)
         for row in masks.tolist():
-            self.masks[(row[0], tuple(bool(v) for v in row[1:-1]))] = row[-1]
+            self._pattern(row[0], row[1:-1], row[-1])
         V = np.asarray(arrays.get(prefix + 'V', np.zeros(0)), float).reshape(-1)
         self.V = V[:n_cells] if V.size <= n_cells else np.zeros(0)
         self._dirty = True
