@@ -7,22 +7,26 @@ compass steps/s per tree and run, the steps each took (equal steps: the same lea
 the medians' ratios. Run from the repository root:
 
     .venv/bin/python bench/bench_headless_ab.py --base f46e41a --world s1
+
+``--set NAME=VALUE ...`` trains both trees with those learner options over the task's.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
 import tempfile
 
 import numpy as np
+from bench_nav import parse_set
 
 # One run in a child interpreter whose PYTHONPATH is the tree; written for both the
 # presets of today and those of trees from before rvmtd_core.presets existed.
 CHILD = r"""
-import sys, time
+import json, sys, time
 from rvmtd_core import experiment as core
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.threads import limit_blas_threads
@@ -34,7 +38,8 @@ if hasattr(nav, 'register'):
 else:
     get = nav.get_preset
 method, world, episodes = sys.argv[1], sys.argv[2], int(sys.argv[3])
-seeds = [int(s) for s in sys.argv[4:]]
+options = json.loads(sys.argv[4])
+seeds = [int(s) for s in sys.argv[5:]]
 env_name = f'nav-{world}'
 preset = get(env_name)
 steps = wall = 0
@@ -43,7 +48,8 @@ for seed in seeds:
     rows, _ = core.run_seed(preset, env_name, method, seed, episodes, gamma=0.99,
                             nu=preset.nu, state_variances=preset.state_variances,
                             schedule=EpsilonSchedule(core.default_epsilon(method), 0.9, 0.0),
-                            eval_every=0, learner_opts=core.preset_learner_opts(preset))
+                            eval_every=0,
+                            learner_opts={**core.preset_learner_opts(preset), **options})
     wall += time.perf_counter() - t0
     steps += sum(int(r['steps']) for r in rows)
 import rvmtd_core
@@ -51,12 +57,12 @@ print(steps, steps / wall, rvmtd_core.__file__)
 """
 
 
-def _run(tree, method, world, episodes, seeds):
+def _run(tree, method, world, episodes, seeds, options):
     env = dict(os.environ, PYTHONPATH=tree)
     # cwd = the tree too: ``python -c`` puts the working directory first on sys.path
     out = subprocess.run([sys.executable, '-c', CHILD, method, world, str(episodes),
-                          *map(str, seeds)], env=env, cwd=tree, capture_output=True,
-                         text=True, check=True).stdout.split()
+                          json.dumps(options), *map(str, seeds)], env=env, cwd=tree,
+                         capture_output=True, text=True, check=True).stdout.split()
     if not out[2].startswith(tree):
         raise RuntimeError(f'the run meant for {tree} imported {out[2]}')
     return int(out[0]), float(out[1])
@@ -70,7 +76,11 @@ def main():
     ap.add_argument('--episodes', type=int, default=10)
     ap.add_argument('--seeds', type=int, nargs='+', default=[1, 2])
     ap.add_argument('--rounds', type=int, default=2)
+    ap.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
+                    help="learner options over the task's, in both trees (e.g. "
+                    'explore_values=cells explore_cell=0.25)')
     a = ap.parse_args()
+    options = parse_set(a.set)
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     base = tempfile.mkdtemp(prefix='bench_ab_base_')
     archive = subprocess.run(['git', '-C', here, 'archive', a.base], capture_output=True,
@@ -80,7 +90,7 @@ def main():
     for r in range(a.rounds):
         for name, tree in (('base', base), ('this', here)):
             for method in a.methods:
-                steps, rate = _run(tree, method, a.world, a.episodes, a.seeds)
+                steps, rate = _run(tree, method, a.world, a.episodes, a.seeds, options)
                 rates.setdefault((name, method), []).append(rate)
                 print(f'round {r} {name:4s} ({a.base if name == "base" else "this tree"}) '
                       f'{method}: {steps} compass steps, {rate:.1f} per second', flush=True)

@@ -73,9 +73,9 @@ class CellRMax:
         self._edge_count = _Rows(np.float64)
         self._pat_cell, self._pat_w = _Rows(np.int64), _Rows(np.float64)
         self._pat_mask = _Rows(bool, self.n_actions)
-        self.V = np.zeros(0)
-        self._dirty = True
-        self._Q = None           # (n_cells, n_actions), the last solution's
+        self.V = np.zeros(0)     # the optimistic solution's cell values
+        self._version = 0        # transitions added (or loaded) so far
+        self._solutions = {}     # untried value -> (version, V, Q) of its last solve
 
     def _cell(self, key):
         i = self.cells.get(key)
@@ -125,13 +125,30 @@ class CellRMax:
                 mask = np.ones(self.n_actions, bool)
             self._pattern(j, mask, 1)
         self._edge(p, j, 1)
-        self._dirty = True
+        self._version += 1
 
-    def solve(self):
+    def pessimistic(self):
+        """A lower bound on the model's returns: the lowest mean reward of a tried pair
+        (or 0, whichever is lower) forever, ``min(0, min r) / (1 - gamma)``."""
+        if not self._count.n:
+            return 0.0
+        low = float((self._reward.view() / self._count.view()).min())
+        return min(0.0, low) / (1.0 - self.gamma)
+
+    def solve(self, untried=None):
         """The model's values ``(n_cells, n_actions)`` (see the module), from the last
-        solution's ``V``."""
-        if not self._dirty:
-            return self._Q
+        solution's ``V``; ``untried``: the value of an untried pair, default the
+        optimistic bound (R-max); ``'pessimistic'``: :meth:`pessimistic`, the values of
+        what was driven alone (the deployed policy's)."""
+        if untried is None:
+            untried, key = self.optimistic, 'optimistic'
+        elif untried == 'pessimistic':
+            untried, key = self.pessimistic(), 'pessimistic'
+        else:
+            untried = key = float(untried)
+        last = self._solutions.get(key)
+        if last is not None and last[0] == self._version:
+            return last[2]
         n_cells, n_pairs = len(self.cells), self._count.n
         cell_of, action_of = self._pair_cell.view(), self._pair_action.view()
         count = self._count.view()
@@ -144,24 +161,26 @@ class CellRMax:
         pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
-        V = np.full(n_cells, self.optimistic)
-        V[:self.V.size] = self.V
+        V = np.full(n_cells, untried)
+        V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
+        V[:V0.size] = V0
         for _ in range(self.max_iter):
             V_new = self._backup(V, P, mean_r, cell_of, action_of, pat_cell, pat_mask,
-                                 pat_w, arrived)
+                                 pat_w, arrived, untried)
             done = np.abs(V_new - V).max(initial=0.0) <= self.tol
             V = V_new
             if done:
                 break
-        self.V = V
-        Q = np.full((n_cells, self.n_actions), self.optimistic)
+        if key == 'optimistic':
+            self.V = V
+        Q = np.full((n_cells, self.n_actions), untried)
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
-        self._Q, self._dirty = Q, False
+        self._solutions[key] = (self._version, V, Q)
         return Q
 
     def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
-                arrived):
-        Q = np.full((arrived.size, self.n_actions), self.optimistic)
+                arrived, untried):
+        Q = np.full((arrived.size, self.n_actions), untried)
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
         V_new = Q.max(1)
@@ -170,11 +189,13 @@ class CellRMax:
                       / arrived[met])
         return V_new
 
-    def q_values(self, keys):
-        """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's for a cell seen,
-        the optimistic bound for every action of one never seen."""
-        Q = self.solve() if self.cells else None
-        out = np.full((len(keys), self.n_actions), self.optimistic)
+    def q_values(self, keys, untried=None, unseen=None):
+        """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's (``untried``: see
+        :meth:`solve`) for a cell seen; ``unseen`` (default the optimistic bound) for every
+        action of one never seen."""
+        Q = self.solve(untried) if self.cells else None
+        out = np.full((len(keys), self.n_actions),
+                      self.optimistic if unseen is None else unseen)
         for i, key in enumerate(keys):
             c = self.cells.get(key)
             if c is not None:
@@ -235,4 +256,4 @@ class CellRMax:
             self._pattern(row[0], row[1:-1], row[-1])
         V = np.asarray(arrays.get(prefix + 'V', np.zeros(0)), float).reshape(-1)
         self.V = V[:n_cells] if V.size <= n_cells else np.zeros(0)
-        self._dirty = True
+        self._version = int(self._count.view().sum())

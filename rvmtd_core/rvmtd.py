@@ -199,8 +199,12 @@ class RVMTDConfig:
         'RL (Ormoneit & Sen 2002) over every transition seen, with the rewards as the task '
         'gave them (before reward_floor), a Gaussian state kernel of kbrl_variance times '
         "the learner's state variances, pairs under kbrl_min_mass unknown and left out of "
-        "the max over actions, and the learner's own fit where a pair is unknown; training "
-        "acts on the learner's own fit whatever this is", choices=('model', 'kbrl'))
+        "the max over actions, and the learner's own fit where a pair is unknown; 'cells', "
+        "the values of the explore_values='cells' cell model (built for this whatever "
+        'explore_values is) with untried pairs at a lower bound on the return, the paths '
+        "driven alone, and the learner's own (greedy_models) fit in a cell never entered; "
+        "training acts on the learner's own fit whatever this is",
+        choices=('model', 'kbrl', 'cells'))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -239,7 +243,8 @@ class RVMTDConfig:
         'by value iteration), through which the optimism of every frontier reached '
         'propagates back exactly', choices=('model', 'cells'))
     explore_cell: float | None = option(
-        None, "explore_values='cells': the cell model's cell side, in standard deviations of "
+        None, "explore_values='cells' and greedy_values='cells': the cell model's cell side, "
+        "in standard deviations of "
         'the state kernel per dimension; None: novelty_cell', optional(positive))
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
@@ -1310,8 +1315,10 @@ class RVMTD(Learner):
         #: the (cell, action) pairs tried (``novelty='visits'``)
         self.visited_ = set()
         #: ``explore_values='cells'``: the cell model the robot explores on
-        self.cell_model_ = (CellRMax(self.n_actions, config.gamma, config.optimistic_value)
-                            if config.explore_values == 'cells' else None)
+        #: (and ``greedy_values='cells'``: the cell model it deploys)
+        self.cell_model_ = (
+            CellRMax(self.n_actions, config.gamma, config.optimistic_value or 0.0)
+            if 'cells' in (config.explore_values, config.greedy_values) else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
             self.n_dims, self.n_actions, config.gamma,
@@ -1428,14 +1435,23 @@ class RVMTD(Learner):
     def q_values_batch(self, S, explore=True):
         """Action values of many states: :meth:`values_batch`, plus (``floor_cell``) the
         mean of what the reward floor took off each tried (cell, action) pair."""
-        if explore and self.cell_model_ is not None and self.exploring:
-            S = np.atleast_2d(np.asarray(S, dtype=float))
-            keys = self._cells(S, self.config.explore_cell).tolist()
-            return self.cell_model_.q_values(list(map(tuple, keys)))
+        cells = self.cell_model_
+        if cells is not None and (explore and self.config.explore_values == 'cells'
+                                  and self.exploring):
+            return cells.q_values(self._cell_keys(S))
         Q = self.values_batch(S, explore)
         if self.floor_table_:
             Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
+        if cells is not None and not explore and self.config.greedy_values == 'cells':
+            # the cell model's rewards are the task's, so no floor penalty on top
+            Qc = cells.q_values(self._cell_keys(S), 'pessimistic', np.nan)
+            Q = np.where(np.isnan(Qc), Q, Qc)
         return Q
+
+    def _cell_keys(self, S):
+        """The cell model's keys of states ``S``."""
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        return list(map(tuple, self._cells(S, self.config.explore_cell).tolist()))
 
     def floor_penalties(self, S):
         """``(m, n_actions)``: per state of ``S`` and action, the mean of what the reward

@@ -119,3 +119,48 @@ def test_the_cell_model_takes_cells_of_its_own_size():
     assert L.q_values([0.2])[1] == pytest.approx(-1.0)
     assert L.q_values([0.3]).tolist() == [0.0, 0.0]
     assert not L.novel(np.array([[0.3]]))[0, 1]
+
+
+def test_the_pessimistic_solution_values_untried_pairs_at_a_lower_bound():
+    g = 0.9
+    m = CellRMax(2, g, optimistic=0.0, tol=1e-10)
+    m.add(0, 1, -1.0, 1, False, [1, 1])
+    m.add(0, 0, -2.0, None, True)
+    m.add(1, 1, -1.0, 2, False, [1, 1])  # cell 2: nothing tried, a frontier
+    low = -2.0 / (1 - g)
+    assert m.pessimistic() == pytest.approx(low)
+    Q = m.q_values([0, 1, 2, 'never seen'], 'pessimistic', np.nan)
+    assert Q[2].tolist() == pytest.approx([low, low])
+    assert Q[1].tolist() == pytest.approx([low, -1.0 + g * low])
+    assert Q[0].tolist() == pytest.approx([-2.0, -1.0 + g * max(low, -1.0 + g * low)])
+    assert np.isnan(Q[3]).all()
+    # the optimistic solution is R-max's, untouched by the pessimistic one: cell 1's
+    # untried heading 0 at the bound
+    assert m.q_values([0])[0].tolist() == pytest.approx([-2.0, -1.0 + g * 0.0])
+    m.add(2, 0, -1.0, None, True)
+    assert m.q_values([1], 'pessimistic')[0, 1] == pytest.approx(-1.0 + g * -1.0)
+
+
+@pytest.mark.parametrize('explore_values', ['model', 'cells'])
+def test_rvmtd_can_deploy_the_cell_models_values_of_what_was_driven(explore_values):
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    learners = [RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                      novelty='visits', novelty_cell=0.5, explore_values=explore_values,
+                      explore_cell=0.5, greedy_values=g) for g in ('model', 'cells')]
+    for L in learners:
+        L.begin_episode()
+        L.update([0.1], 1, -1.0, [0.6], 1, False, allowed_next=[1, 1])
+        L.update([0.6], 1, -5.0, [1.1], 0, True)
+        L.end_episode()
+    model, cells = learners
+    low = -5.0 / (1 - 0.9)
+    # a cell entered: its tried pairs' values over the transitions, the untried at the
+    # lower bound
+    assert cells.q_values([0.2], explore=False).tolist() == pytest.approx(
+        [low, -1.0 + 0.9 * max(-5.0, low)])
+    assert cells.q_values([0.7], explore=False).tolist() == pytest.approx([low, -5.0])
+    # a cell never entered: the learner's own fit; training values: the same either way
+    S = np.array([[3.0], [0.2]])
+    assert np.array_equal(cells.q_values_batch(S[:1], explore=False),
+                          model.q_values_batch(S[:1], explore=False))
+    assert np.array_equal(cells.q_values_batch(S), model.q_values_batch(S))
