@@ -257,3 +257,48 @@ class CellRMax:
         V = np.asarray(arrays.get(prefix + 'V', np.zeros(0)), float).reshape(-1)
         self.V = V[:n_cells] if V.size <= n_cells else np.zeros(0)
         self._version = int(self._count.view().sum())
+
+
+class CellModel:
+    """A :class:`CellRMax` over states: cells of side ``side`` per dimension, fed by
+    transitions of states, read as the values the robot explores on (optimistic) or
+    deploys (pessimistic, where the robot has been). The learners' ``explore_values``
+    and ``greedy_values='cells'``.
+
+    :param side: cell side per state dimension ``(d,)``.
+    """
+
+    PREFIX = 'explore_cells_'
+
+    def __init__(self, n_actions, gamma, side, optimistic=0.0):
+        self.side = np.asarray(side, dtype=float)
+        self.rmax = CellRMax(n_actions, gamma, optimistic)
+
+    def keys(self, S):
+        """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
+        cells = np.floor(np.atleast_2d(np.asarray(S, dtype=float)) / self.side)
+        return list(map(tuple, cells.astype(np.int64).tolist()))
+
+    def add(self, s, a, r, s_next, terminal, allowed_next=None):
+        (c,), (c2,) = self.keys(s), self.keys(s_next)
+        self.rmax.add(c, a, r, c2, terminal, allowed_next)
+
+    def explore_values(self, S):
+        """R-max's values at ``S``: untried pairs and cells never entered at the bound."""
+        return self.rmax.q_values(self.keys(S))
+
+    def greedy_values(self, S, fallback):
+        """The values of what was driven at ``S`` (untried pairs at
+        :meth:`CellRMax.pessimistic`), ``fallback`` ``(m, n_actions)`` in cells never
+        entered."""
+        Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
+        return np.where(np.isnan(Q), fallback, Q)
+
+    def __len__(self):
+        return len(self.rmax)
+
+    def to_arrays(self):
+        return self.rmax.to_arrays(self.PREFIX)
+
+    def set_arrays(self, arrays):
+        self.rmax.set_arrays(arrays, self.PREFIX)

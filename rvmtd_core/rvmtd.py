@@ -60,7 +60,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core.cellmodel import CellRMax
+from rvmtd_core.cellmodel import CellModel
 from rvmtd_core.config import (
     as_dict,
     count,
@@ -1317,7 +1317,8 @@ class RVMTD(Learner):
         #: ``explore_values='cells'``: the cell model the robot explores on
         #: (and ``greedy_values='cells'``: the cell model it deploys)
         self.cell_model_ = (
-            CellRMax(self.n_actions, config.gamma, config.optimistic_value or 0.0)
+            CellModel(self.n_actions, config.gamma,
+                      self._cell_side(config.explore_cell), config.optimistic_value or 0.0)
             if 'cells' in (config.explore_values, config.greedy_values) else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
@@ -1438,20 +1439,14 @@ class RVMTD(Learner):
         cells = self.cell_model_
         if cells is not None and (explore and self.config.explore_values == 'cells'
                                   and self.exploring):
-            return cells.q_values(self._cell_keys(S))
+            return cells.explore_values(S)
         Q = self.values_batch(S, explore)
         if self.floor_table_:
             Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
         if cells is not None and not explore and self.config.greedy_values == 'cells':
             # the cell model's rewards are the task's, so no floor penalty on top
-            Qc = cells.q_values(self._cell_keys(S), 'pessimistic', np.nan)
-            Q = np.where(np.isnan(Qc), Q, Qc)
+            Q = cells.greedy_values(S, Q)
         return Q
-
-    def _cell_keys(self, S):
-        """The cell model's keys of states ``S``."""
-        S = np.atleast_2d(np.asarray(S, dtype=float))
-        return list(map(tuple, self._cells(S, self.config.explore_cell).tolist()))
 
     def floor_penalties(self, S):
         """``(m, n_actions)``: per state of ``S`` and action, the mean of what the reward
@@ -1503,9 +1498,13 @@ class RVMTD(Learner):
     def _cells(self, S, cell=None):
         """The cells of side ``cell`` (state-kernel standard deviations; default
         ``novelty_cell``) of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
+        return np.floor(np.atleast_2d(S) / self._cell_side(cell)).astype(np.int64)
+
+    def _cell_side(self, cell=None):
+        """Cells of side ``cell`` state-kernel standard deviations (default
+        ``novelty_cell``) in the state's units, per dimension."""
         cell = self.config.novelty_cell if cell is None else cell
-        side = cell * np.sqrt(self.kernel.state_kernel.variances)
-        return np.floor(np.atleast_2d(S) / side).astype(np.int64)
+        return cell * np.sqrt(self.kernel.state_kernel.variances)
 
     @property
     def cut_novelty(self):
@@ -1605,10 +1604,7 @@ class RVMTD(Learner):
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
         if self.cell_model_ is not None:
-            cell = self.config.explore_cell
-            self.cell_model_.add(tuple(self._cells(s, cell)[0].tolist()), a, r,
-                                 tuple(self._cells(s_next, cell)[0].tolist()), terminal,
-                                 allowed_next)
+            self.cell_model_.add(s, a, r, s_next, terminal, allowed_next)
         floor = self.config.reward_floor
         if floor is not None:
             if self.config.floor_cell is not None:
@@ -1725,7 +1721,7 @@ class RVMTD(Learner):
             arrays['floor_tries'] = np.array([self.floor_table_[k][1] for k in keys],
                                              dtype=np.int64)
         if self.cell_model_ is not None:
-            arrays.update(self.cell_model_.to_arrays('explore_cells_'))
+            arrays.update(self.cell_model_.to_arrays())
         if self.visited_:
             arrays['visited'] = np.array([(*cell, a) for cell, a in sorted(self.visited_)],
                                          dtype=np.int64)
@@ -1747,7 +1743,7 @@ class RVMTD(Learner):
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.set_arrays(arrays)
         if self.cell_model_ is not None:
-            self.cell_model_.set_arrays(arrays, 'explore_cells_')
+            self.cell_model_.set_arrays(arrays)
         self._keep_greedy(self._greedy_snapshots_from(arrays))
         if self.rvm.relevant_.size and self.rvm.relevant_.max() >= len(self.dictionary):
             raise ValueError('model file: relevance vectors index outside the dictionary')
