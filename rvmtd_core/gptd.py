@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from rvmtd_core.cellmodel import CellModel
 from rvmtd_core.config import (
     as_dict,
     count,
@@ -40,8 +41,14 @@ class GPTDConfig:
     greedy_values: str = option(
         'model', "the greedy values (explore=False): 'model', the GP's posterior mean; "
         "'kbrl', the fixed point of kernel-based RL over every transition seen, the GP's "
-        "where a pair is unknown (as RVMTD's option of the name); training acts on the GP",
-        choices=('model', 'kbrl'))
+        "where a pair is unknown (as RVMTD's option of the name); 'cells', the values of a "
+        'model of cell-to-cell transitions with untried pairs at a lower bound on the return, '
+        "the GP's in a cell never entered (as RVMTD's); training acts on the GP",
+        choices=('model', 'kbrl', 'cells'))
+    explore_cell: float = option(
+        0.25, "greedy_values='cells': the cell side, in standard deviations of the state "
+        "kernel per dimension (named as RVMTD's option, whose cell model explores as well)",
+        positive)
     kbrl_variance: float = option(
         0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
         "of the GP's state kernel's variances per dimension", positive)
@@ -50,7 +57,8 @@ class GPTDConfig:
 
     def __post_init__(self):
         validate(self)
-        coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass'))
+        coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass',
+                             'explore_cell'))
 
 
 class _PrivateEpisode:
@@ -87,6 +95,10 @@ class GPTD(Learner):
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(
             self.n_dims, self.n_actions, config.gamma,
             relative_variance(kernel, config.kbrl_variance), config.kbrl_min_mass)
+        #: ``greedy_values='cells'``: the cell model deployed
+        self.cell_model_ = None if config.greedy_values != 'cells' else CellModel(
+            self.n_actions, config.gamma,
+            config.explore_cell * np.sqrt(kernel.state_kernel.variances))
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]
@@ -96,6 +108,8 @@ class GPTD(Learner):
         Q = self._posterior_mean(S)
         if not explore and self.greedy_kbrl_ is not None and len(self.greedy_kbrl_):
             return self.greedy_kbrl_.values(S, Q)
+        if not explore and self.cell_model_ is not None:
+            return self.cell_model_.greedy_values(S, Q)
         return Q
 
     def _posterior_mean(self, S):
@@ -195,6 +209,8 @@ class GPTD(Learner):
         s, a, r, s_next, a_next = self._check_transition(s, a, r, s_next, a_next)
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.add(s, a, r, s_next, terminal, allowed_next)
+        if self.cell_model_ is not None:
+            self.cell_model_.add(s, a, r, s_next, terminal, allowed_next)
         if self._private is not None:
             self._pad()
             if a_next is None and not terminal:  # resolved once, for the replay too
@@ -279,6 +295,8 @@ class GPTD(Learner):
                        'episodes': np.array([self.episodes_])})
         if self.greedy_kbrl_ is not None:
             arrays.update(self.greedy_kbrl_.to_arrays())
+        if self.cell_model_ is not None:
+            arrays.update(self.cell_model_.to_arrays())
         return arrays
 
     def set_arrays(self, arrays):
@@ -288,6 +306,8 @@ class GPTD(Learner):
         self.episodes_ = int(np.asarray(arrays['episodes']).reshape(-1)[0])
         if self.greedy_kbrl_ is not None:
             self.greedy_kbrl_.set_arrays(arrays)
+        if self.cell_model_ is not None:
+            self.cell_model_.set_arrays(arrays)
         n = len(self.dictionary)
         if self.alpha_.shape != (n,) or self.C_.shape != (n, n):
             raise ValueError('GPTD arrays in the model file have inconsistent shapes')

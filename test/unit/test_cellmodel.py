@@ -164,3 +164,26 @@ def test_rvmtd_can_deploy_the_cell_models_values_of_what_was_driven(explore_valu
     assert np.array_equal(cells.q_values_batch(S[:1], explore=False),
                           model.q_values_batch(S[:1], explore=False))
     assert np.array_equal(cells.q_values_batch(S), model.q_values_batch(S))
+
+
+def test_gptd_can_deploy_the_cell_models_values_and_keeps_them_in_its_file(tmp_path):
+    from rvmtd_core.gptd import GPTD
+
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    plain, cells = GPTD(k, gamma=0.9), GPTD(k, gamma=0.9, greedy_values='cells',
+                                             explore_cell=0.5)
+    for L in (plain, cells):
+        L.begin_episode()
+        L.update([0.1], 1, -1.0, [0.6], 1, False, allowed_next=[1, 1])
+        L.update([0.6], 1, -5.0, [1.1], 0, True)
+        L.end_episode()
+    low = -5.0 / (1 - 0.9)
+    assert cells.q_values([0.7], explore=False).tolist() == pytest.approx([low, -5.0])
+    S = np.array([[3.0], [0.2]])
+    assert np.array_equal(cells.q_values_batch(S[:1], explore=False),
+                          plain.q_values_batch(S[:1], explore=False))
+    assert np.array_equal(cells.q_values_batch(S), plain.q_values_batch(S))
+    save_model(tmp_path / 'g.npz', cells)
+    again, _ = load_model(tmp_path / 'g.npz')
+    assert np.array_equal(again.q_values_batch(S, explore=False),
+                          cells.q_values_batch(S, explore=False))
