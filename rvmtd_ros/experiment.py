@@ -50,11 +50,17 @@ NAV_ACTION_SHIFT = 0.5
 #: step): the cut rows' optimism must wash out as the frontier moves, the paths driven
 #: need not (docs/RESULTS.md section 36). RVMTD takes rewards below -10 as -10: with the
 #: afterstate kernel a collision's -100 in a doorway reaches every step through it and
-#: closes the doorway (docs/NOTES.md, 2026-12-21; docs/RESULTS.md section 43).
+#: closes the doorway (docs/NOTES.md, 2026-12-21; docs/RESULTS.md section 43). In
+#: training RVMTD acts on R-max over a model of 0.25 m cell-to-cell transitions, whose
+#: optimism reaches back from every frontier exactly (on the worlds where the goal is
+#: behind doorways the RVM's own values never got the robot there); both learners deploy
+#: that cell model's values of what was driven, their own fit in cells never entered
+#: (docs/RESULTS.md section 65).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
-                    'reward_floor': -10.0, 'floor_cell': 0.35, 'greedy_values': 'kbrl'}
+                    'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
+                    'explore_cell': 0.25, 'greedy_values': 'cells'}
 
 
 def nav_learner_configs():
