@@ -77,7 +77,8 @@ _RVMTD, _GPTD = nav_learner_configs()
 #: The learner options that are node parameters (RVMTD's; ``sigma`` GPTD's).
 LEARNER_PARAMS = ('nu', 'gamma', 'targets', 'lam', 'forget', 'cut_forget', 'refit_every',
                   'novelty', 'novelty_cell', 'optimistic_cut', 'cut_refit', 'greedy_models',
-                  'reward_floor', 'floor_cell', 'greedy_values')
+                  'reward_floor', 'floor_cell', 'explore_values', 'explore_cell',
+                  'greedy_values')
 
 PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd', one_of(*METHODS)),
