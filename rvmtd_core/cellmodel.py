@@ -140,12 +140,10 @@ class CellRMax:
         solution's ``V``; ``untried``: the value of an untried pair, default the
         optimistic bound (R-max); ``'pessimistic'``: :meth:`pessimistic`, the values of
         what was driven alone (the deployed policy's)."""
-        if untried is None:
-            untried, key = self.optimistic, 'optimistic'
-        elif untried == 'pessimistic':
-            untried, key = self.pessimistic(), 'pessimistic'
-        else:
-            untried = key = float(untried)
+        if untried not in (None, 'pessimistic'):
+            raise ValueError(f"untried: None or 'pessimistic', not {untried!r}")
+        key = untried or 'optimistic'
+        untried = self.optimistic if untried is None else self.pessimistic()
         last = self._solutions.get(key)
         if last is not None and last[0] == self._version:
             return last[2]
@@ -289,10 +287,14 @@ class CellModel:
 
     def greedy_values(self, S, fallback):
         """The values of what was driven at ``S`` (untried pairs at
-        :meth:`CellRMax.pessimistic`), ``fallback`` ``(m, n_actions)`` in cells never
-        entered."""
+        :meth:`CellRMax.pessimistic`); in cells never entered ``fallback(states)``
+        ``(k, n_actions)``, asked for those states only."""
+        S = np.atleast_2d(np.asarray(S, dtype=float))
         Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
-        return np.where(np.isnan(Q), fallback, Q)
+        unseen = np.isnan(Q[:, 0])
+        if unseen.any():
+            Q[unseen] = fallback(S[unseen])
+        return Q
 
     def __len__(self):
         return len(self.rmax)

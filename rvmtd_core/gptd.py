@@ -105,11 +105,11 @@ class GPTD(Learner):
 
     def q_values_batch(self, S, explore=True):
         S = np.atleast_2d(np.asarray(S, dtype=float))
+        if not explore and self.cell_model_ is not None:
+            return self.cell_model_.greedy_values(S, self._posterior_mean)
         Q = self._posterior_mean(S)
         if not explore and self.greedy_kbrl_ is not None and len(self.greedy_kbrl_):
             return self.greedy_kbrl_.values(S, Q)
-        if not explore and self.cell_model_ is not None:
-            return self.cell_model_.greedy_values(S, Q)
         return Q
 
     def _posterior_mean(self, S):

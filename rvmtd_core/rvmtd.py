@@ -1440,12 +1440,17 @@ class RVMTD(Learner):
         if cells is not None and (explore and self.config.explore_values == 'cells'
                                   and self.exploring):
             return cells.explore_values(S)
+        if cells is not None and not explore and self.config.greedy_values == 'cells':
+            # the cell model's rewards are the task's, so no floor penalty on top; the
+            # learner's own values only where the robot has never been
+            return cells.greedy_values(S, lambda X: self._own_values(X, explore))
+        return self._own_values(S, explore)
+
+    def _own_values(self, S, explore):
+        """:meth:`values_batch` plus the ``floor_cell`` penalties."""
         Q = self.values_batch(S, explore)
         if self.floor_table_:
             Q = Q + self.floor_penalties(np.atleast_2d(np.asarray(S, dtype=float)))
-        if cells is not None and not explore and self.config.greedy_values == 'cells':
-            # the cell model's rewards are the task's, so no floor penalty on top
-            Q = cells.greedy_values(S, Q)
         return Q
 
     def floor_penalties(self, S):
