@@ -23,7 +23,9 @@ one cell's transitions mix positions from which different headings are open.
 from __future__ import annotations
 
 import numpy as np
+from rvmtd_core.kbrl import TransitionStore, kernel_matrix
 from scipy import sparse
+from scipy.spatial import cKDTree
 
 
 class _Rows:
@@ -264,13 +266,33 @@ class CellModel:
     and ``greedy_values='cells'``.
 
     :param side: cell side per state dimension ``(d,)``.
+    :param kernel: ``None``, or the width per state dimension ``(d,)`` of a Gaussian over
+        every transition kept (truncated at 3 widths), through which the deployed values
+        are refined: ``Q(s, a)`` is the kernel average of ``r + gamma V(s')`` over the stored
+        transitions of ``a`` from about ``s``, ``V(s')`` the best such value among the
+        headings allowed at ``s'``, iterated to its fixed point (kernel-based RL with a
+        narrow kernel, Ormoneit & Sen 2002); a pair with less kernel mass than
+        ``KERNEL_MASS`` keeps its cell's value. One cell holds positions from which
+        different headings lead on; the kernel reads the steps taken from about where the
+        robot stands, the cells value what the kernel has too little data for.
     """
 
     PREFIX = 'explore_cells_'
+    STORE_PREFIX = 'cells_kernel_'
+    #: kernel mass under which a pair keeps its cell's value: half the weight of one
+    #: transition from the state itself
+    KERNEL_MASS = 0.5
 
-    def __init__(self, n_actions, gamma, side, optimistic=0.0):
+    def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
+                 max_sweeps=2000):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
+        self.kernel = None if kernel is None else np.broadcast_to(
+            np.asarray(kernel, dtype=float), self.side.shape).copy()
+        self.tol, self.max_sweeps = float(tol), int(max_sweeps)
+        self.store = None if kernel is None else TransitionStore(self.side.size, n_actions)
+        self._kernel = None  # (version, [(tree, indices) per action], y)
+        self.sweeps_ = 0  # sweeps of the last kernel solve
 
     def keys(self, S):
         """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
@@ -280,6 +302,8 @@ class CellModel:
     def add(self, s, a, r, s_next, terminal, allowed_next=None):
         (c,), (c2,) = self.keys(s), self.keys(s_next)
         self.rmax.add(c, a, r, c2, terminal, allowed_next)
+        if self.store is not None:
+            self.store.add(s, a, r, s_next, terminal, allowed_next)
 
     def explore_values(self, S):
         """R-max's values at ``S``: untried pairs and cells never entered at the bound."""
@@ -294,13 +318,84 @@ class CellModel:
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
             Q[unseen] = fallback(S[unseen])
+        if self.store is not None and len(self.store):
+            trees, y = self._kernel_solution()
+            for a, (tree, mine) in enumerate(trees):
+                if tree is None:
+                    continue
+                W = kernel_matrix(S / self.kernel, tree.data, 1.0, tree=tree)
+                mass = np.asarray(W.sum(1)).ravel()
+                near = mass >= self.KERNEL_MASS
+                if near.any():
+                    Q[near, a] = (W @ y[mine])[near] / mass[near]
         return Q
+
+    def _kernel_solution(self):
+        """Per action, a tree of its stored states (in kernel widths) and their indices;
+        and every stored transition's ``r + gamma V(s')`` at the fixed point (see
+        ``kernel``), solved after new transitions from the last solution."""
+        version = self.rmax._version
+        last = self._kernel
+        if last is not None and last[0] == version:
+            return last[1], last[2]
+        S, A, R, S2, T, M = self.store.arrays()
+        Qc = self.rmax.solve('pessimistic')
+        nxt = np.array([self.rmax.cells.get(k, -1) for k in self.keys(S2)], dtype=np.int64)
+        Q_cells = np.where((nxt >= 0)[:, None], Qc[np.maximum(nxt, 0)],
+                           self.rmax.pessimistic())
+        M = np.where(M.any(1, keepdims=True), M, True)
+        X2 = S2 / self.kernel
+        trees, rows = [], []
+        for a in range(self.rmax.n_actions):
+            mine = np.flatnonzero(A == a)
+            if not mine.size:
+                trees.append((None, mine))
+                continue
+            tree = cKDTree(S[mine] / self.kernel)
+            trees.append((tree, mine))
+            W = kernel_matrix(X2, tree.data, 1.0, tree=tree)
+            mass = np.asarray(W.sum(1)).ravel()
+            near = np.flatnonzero(mass >= self.KERNEL_MASS)
+            W = sparse.diags(1.0 / mass[near]) @ W[near]
+            rows.append((a, near, W.tocsr(), mine))
+        gamma, live = self.rmax.gamma, ~T
+
+        def backup(y):
+            Qn = Q_cells.copy()
+            for a, near, W, mine in rows:
+                Qn[near, a] = W @ y[mine]
+            return R + gamma * np.where(live, np.where(M, Qn, -np.inf).max(1), 0.0)
+
+        # from the cells' values one step on (and the last solution where there is one)
+        y = R + gamma * np.where(live, np.where(M, Q_cells, -np.inf).max(1), 0.0)
+        if last is not None and last[2].size <= y.size:
+            y[:last[2].size] = last[2]
+        self.sweeps_ = 0
+        for _ in range(self.max_sweeps):
+            y_new = backup(y)
+            self.sweeps_ += 1
+            done = np.abs(y_new - y).max(initial=0.0) <= self.tol
+            y = y_new
+            if done:
+                break
+        self._kernel = (version, trees, y)
+        return trees, y
 
     def __len__(self):
         return len(self.rmax)
 
     def to_arrays(self):
-        return self.rmax.to_arrays(self.PREFIX)
+        out = self.rmax.to_arrays(self.PREFIX)
+        if self.store is not None and len(self.store):
+            out.update(self.store.to_arrays(self.STORE_PREFIX))
+        return out
 
     def set_arrays(self, arrays):
+        """Take back :meth:`to_arrays`'s counts (and with ``kernel``, the transitions;
+        a file written without them deploys on the cells alone until new ones come)."""
         self.rmax.set_arrays(arrays, self.PREFIX)
+        self._kernel = None
+        if self.store is not None:
+            self.store = TransitionStore(self.side.size, self.rmax.n_actions)
+            if self.STORE_PREFIX + 'A' in arrays:
+                self.store.set_arrays(arrays, self.STORE_PREFIX)

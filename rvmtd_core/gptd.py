@@ -49,6 +49,10 @@ class GPTDConfig:
         0.25, "greedy_values='cells': the cell side, in standard deviations of the state "
         "kernel per dimension (named as RVMTD's option, whose cell model explores as well)",
         positive)
+    greedy_kernel: float | None = option(
+        None, "greedy_values='cells': the width of the Gaussian over every transition seen "
+        "that refines the cell values, in standard deviations of the state kernel (as "
+        "RVMTD's option of the name); None: the cells alone", optional(positive))
     kbrl_variance: float = option(
         0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
         "of the GP's state kernel's variances per dimension", positive)
@@ -58,7 +62,7 @@ class GPTDConfig:
     def __post_init__(self):
         validate(self)
         coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass',
-                             'explore_cell'))
+                             'explore_cell', 'greedy_kernel'))
 
 
 class _PrivateEpisode:
@@ -98,7 +102,9 @@ class GPTD(Learner):
         #: ``greedy_values='cells'``: the cell model deployed
         self.cell_model_ = None if config.greedy_values != 'cells' else CellModel(
             self.n_actions, config.gamma,
-            config.explore_cell * np.sqrt(kernel.state_kernel.variances))
+            config.explore_cell * np.sqrt(kernel.state_kernel.variances),
+            kernel=(None if config.greedy_kernel is None else
+                       config.greedy_kernel * np.sqrt(kernel.state_kernel.variances)))
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]

@@ -205,6 +205,13 @@ class RVMTDConfig:
         "driven alone, and the learner's own (greedy_models) fit in a cell never entered; "
         "training acts on the learner's own fit whatever this is",
         choices=('model', 'kbrl', 'cells'))
+    greedy_kernel: float | None = option(
+        None, "greedy_values='cells': the width, in standard deviations of the state kernel "
+        'per dimension, of a Gaussian over every transition seen that refines the cell '
+        "values: Q(s, a) is the kernel average of r + gamma V(s') over the transitions of a "
+        "from about s, iterated to its fixed point (kernel-based RL with a narrow kernel), "
+        "V(s') the best among the headings allowed there; a pair with kernel mass under 0.5 "
+        "keeps its cell's value; None: the cells alone", optional(positive))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -246,6 +253,12 @@ class RVMTDConfig:
         None, "explore_values='cells' and greedy_values='cells': the cell model's cell side, "
         "in standard deviations of "
         'the state kernel per dimension; None: novelty_cell', optional(positive))
+    explore_untried: float | None = option(
+        None, "explore_values='cells': the value of a (cell, action) pair not yet tried; "
+        'None: optimistic_value (R-max). Below the bound, a frontier is worth driving to only '
+        'when it is nearer than the goal by the way the robot knows by about -explore_untried '
+        'steps of reward -1, so the robot stops trying every heading of every cell once it '
+        'knows a way to the goal', optional(finite))
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
         "multiple of the learner's state kernel's variances per dimension (navigation: "
@@ -287,7 +300,9 @@ class RVMTDConfig:
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
-                             'novelty_cell', 'explore_cell', 'novelty_share', 'td_weight',
+                             'novelty_cell', 'explore_cell', 'explore_untried',
+                             'greedy_kernel',
+                             'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
 
     @property
@@ -1318,7 +1333,11 @@ class RVMTD(Learner):
         #: (and ``greedy_values='cells'``: the cell model it deploys)
         self.cell_model_ = (
             CellModel(self.n_actions, config.gamma,
-                      self._cell_side(config.explore_cell), config.optimistic_value or 0.0)
+                      self._cell_side(config.explore_cell),
+                      (config.optimistic_value or 0.0) if config.explore_untried is None
+                      else config.explore_untried,
+                      kernel=(None if config.greedy_kernel is None
+                                 else self._cell_side(config.greedy_kernel)))
             if 'cells' in (config.explore_values, config.greedy_values) else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(

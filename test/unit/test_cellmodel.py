@@ -121,6 +121,28 @@ def test_the_cell_model_takes_cells_of_its_own_size():
     assert not L.novel(np.array([[0.3]]))[0, 1]
 
 
+def test_explore_untried_sets_what_an_untried_pair_is_worth_in_training():
+    L = _cells_learner(explore_cell=0.25, explore_untried=-5.0)
+    L.begin_episode()
+    L.update([0.1], 1, -1.0, [0.3], 1, False, allowed_next=[1, 1])
+    L.update([0.3], 1, -1.0, [0.6], 1, True)
+    L.end_episode()
+    g = 0.9
+    # untried pairs and cells never entered at -5, not at the bound 0: the known way to
+    # the goal (-1 - 0.9) beats the untried heading from cell 0, not the other way round
+    assert L.q_values([0.1]).tolist() == pytest.approx([-5.0, -1.0 + g * -1.0])
+    assert L.q_values([1.7]).tolist() == pytest.approx([-5.0, -5.0])
+    assert int(np.argmax(L.q_values([0.1]))) == 1
+    default = _cells_learner(explore_cell=0.25)
+    default.begin_episode()
+    default.update([0.1], 1, -1.0, [0.3], 1, False, allowed_next=[1, 1])
+    default.update([0.3], 1, -1.0, [0.6], 1, True)
+    default.end_episode()
+    assert int(np.argmax(default.q_values([0.1]))) == 0
+    with pytest.raises(ValueError, match='explore_untried'):
+        _cells_learner(explore_untried=float('nan'))
+
+
 def test_the_pessimistic_solution_values_untried_pairs_at_a_lower_bound():
     g = 0.9
     m = CellRMax(2, g, optimistic=0.0, tol=1e-10)
@@ -187,3 +209,67 @@ def test_gptd_can_deploy_the_cell_models_values_and_keeps_them_in_its_file(tmp_p
     again, _ = load_model(tmp_path / 'g.npz')
     assert np.array_equal(again.q_values_batch(S, explore=False),
                           cells.q_values_batch(S, explore=False))
+
+
+def _kernel_data(model):
+    """Cell 0 (side 1): heading 0 from 0.2 leads on to 1.5 in cell 1, from 0.8 to the goal;
+    cell 1: heading 1 to the goal from 1.5 (reward -1) and from 1.3 (reward -5)."""
+    model.add([0.2], 0, -1.0, [1.5], False, [1, 1])
+    model.add([0.8], 0, -1.0, [1.9], True)
+    model.add([1.5], 1, -1.0, [2.5], True)
+    model.add([1.3], 1, -5.0, [2.5], True)
+
+
+def test_the_kernel_refines_the_cell_values_by_the_steps_taken_from_near_the_state(tmp_path):
+    from rvmtd_core.cellmodel import CellModel
+
+    g, low = 0.9, -3.0 / (1 - 0.9)  # the lowest mean reward of a tried pair: cell 1's
+    m = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12)
+    _kernel_data(m)
+    cells_only = CellModel(2, g, [1.0])
+    _kernel_data(cells_only)
+    never = lambda X: np.full((len(X), 2), -50.0)  # noqa: E731
+    S = np.array([[0.2], [0.8], [0.5], [1.5], [5.0]])
+    Qc = cells_only.greedy_values(S, never)
+    # the cells: half of cell 0's steps end at the goal, half in cell 1 (V = mean -3)
+    assert Qc[0].tolist() == pytest.approx([-1.0 + g * 0.5 * -3.0, low])
+    assert Qc[3].tolist() == pytest.approx([low, -3.0])
+    Q = m.greedy_values(S, never)
+    # at 1.5 the kernel weighs the step from 1.5 by 1 and the one from 1.3 (two widths
+    # away) by e^-2; from 0.2 the step leads to 1.5, valued so at the fixed point (one
+    # step on the cells would give -1 + 0.9 * -3); from 0.8 to the goal
+    e = np.exp(-2.0)
+    q15 = (-1.0 - 5.0 * e) / (1.0 + e)
+    assert Q[3].tolist() == pytest.approx([low, q15])
+    assert Q[0].tolist() == pytest.approx([-1.0 + g * q15, low])
+    assert Q[1].tolist() == pytest.approx([-1.0, low])
+    # 0.3 from both of cell 0's steps (3 widths): under the mass, the cell's value
+    assert Q[2].tolist() == pytest.approx(Qc[2].tolist())
+    assert Q[4].tolist() == [-50.0, -50.0]
+    # a model file keeps the transitions
+    np.savez(tmp_path / 'm.npz', **m.to_arrays())
+    again = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12)
+    again.set_arrays(dict(np.load(tmp_path / 'm.npz')))
+    assert np.allclose(again.greedy_values(S, never), Q)
+
+
+def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
+    from rvmtd_core.gptd import GPTD
+
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    made = [RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                  greedy_values='cells', explore_cell=1.0, greedy_kernel=0.1),
+            GPTD(k, gamma=0.9, greedy_values='cells', explore_cell=1.0, greedy_kernel=0.1)]
+    for L in made:
+        L.begin_episode()
+        L.update([0.2], 0, -1.0, [1.5], 1, False, allowed_next=[1, 1])
+        L.update([1.5], 1, -1.0, [2.5], 0, True)
+        L.end_episode()
+        L.begin_episode()
+        L.update([0.8], 0, -1.0, [1.9], 0, True)
+        L.end_episode()
+        assert L.q_values([0.2], explore=False)[0] == pytest.approx(-1.0 + 0.9 * -1.0)
+        assert L.q_values([0.8], explore=False)[0] == pytest.approx(-1.0)
+        save_model(tmp_path / 'l.npz', L)
+        again, _ = load_model(tmp_path / 'l.npz')
+        assert again.q_values([0.2], explore=False)[0] == pytest.approx(-1.9)
