@@ -60,7 +60,7 @@ NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
                     'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
-                    'explore_cell': 0.25, 'greedy_values': 'cells'}
+                    'explore_cell': 0.25, 'greedy_values': 'cells', 'greedy_kernel': 0.07}
 
 
 def nav_learner_configs():
