@@ -6,8 +6,11 @@ within 10% of the optimum and the mean steps / optimum, from the bench's 30 eval
 starts through the task's loop guard. A deployment needs its store in the file:
 ``'cells'`` the cell model (``explore_values`` or ``greedy_values='cells'``), ``'kbrl'``
 the transitions (``greedy_values='kbrl'``); one the file lacks is left out.
+``'cells:W'`` is the cell model refined by ``greedy_kernel=W`` over the file's transitions
+(its own, or those of its ``'kbrl'`` store), ``'cells:W:K'`` with at most ``K`` sweeps of
+the fixed point (0: one step on the cell values).
 
-    cd bench && python bench_redeploy.py DIR --greedy-values kbrl cells
+    cd bench && python bench_redeploy.py DIR --greedy-values kbrl cells cells:0.07
 """
 
 from __future__ import annotations
@@ -18,8 +21,10 @@ import glob
 import json
 import os
 
+import numpy as np
 from bench_nav import world_path
 from bench_targets import greedy_row
+from rvmtd_core.cellmodel import CellModel
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
@@ -27,8 +32,39 @@ from rvmtd_ros.evaluate import evaluate_greedy
 
 def deployable(learner, greedy_values):
     """Whether ``learner`` holds what ``greedy_values`` deploys."""
-    need = {'cells': 'cell_model_', 'kbrl': 'greedy_kbrl_'}.get(greedy_values)
-    return need is None or getattr(learner, need, None) is not None
+    gv, *kernel = greedy_values.split(':')
+    need = {'cells': 'cell_model_', 'kbrl': 'greedy_kbrl_'}.get(gv)
+    if need is not None and getattr(learner, need, None) is None:
+        return False
+    return not kernel or transitions(learner) is not None
+
+
+def transitions(learner):
+    """The :class:`~rvmtd_core.kbrl.TransitionStore` of every transition ``learner`` saw:
+    its cell model's, else its KBRL store's; ``None`` without either."""
+    store = getattr(learner.cell_model_, 'store', None)
+    if store is not None and len(store):
+        return store
+    kbrl = getattr(learner, 'greedy_kbrl_', None)
+    return kbrl.store if kbrl is not None and len(kbrl.store) else None
+
+
+def deploy(learner, greedy_values):
+    """Set ``learner`` to deploy ``greedy_values`` (see the module)."""
+    gv, *kernel = greedy_values.split(':')
+    config = dataclasses.replace(learner.config, greedy_values=gv,
+                                 greedy_kernel=float(kernel[0]) if kernel else None)
+    if gv == 'cells':
+        old = learner.cell_model_
+        sd = np.sqrt(learner.kernel.state_kernel.variances)
+        cells = CellModel(old.rmax.n_actions, old.rmax.gamma, old.side, old.rmax.optimistic,
+                          kernel=None if not kernel else config.greedy_kernel * sd,
+                          **({'max_sweeps': int(kernel[1])} if len(kernel) > 1 else {}))
+        cells.rmax = old.rmax
+        if kernel:
+            cells.store = transitions(learner)
+        learner.cell_model_ = cells
+    learner.config = config
 
 
 def main():
@@ -45,7 +81,7 @@ def main():
         for gv in a.greedy_values:
             if not deployable(learner, gv):
                 continue
-            learner.config = dataclasses.replace(learner.config, greedy_values=gv)
+            deploy(learner, gv)
             out[gv] = greedy_row(evaluate_greedy(learner, world_path(world), a.starts))
         print(json.dumps(out), flush=True)
 
