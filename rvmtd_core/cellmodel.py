@@ -399,3 +399,7 @@ class CellModel:
             self.store = TransitionStore(self.side.size, self.rmax.n_actions)
             if self.STORE_PREFIX + 'A' in arrays:
                 self.store.set_arrays(arrays, self.STORE_PREFIX)
+                if len(self.store) != self.rmax._version:
+                    raise ValueError(
+                        f'model file: the cell model holds {len(self.store)} transitions '
+                        f'for {self.rmax._version} counted ones (they are kept together)')

@@ -251,6 +251,11 @@ def test_the_kernel_refines_the_cell_values_by_the_steps_taken_from_near_the_sta
     again = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12)
     again.set_arrays(dict(np.load(tmp_path / 'm.npz')))
     assert np.allclose(again.greedy_values(S, never), Q)
+    # a file whose transitions do not match its counts is refused, naming the model
+    damaged = {k: v for k, v in np.load(tmp_path / 'm.npz').items()
+               if not k.startswith(CellModel.PREFIX)}
+    with pytest.raises(ValueError, match='cell model holds 4 transitions for 0'):
+        CellModel(2, g, [1.0], kernel=[0.1]).set_arrays(damaged)
 
 
 def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
