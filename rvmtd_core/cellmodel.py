@@ -292,7 +292,6 @@ class CellModel:
         self.tol, self.max_sweeps = float(tol), int(max_sweeps)
         self.store = None if kernel is None else TransitionStore(self.side.size, n_actions)
         self._kernel = None  # (version, [(tree, indices) per action], y)
-        self.sweeps_ = 0  # sweeps of the last kernel solve
 
     def keys(self, S):
         """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
@@ -370,10 +369,8 @@ class CellModel:
         y = R + gamma * np.where(live, np.where(M, Q_cells, -np.inf).max(1), 0.0)
         if last is not None and last[2].size <= y.size:
             y[:last[2].size] = last[2]
-        self.sweeps_ = 0
         for _ in range(self.max_sweeps):
             y_new = backup(y)
-            self.sweeps_ += 1
             done = np.abs(y_new - y).max(initial=0.0) <= self.tol
             y = y_new
             if done:
