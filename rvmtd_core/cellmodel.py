@@ -22,6 +22,8 @@ one cell's transitions mix positions from which different headings are open.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from rvmtd_core.kbrl import TransitionStore, kernel_matrix
 from scipy import sparse
@@ -78,6 +80,9 @@ class CellRMax:
         self.V = np.zeros(0)     # the optimistic solution's cell values
         self._version = 0        # transitions added (or loaded) so far
         self._solutions = {}     # untried value -> (version, V, Q) of its last solve
+        #: ``None``, or a function of the number of cells giving each cell's value of an
+        #: untried pair ``(n_cells,)`` in place of ``optimistic`` (at most it)
+        self.bound = None
 
     def _cell(self, key):
         i = self.cells.get(key)
@@ -145,11 +150,16 @@ class CellRMax:
         if untried not in (None, 'pessimistic'):
             raise ValueError(f"untried: None or 'pessimistic', not {untried!r}")
         key = untried or 'optimistic'
-        untried = self.optimistic if untried is None else self.pessimistic()
         last = self._solutions.get(key)
         if last is not None and last[0] == self._version:
             return last[2]
         n_cells, n_pairs = len(self.cells), self._count.n
+        if untried is not None:
+            untried = self.pessimistic()
+        elif self.bound is None:
+            untried = self.optimistic
+        else:
+            untried = np.minimum(self.bound(n_cells), self.optimistic)
         cell_of, action_of = self._pair_cell.view(), self._pair_action.view()
         count = self._count.view()
         e_pair, e_next = self._edge_pair.view(), self._edge_next.view()
@@ -173,14 +183,14 @@ class CellRMax:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = np.full((n_cells, self.n_actions), untried)
+        Q = np.full((n_cells, self.n_actions), np.reshape(untried, (-1, 1)))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         self._solutions[key] = (self._version, V, Q)
         return Q
 
     def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
                 arrived, untried):
-        Q = np.full((arrived.size, self.n_actions), untried)
+        Q = np.full((arrived.size, self.n_actions), np.reshape(untried, (-1, 1)))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
         V_new = Q.max(1)
@@ -191,11 +201,11 @@ class CellRMax:
 
     def q_values(self, keys, untried=None, unseen=None):
         """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's (``untried``: see
-        :meth:`solve`) for a cell seen; ``unseen`` (default the optimistic bound) for every
-        action of one never seen."""
+        :meth:`solve`) for a cell seen; ``unseen`` (default the optimistic bound; one value,
+        or one per key) for every action of one never seen."""
         Q = self.solve(untried) if self.cells else None
         out = np.full((len(keys), self.n_actions),
-                      self.optimistic if unseen is None else unseen)
+                      np.reshape(self.optimistic if unseen is None else unseen, (-1, 1)))
         for i, key in enumerate(keys):
             c = self.cells.get(key)
             if c is not None:
@@ -275,6 +285,16 @@ class CellModel:
         ``KERNEL_MASS`` keeps its cell's value. One cell holds positions from which
         different headings lead on; the kernel reads the steps taken from about where the
         robot stands, the cells value what the kernel has too little data for.
+    :param goal_bound: bound the value of an untried pair in cell ``c`` by the fewest steps
+        from ``c`` to the nearest state a terminal step was taken from: at most the
+        longest step seen, each with at most the highest reward of a step seen that did not
+        end the episode, ``u(c) = r_hi (1 - gamma^h) / (1 - gamma) + gamma^h optimistic``
+        with ``h`` the distance from the nearest point of ``c`` over the step length (and
+        never above ``optimistic``). A bound learned from the data, as A*'s straight-line
+        distance: R-max then explores only where a way shorter than the known one may
+        pass. Before the first terminal step, and when a step seen had a reward >= 0, the
+        optimistic value everywhere. It is a bound on the true value only as far as the
+        terminal states seen are the nearest ones (a landmark reached from one side).
     """
 
     PREFIX = 'explore_cells_'
@@ -284,9 +304,18 @@ class CellModel:
     KERNEL_MASS = 0.5
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
-                 max_sweeps=2000):
+                 max_sweeps=2000, goal_bound=False):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
+        self.goal_bound = bool(goal_bound)
+        #: states a terminal step was taken from; the longest step and the highest reward
+        #: of the steps seen that did not end the episode
+        self._goal_from = _Rows(np.float64, self.side.size)
+        self._step = np.array([0.0, -np.inf])
+        self._bound = None   # (goals, step, reward) -> per-cell bounds so far
+        self._goal_tree = None
+        if self.goal_bound:
+            self.rmax.bound = self._cell_bounds
         self.kernel = None if kernel is None else np.broadcast_to(
             np.asarray(kernel, dtype=float), self.side.shape).copy()
         self.tol, self.max_sweeps = float(tol), int(max_sweeps)
@@ -301,12 +330,52 @@ class CellModel:
     def add(self, s, a, r, s_next, terminal, allowed_next=None):
         (c,), (c2,) = self.keys(s), self.keys(s_next)
         self.rmax.add(c, a, r, c2, terminal, allowed_next)
+        if terminal:
+            self._goal_from.append(np.asarray(s, dtype=float).reshape(-1))
+        else:
+            length = float(np.linalg.norm(np.asarray(s_next, float) - np.asarray(s, float)))
+            self._step = np.maximum(self._step, [length, float(r)])
         if self.store is not None:
             self.store.add(s, a, r, s_next, terminal, allowed_next)
 
     def explore_values(self, S):
-        """R-max's values at ``S``: untried pairs and cells never entered at the bound."""
-        return self.rmax.q_values(self.keys(S))
+        """R-max's values at ``S``: untried pairs and cells never entered at the bound
+        (``goal_bound``: each cell's)."""
+        keys = self.keys(S)
+        unseen = None
+        if self.goal_bound:
+            unseen = np.minimum(self.untried_bound(np.array(keys, dtype=float)),
+                                self.rmax.optimistic)
+        return self.rmax.q_values(keys, unseen=unseen)
+
+    def untried_bound(self, cells):
+        """``goal_bound``'s value of an untried pair in each of ``cells`` ``(m, d)`` (cell
+        keys), ``inf`` where there is no bound yet (see ``goal_bound``)."""
+        cells = np.atleast_2d(np.asarray(cells, dtype=float))
+        length, r_hi = self._step
+        goals = self._goal_from.view()
+        if not len(goals) or not length > 0 or not r_hi < 0:
+            return np.full(len(cells), np.inf)
+        # from the cell's centre to the nearest goal state, less half the cell's diagonal
+        if self._goal_tree is None or self._goal_tree.n != len(goals):
+            self._goal_tree = cKDTree(goals)
+        d = self._goal_tree.query((cells + 0.5) * self.side, k=1)[0]
+        h = np.maximum(d - 0.5 * float(np.linalg.norm(self.side)), 0.0) / length
+        g = self.rmax.gamma ** h
+        return r_hi * (1 - g) / (1 - self.rmax.gamma) + g * self.rmax.optimistic
+
+    def _cell_bounds(self, n_cells):
+        """:meth:`untried_bound` of the model's first ``n_cells`` cells, those computed
+        before kept while no goal state, step length or reward changed."""
+        key = (self._goal_from.n, *self._step.tolist())
+        done = self._bound[1] if self._bound is not None and self._bound[0] == key \
+            else np.zeros(0)
+        if done.size < n_cells:
+            new = np.array(list(itertools.islice(self.rmax.cells, done.size, n_cells)),
+                           dtype=float).reshape(-1, self.side.size)
+            done = np.concatenate([done, self.untried_bound(new)])
+            self._bound = (key, done)
+        return done[:n_cells]
 
     def greedy_values(self, S, fallback):
         """The values of what was driven at ``S`` (untried pairs at
@@ -383,6 +452,9 @@ class CellModel:
 
     def to_arrays(self):
         out = self.rmax.to_arrays(self.PREFIX)
+        if out:
+            out[self.PREFIX + 'goal_from'] = self._goal_from.view().copy()
+            out[self.PREFIX + 'step'] = self._step.copy()
         if self.store is not None and len(self.store):
             out.update(self.store.to_arrays(self.STORE_PREFIX))
         return out
@@ -391,7 +463,22 @@ class CellModel:
         """Take back :meth:`to_arrays`'s counts (and with ``kernel``, the transitions;
         a file written without them deploys on the cells alone until new ones come)."""
         self.rmax.set_arrays(arrays, self.PREFIX)
+        if self.goal_bound:
+            self.rmax.bound = self._cell_bounds
         self._kernel = None
+        self._goal_from = _Rows(np.float64, self.side.size)
+        self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None
+        if self.PREFIX + 'step' in arrays:
+            goals = np.asarray(arrays.get(self.PREFIX + 'goal_from', np.zeros(0)), float)
+            step = np.asarray(arrays[self.PREFIX + 'step'], float).reshape(-1)
+            if (goals.size % self.side.size or step.size != 2
+                    or not np.isfinite(goals).all() or np.isnan(step).any()):
+                raise ValueError("model file: the cell model's goal states or step "
+                                 f'bounds are malformed (goal states of {goals.size} values '
+                                 f'for {self.side.size} dimensions, {step.size} step bounds)')
+            for g in goals.reshape(-1, self.side.size):
+                self._goal_from.append(g)
+            self._step = step
         if self.store is not None:
             self.store = TransitionStore(self.side.size, self.rmax.n_actions)
             if self.STORE_PREFIX + 'A' in arrays:

@@ -259,6 +259,13 @@ class RVMTDConfig:
         'when it is nearer than the goal by the way the robot knows by about -explore_untried '
         'steps of reward -1, so the robot stops trying every heading of every cell once it '
         'knows a way to the goal', optional(finite))
+    explore_goal_bound: bool = option(
+        False, "explore_values='cells': an untried pair's value bounded by the fewest steps "
+        'from its cell to the nearest state a terminal step was taken from, at the longest '
+        'step seen and the highest reward of a step seen (a bound learned from the data, '
+        "like A*'s straight-line distance): R-max explores only where a way shorter than the "
+        'known one may pass, not every heading of every cell it can reach before the goal. '
+        'Until the first terminal step, the optimistic value')
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
         "multiple of the learner's state kernel's variances per dimension (navigation: "
@@ -282,6 +289,10 @@ class RVMTDConfig:
         if self.novelty == 'soft' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: novelty='soft' needs an optimistic_value (the "
                              'value the unknown pairs are drawn towards)')
+        if self.explore_goal_bound and self.explore_values != 'cells':
+            raise ValueError("RVMTDConfig: explore_goal_bound needs explore_values='cells' "
+                             f"(it bounds the cell model's untried pairs), not "
+                             f'{self.explore_values!r}')
         if self.optimistic_cut and self.optimistic_value is None:
             raise ValueError('RVMTDConfig: optimistic_cut needs an optimistic_value (the '
                              'value the cut rows end at)')
@@ -1337,7 +1348,8 @@ class RVMTD(Learner):
                       (config.optimistic_value or 0.0) if config.explore_untried is None
                       else config.explore_untried,
                       kernel=(None if config.greedy_kernel is None
-                                 else self._cell_side(config.greedy_kernel)))
+                                 else self._cell_side(config.greedy_kernel)),
+                      goal_bound=config.explore_goal_bound)
             if 'cells' in (config.explore_values, config.greedy_values) else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(

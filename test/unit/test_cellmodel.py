@@ -278,3 +278,73 @@ def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path
         save_model(tmp_path / 'l.npz', L)
         again, _ = load_model(tmp_path / 'l.npz')
         assert again.q_values([0.2], explore=False)[0] == pytest.approx(-1.9)
+
+
+def _line(goal_bound):
+    """Cells of 1 m on a line, states at their centres: heading 0 (left) tried from cells
+    1-8, a terminal step tried from cell 0; heading 1 (right) tried from cells 0-7, so
+    cell 8's is the only untried pair."""
+    from rvmtd_core.cellmodel import CellModel
+    m = CellModel(2, 0.9, [1.0], optimistic=0.0, goal_bound=goal_bound)
+    m.add([0.5], 0, -1.0, [0.5], True)
+    for c in range(1, 9):
+        m.add([c + 0.5], 0, -1.0, [c - 0.5], False)
+    for c in range(8):
+        m.add([c + 0.5], 1, -1.0, [c + 1.5], False)
+    return m
+
+
+def test_goal_bound_values_an_untried_pair_by_the_fewest_steps_to_the_goal(tmp_path):
+    g = 0.9
+
+    def steps(n):  # n steps of reward -1
+        return -(1 - g ** n) / (1 - g)
+    free, bound = _line(False), _line(True)
+    # cell 8: 8 m from the goal state less half a cell, at 1 m a step
+    assert bound.untried_bound([[8]])[0] == pytest.approx(steps(7.5))
+    assert bound.untried_bound([[0]])[0] == pytest.approx(0.0)
+    assert bound.explore_values([[20.5]])[0] == pytest.approx([steps(19.5)] * 2)
+    assert free.explore_values([[20.5]])[0].tolist() == [0.0, 0.0]
+    # from cell 5 the untried pair is 3 steps right, the goal 6 steps left: R-max drives to
+    # the untried pair; bounded, it is worth 3 steps and then at least 7.5 more, so a step
+    # right is best followed by the way back (1 + 7 steps)
+    Q_free, Q_bound = free.explore_values([[5.5]])[0], bound.explore_values([[5.5]])[0]
+    assert Q_free[1] == pytest.approx(steps(3), abs=1e-3)
+    # (left, the next cell's best is back to the untried pair)
+    assert Q_free[0] == pytest.approx(steps(5), abs=1e-3)
+    assert steps(3) + g ** 3 * steps(7.5) < steps(8)
+    assert Q_bound[1] == pytest.approx(steps(8), abs=1e-3)
+    assert Q_bound[0] == pytest.approx(steps(6), abs=1e-3)
+    assert np.argmax(Q_free) == 1 and np.argmax(Q_bound) == 0
+    # no bound before a terminal step
+    from rvmtd_core.cellmodel import CellModel
+    early = CellModel(2, 0.9, [1.0], goal_bound=True)
+    early.add([0.5], 1, -1.0, [1.5], False)
+    assert early.explore_values([[9.5]])[0].tolist() == [0.0, 0.0]
+    # the goal states and the step's bounds go into the file and come back
+    again = CellModel(2, 0.9, [1.0], goal_bound=True)
+    again.set_arrays(bound.to_arrays())
+    assert again.explore_values([[5.5]])[0] == pytest.approx(Q_bound, abs=1e-6)
+    arrays = bound.to_arrays()
+    arrays[CellModel.PREFIX + 'step'] = np.array([1.0])
+    with pytest.raises(ValueError, match='goal states or step'):
+        CellModel(2, 0.9, [1.0], goal_bound=True).set_arrays(arrays)
+
+
+def test_rvmtd_explores_with_the_goal_bound_from_its_option(tmp_path):
+    L = _cells_learner(explore_cell=1.0, explore_goal_bound=True)
+    L.begin_episode()
+    L.update([0.5], 0, -1.0, [0.5], 0, True)
+    L.end_episode()
+    L.begin_episode()
+    L.update([1.5], 0, -1.0, [0.5], 0, False, allowed_next=[1, 1])
+    L.end_episode()
+    # one step of 1 m seen, the goal left from 0.5: a cell 5 m on is 4.5 steps away
+    g = 0.9
+    assert L.q_values([5.5]) == pytest.approx([-(1 - g ** 4.5) / (1 - g)] * 2)
+    path = tmp_path / 'm.npz'
+    save_model(path, L)
+    assert load_model(path)[0].q_values([5.5]) == pytest.approx(L.q_values([5.5]))
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    with pytest.raises(ValueError, match='explore_goal_bound'):
+        RVMTD(k, nu=0.1, optimistic_value=0.0, explore_goal_bound=True)
