@@ -50,6 +50,12 @@ class _Rows:
         return self.data[:self.n]
 
 
+def _per_pair(untried):
+    """Untried values as a scalar, per cell or per (cell, action), shaped to fill a
+    ``(n_cells, n_actions)`` table."""
+    return untried if np.ndim(untried) != 1 else np.reshape(untried, (-1, 1))
+
+
 class CellRMax:
     """R-max values over a cell model.
 
@@ -80,8 +86,9 @@ class CellRMax:
         self.V = np.zeros(0)     # the optimistic solution's cell values
         self._version = 0        # transitions added (or loaded) so far
         self._solutions = {}     # untried value -> (version, V, Q) of its last solve
-        #: ``None``, or a function of the number of cells giving each cell's value of an
-        #: untried pair ``(n_cells,)`` in place of ``optimistic`` (at most it)
+        #: ``None``, or a function of the number of cells giving the value of an untried
+        #: pair per cell ``(n_cells,)`` or per pair ``(n_cells, n_actions)`` in place of
+        #: ``optimistic`` (at most it)
         self.bound = None
 
     def _cell(self, key):
@@ -171,7 +178,7 @@ class CellRMax:
         pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
-        V = np.full(n_cells, untried)
+        V = np.full(n_cells, untried if np.ndim(untried) < 2 else untried.max(1))
         V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
         V[:V0.size] = V0
         for _ in range(self.max_iter):
@@ -183,14 +190,14 @@ class CellRMax:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = np.full((n_cells, self.n_actions), np.reshape(untried, (-1, 1)))
+        Q = np.full((n_cells, self.n_actions), _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         self._solutions[key] = (self._version, V, Q)
         return Q
 
     def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
                 arrived, untried):
-        Q = np.full((arrived.size, self.n_actions), np.reshape(untried, (-1, 1)))
+        Q = np.full((arrived.size, self.n_actions), _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
         V_new = Q.max(1)
@@ -202,10 +209,10 @@ class CellRMax:
     def q_values(self, keys, untried=None, unseen=None):
         """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's (``untried``: see
         :meth:`solve`) for a cell seen; ``unseen`` (default the optimistic bound; one value,
-        or one per key) for every action of one never seen."""
+        one per key, or one per key and action) for the actions of one never seen."""
         Q = self.solve(untried) if self.cells else None
         out = np.full((len(keys), self.n_actions),
-                      np.reshape(self.optimistic if unseen is None else unseen, (-1, 1)))
+                      _per_pair(self.optimistic if unseen is None else unseen))
         for i, key in enumerate(keys):
             c = self.cells.get(key)
             if c is not None:
@@ -295,6 +302,12 @@ class CellModel:
         pass. Before the first terminal step, and when a step seen had a reward >= 0, the
         optimistic value everywhere. It is a bound on the true value only as far as the
         terminal states seen are the nearest ones (a landmark reached from one side).
+    :param reward_radius: ``None``, or a radius per state dimension ``(d,)``: an untried
+        pair takes the mean reward of its action's transitions from within the radius of
+        its cell's centre as what its first step will give, its value lowered by how far
+        that falls below the highest reward of a step seen (``u(c, a) = u(c) + min(0,
+        r_near(c, a) - r_hi)``, ``u(c)`` the value without it): a heading that ran into a
+        wall a step away is not tried again, at the same cost, by every cell beside it.
     """
 
     PREFIX = 'explore_cells_'
@@ -304,7 +317,7 @@ class CellModel:
     KERNEL_MASS = 0.5
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
-                 max_sweeps=2000, goal_bound=False):
+                 max_sweeps=2000, goal_bound=False, reward_radius=None):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
         self.goal_bound = bool(goal_bound)
@@ -314,8 +327,15 @@ class CellModel:
         self._step = np.array([0.0, -np.inf])
         self._bound = None   # (goals, step, reward) -> per-cell bounds so far
         self._goal_tree = None
-        if self.goal_bound:
-            self.rmax.bound = self._cell_bounds
+        self.reward_radius = None if reward_radius is None else np.broadcast_to(
+            np.asarray(reward_radius, dtype=float), self.side.shape).copy()
+        # per cell (in the model's order) and action, the sum and the count of the rewards
+        # of the transitions from within reward_radius; for cells not yet in the model, by key
+        self._near_sum = _Rows(np.float64, n_actions)
+        self._near_count = _Rows(np.float64, n_actions)
+        self._near_pending = {}
+        if self.goal_bound or self.reward_radius is not None:
+            self.rmax.bound = self._untried_values
         self.kernel = None if kernel is None else np.broadcast_to(
             np.asarray(kernel, dtype=float), self.side.shape).copy()
         self.tol, self.max_sweeps = float(tol), int(max_sweeps)
@@ -335,8 +355,79 @@ class CellModel:
         else:
             length = float(np.linalg.norm(np.asarray(s_next, float) - np.asarray(s, float)))
             self._step = np.maximum(self._step, [length, float(r)])
+        if self.reward_radius is not None:
+            self._spread(np.asarray(s, dtype=float).reshape(-1), int(a), float(r))
         if self.store is not None:
             self.store.add(s, a, r, s_next, terminal, allowed_next)
+
+    def _sync_near(self):
+        """Rows of the nearby rewards for the cells the model took in since the last call."""
+        n = self._near_sum.n
+        for key in itertools.islice(self.rmax.cells, n, None):
+            row = self._near_pending.pop(key, None)
+            self._near_sum.append(0.0 if row is None else row[0])
+            self._near_count.append(0.0 if row is None else row[1])
+
+    def _spread(self, s, a, r):
+        """Add reward ``r`` of action ``a`` from ``s`` to every cell whose centre is within
+        ``reward_radius`` of ``s``."""
+        self._sync_near()
+        lo = np.floor((s - self.reward_radius) / self.side).astype(np.int64)
+        hi = np.floor((s + self.reward_radius) / self.side).astype(np.int64)
+        for key in itertools.product(*(range(i, j + 1) for i, j in zip(lo, hi))):
+            centre = (np.asarray(key) + 0.5) * self.side
+            if np.sum(((centre - s) / self.reward_radius) ** 2) >= 1.0:
+                continue
+            c = self.rmax.cells.get(key)
+            if c is None:
+                row = self._near_pending.setdefault(key, np.zeros((2, self.rmax.n_actions)))
+                row[0, a] += r
+                row[1, a] += 1
+            else:
+                self._near_sum.data[c, a] += r
+                self._near_count.data[c, a] += 1
+
+    def _set_near(self, arrays):
+        """Take back the nearby rewards :meth:`to_arrays` wrote (none in a file without
+        them: they gather again from the next transitions)."""
+        n_actions, n_cells = self.rmax.n_actions, len(self.rmax.cells)
+        self._near_sum, self._near_count = (_Rows(np.float64, n_actions),
+                                            _Rows(np.float64, n_actions))
+        self._near_pending = {}
+        if self.reward_radius is None or self.PREFIX + 'near' not in arrays:
+            return
+        near = np.asarray(arrays[self.PREFIX + 'near'], float)
+        keys = np.asarray(arrays.get(self.PREFIX + 'near_keys', np.zeros((0, 0))))
+        keys = keys.reshape(-1, self.side.size) if keys.size else keys.reshape(0, self.side.size)
+        if (near.ndim != 3 or near.shape[1:] != (2, n_actions)
+                or len(near) != n_cells + len(keys) or not np.isfinite(near).all()
+                or (near[:, 1] < 0).any()):
+            raise ValueError(f"model file: the cell model's nearby rewards have shape "
+                             f'{near.shape} for {n_cells} cells, {len(keys)} more keys and '
+                             f'{n_actions} actions, or values that are not finite counts')
+        for row in near[:n_cells]:
+            self._near_sum.append(row[0])
+            self._near_count.append(row[1])
+        for key, row in zip(keys.tolist(), near[n_cells:]):
+            self._near_pending[tuple(key)] = row.copy()
+
+    def _near_penalty(self, total, count):
+        """``min(0, mean nearby reward - r_hi)`` per pair (0 where nothing is near)."""
+        r_hi = self._step[1]
+        if not np.isfinite(r_hi):
+            return np.zeros_like(total)
+        return np.where(count > 0, np.minimum(total / np.maximum(count, 1) - r_hi, 0.0), 0.0)
+
+    def _untried_values(self, n_cells):
+        """The value of an untried pair in each of the model's first ``n_cells`` cells,
+        per cell or per pair (``goal_bound``, ``reward_radius``)."""
+        u = (np.minimum(self._cell_bounds(n_cells), self.rmax.optimistic) if self.goal_bound
+             else np.full(n_cells, self.rmax.optimistic))
+        if self.reward_radius is None:
+            return u
+        self._sync_near()
+        return u[:, None] + self._near_penalty(self._near_sum.view()[:n_cells],
+                                               self._near_count.view()[:n_cells])
 
     def explore_values(self, S):
         """R-max's values at ``S``: untried pairs and cells never entered at the bound
@@ -346,6 +437,11 @@ class CellModel:
         if self.goal_bound:
             unseen = np.minimum(self.untried_bound(np.array(keys, dtype=float)),
                                 self.rmax.optimistic)
+        if self.reward_radius is not None:
+            rows = np.array([self._near_pending.get(k, np.zeros((2, self.rmax.n_actions)))
+                             for k in keys]).reshape(len(keys), 2, self.rmax.n_actions)
+            unseen = (np.reshape(self.rmax.optimistic if unseen is None else unseen, (-1, 1))
+                      + self._near_penalty(rows[:, 0], rows[:, 1]))
         return self.rmax.q_values(keys, unseen=unseen)
 
     def untried_bound(self, cells):
@@ -455,6 +551,14 @@ class CellModel:
         if out:
             out[self.PREFIX + 'goal_from'] = self._goal_from.view().copy()
             out[self.PREFIX + 'step'] = self._step.copy()
+        if out and self.reward_radius is not None:
+            self._sync_near()
+            pending = list(self._near_pending.items())
+            out[self.PREFIX + 'near_keys'] = np.array(
+                [k for k, _ in pending], np.int64).reshape(len(pending), self.side.size)
+            out[self.PREFIX + 'near'] = np.concatenate(
+                [np.stack([self._near_sum.view(), self._near_count.view()], axis=1),
+                 np.array([v for _, v in pending]).reshape(-1, 2, self.rmax.n_actions)])
         if self.store is not None and len(self.store):
             out.update(self.store.to_arrays(self.STORE_PREFIX))
         return out
@@ -463,8 +567,9 @@ class CellModel:
         """Take back :meth:`to_arrays`'s counts (and with ``kernel``, the transitions;
         a file written without them deploys on the cells alone until new ones come)."""
         self.rmax.set_arrays(arrays, self.PREFIX)
-        if self.goal_bound:
-            self.rmax.bound = self._cell_bounds
+        if self.goal_bound or self.reward_radius is not None:
+            self.rmax.bound = self._untried_values
+        self._set_near(arrays)
         self._kernel = None
         self._goal_from = _Rows(np.float64, self.side.size)
         self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None

@@ -266,6 +266,12 @@ class RVMTDConfig:
         "like A*'s straight-line distance): R-max explores only where a way shorter than the "
         'known one may pass, not every heading of every cell it can reach before the goal. '
         'Until the first terminal step, the optimistic value')
+    explore_reward_radius: float | None = option(
+        None, "explore_values='cells': an untried pair's value lowered by how far the mean "
+        "reward of its heading's transitions from within this radius of its cell's centre "
+        '(state-kernel standard deviations) falls below the highest reward of a step seen, so '
+        'that a heading that ran into a wall a step away is not tried, at the same cost, by '
+        'every cell beside it; None: no such lowering', optional(positive))
     kbrl_variance: float = option(
         0.075, "variance of the Gaussian state kernel of the 'kbrl' value iteration, as a "
         "multiple of the learner's state kernel's variances per dimension (navigation: "
@@ -289,10 +295,11 @@ class RVMTDConfig:
         if self.novelty == 'soft' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: novelty='soft' needs an optimistic_value (the "
                              'value the unknown pairs are drawn towards)')
-        if self.explore_goal_bound and self.explore_values != 'cells':
-            raise ValueError("RVMTDConfig: explore_goal_bound needs explore_values='cells' "
-                             f"(it bounds the cell model's untried pairs), not "
-                             f'{self.explore_values!r}')
+        for name in ('explore_goal_bound', 'explore_reward_radius'):
+            if getattr(self, name) not in (None, False) and self.explore_values != 'cells':
+                raise ValueError(f"RVMTDConfig: {name} needs explore_values='cells' (it "
+                                 "sets the cell model's untried pairs), not "
+                                 f'{self.explore_values!r}')
         if self.optimistic_cut and self.optimistic_value is None:
             raise ValueError('RVMTDConfig: optimistic_cut needs an optimistic_value (the '
                              'value the cut rows end at)')
@@ -312,6 +319,7 @@ class RVMTDConfig:
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
                              'novelty_cell', 'explore_cell', 'explore_untried',
+                             'explore_reward_radius',
                              'greedy_kernel',
                              'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
@@ -1349,7 +1357,9 @@ class RVMTD(Learner):
                       else config.explore_untried,
                       kernel=(None if config.greedy_kernel is None
                                  else self._cell_side(config.greedy_kernel)),
-                      goal_bound=config.explore_goal_bound)
+                      goal_bound=config.explore_goal_bound,
+                      reward_radius=(None if config.explore_reward_radius is None
+                                     else self._cell_side(config.explore_reward_radius)))
             if 'cells' in (config.explore_values, config.greedy_values) else None)
         #: ``greedy_values='kbrl'``: every transition, with its reward before the floor
         self.greedy_kbrl_ = None if config.greedy_values != 'kbrl' else GreedyKBRL(

@@ -348,3 +348,49 @@ def test_rvmtd_explores_with_the_goal_bound_from_its_option(tmp_path):
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     with pytest.raises(ValueError, match='explore_goal_bound'):
         RVMTD(k, nu=0.1, optimistic_value=0.0, explore_goal_bound=True)
+
+
+def test_reward_radius_lowers_an_untried_heading_that_failed_nearby(tmp_path):
+    from rvmtd_core.cellmodel import CellModel
+
+    def model(radius):
+        m = CellModel(2, 0.9, [1.0], optimistic=0.0, reward_radius=radius)
+        m.add([2.9], 1, -100.0, [2.95], False)   # heading 1 runs into a wall from cell 2
+        m.add([1.1], 1, -1.0, [1.6], False)      # and is clear from cell 1
+        m.add([3.2], 0, -1.0, [2.7], False)      # cell 3 seen, heading 1 untried there
+        return m
+    near, free = model([0.7]), model(None)
+    # cell 3's centre is 0.6 from the wall step: its untried heading 1 expects -100, 99
+    # below the best step's -1; heading 0 was tried; cell 0 is near the clear step only
+    Q = near.explore_values([[3.5], [0.5], [5.5]])
+    assert Q[0, 1] == pytest.approx(-99.0)
+    assert Q[0, 0] == pytest.approx(free.explore_values([[3.5]])[0, 0])
+    assert Q[1].tolist() == pytest.approx([0.0, 0.0])      # never entered, nothing bad near
+    assert Q[2].tolist() == pytest.approx([0.0, 0.0])      # nothing near at all
+    assert free.explore_values([[3.5]])[0, 1] == 0.0
+    # with a radius of 2.5, cell 4 (never entered, 1.6 from the wall step, 3.4 from the
+    # clear one) expects the wall; cell 3 averages both steps of heading 1
+    wide = model([2.5])
+    assert wide.explore_values([[4.5]])[0, 1] == pytest.approx(-100.0 - -1.0)
+    assert wide.explore_values([[3.5]])[0, 1] == pytest.approx((-100.0 + -1.0) / 2 - -1.0)
+    again = CellModel(2, 0.9, [1.0], reward_radius=[0.7])
+    again.set_arrays(near.to_arrays())
+    assert again.explore_values([[3.5], [0.5]]) == pytest.approx(Q[:2])
+    arrays = near.to_arrays()
+    arrays[CellModel.PREFIX + 'near'] = arrays[CellModel.PREFIX + 'near'][:1]
+    with pytest.raises(ValueError, match='nearby rewards'):
+        CellModel(2, 0.9, [1.0], reward_radius=[0.7]).set_arrays(arrays)
+
+
+def test_rvmtd_takes_the_reward_radius_from_its_option(tmp_path):
+    L = _cells_learner(explore_cell=1.0, explore_reward_radius=0.7)
+    L.begin_episode()
+    L.update([2.9], 1, -100.0, [2.95], 1, False)
+    L.update([2.95], 0, -1.0, [1.6], 0, False)
+    L.end_episode()
+    assert L.q_values([3.5])[1] == pytest.approx(-99.0)
+    save_model(tmp_path / 'm.npz', L)
+    assert load_model(tmp_path / 'm.npz')[0].q_values([3.5]) == pytest.approx(L.q_values([3.5]))
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    with pytest.raises(ValueError, match='explore_reward_radius'):
+        RVMTD(k, nu=0.1, optimistic_value=0.0, explore_reward_radius=0.5)
