@@ -55,12 +55,15 @@ NAV_ACTION_SHIFT = 0.5
 #: optimism reaches back from every frontier exactly (on the worlds where the goal is
 #: behind doorways the RVM's own values never got the robot there); both learners deploy
 #: that cell model's values of what was driven, their own fit in cells never entered
-#: (docs/RESULTS.md section 65).
+#: (docs/RESULTS.md section 65). R-max's untried pairs are bounded by the straight-line
+#: steps to where the goal was reached from, so it tries headings only where a shorter way
+#: may pass (docs/RESULTS.md section 71).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
                     'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
-                    'explore_cell': 0.25, 'greedy_values': 'cells', 'greedy_kernel': 0.07}
+                    'explore_cell': 0.25, 'explore_goal_bound': True, 'greedy_values': 'cells',
+                    'greedy_kernel': 0.07}
 
 
 def nav_learner_configs():
