@@ -24,6 +24,7 @@ from rvmtd_core.persistence import save_model
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
+from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.task import NavigationTask
 
 
@@ -80,7 +81,14 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     reach of the models after each of the last ``eval_last`` episodes; ``eval_every``: also
     the greedy reach after every ``eval_every``-th episode, ``greedy_reach_every``
     ``{episode: reach}``; ``env_options``: navigation options of the training
-    environment); return a dict of the figures."""
+    environment, those but ``train_loop_guard`` of the evaluation's too); return a dict of
+    the figures."""
+    eval_opts = {k: v for k, v in (env_options or {}).items() if k != 'train_loop_guard'}
+
+    def evaluate(model, **kw):
+        env = NavigationEnv(world_path(world), **eval_opts) if eval_opts else None
+        return evaluate_greedy(model, world_path(world), starts, env=env, **kw)
+
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)
     reaches, every, eval_s = [], {}, [0.0]
@@ -90,7 +98,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
         periodic = eval_every and episode % eval_every == 0 and episode < episodes
         if last or periodic:
             t0 = time.perf_counter()
-            reach = evaluate_greedy(learner, world_path(world), starts).reached_fraction
+            reach = evaluate(learner).reached_fraction
             eval_s[0] += time.perf_counter() - t0
             if last:
                 reaches.append(reach)
@@ -106,12 +114,11 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
         os.makedirs(save_dir, exist_ok=True)
         name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
         save_model(os.path.join(save_dir, name), learner)
-    ev = evaluate_greedy(learner, world_path(world), starts)
+    ev = evaluate(learner)
     extra = {}
     if loop_cells:
         extra['loop_guard'] = {
-            str(cell): greedy_row(evaluate_greedy(learner, world_path(world), starts,
-                                                  loop_cell=cell))
+            str(cell): greedy_row(evaluate(learner, loop_cell=cell))
             for cell in loop_cells}
     if eval_every:
         extra['greedy_reach_every'] = {**every, episodes: ev.reached_fraction}
@@ -123,8 +130,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
         # the ceiling of the compression: greedy on the KBRL Q of the same transitions
         # (the RVM's values where that is unknown)
         learner.strategy._refit(learner)
-        kb = evaluate_greedy(KBRLPolicy(learner.strategy.values_, learner),
-                             world_path(world), starts)
+        kb = evaluate(KBRLPolicy(learner.strategy.values_, learner))
         extra.update({'kbrl_q_greedy_reach': kb.reached_fraction,
                       'kbrl_q_within_10pct': kb.within_10pct})
     if variants:
@@ -181,12 +187,17 @@ def main():
     ap.add_argument('--train-loop-guard', action='store_true',
                     help='training episodes act through the loop guard as well (the '
                     'navigation option train_loop_guard)')
+    ap.add_argument('--env', nargs='*', default=[], metavar='NAME=VALUE',
+                    help='navigation environment options of training and evaluation, e.g. '
+                    'reset_ring=false, VALUE as JSON or a plain string')
     ap.add_argument('--save-models', default=None, metavar='DIR',
                     help='save each trained model in DIR as WORLD_METHOD_sSEED.npz')
     ap.add_argument('--state-variance', type=float, default=None, metavar='M2',
                     help="the Gaussian state kernel's variance (default the preset's 1 m^2)")
     a = ap.parse_args()
     options = parse_set(a.set)
+    env_options = {**parse_set(a.env), **({'train_loop_guard': True} if a.train_loop_guard
+                                          else {})}
     kernel = {k: v for k, v in (('action_shift', a.action_shift),
                                 ('action_similarities', a.action_kernel),
                                 ('state_variance', a.state_variance),
@@ -194,7 +205,7 @@ def main():
     jobs = [(w, m, s, a.episodes, a.targets, 30, options, a.epsilon,
              tuple(a.refits) if m.startswith('rvmtd') else (), kernel or None,
              max(1, a.eval_last), max(0, a.eval_every), tuple(a.loop_cells), a.save_models,
-             {'train_loop_guard': True} if a.train_loop_guard else None)
+             env_options or None)
             for w in a.worlds for m in a.methods for s in a.seeds]
     with ProcessPoolExecutor(max(1, min(a.jobs, len(jobs), os.cpu_count() or 1))) as pool:
         for out in pool.map(run, *zip(*jobs)):

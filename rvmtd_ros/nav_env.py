@@ -39,7 +39,9 @@ class NavigationEnv(gym.Env):
     :class:`~rvmtd_ros.agent.CompassStepper` as the node's turns each action into commands:
     while driving, the obstacle check reads the laser and the transducers just fired; the
     action mask at a step's end reads the laser and the transducers fired in the last
-    ``mask_sonar_window`` seconds (after a reset, those fired at the reset).
+    ``mask_sonar_window`` seconds (after a reset, those fired at the reset: the whole ring,
+    as a robot placed at rest has read it before it moves, or with ``reset_ring=False``
+    only the next ``sonar_per_period``).
 
     :param world: ``'s1'``, ``'s2'`` or a task file path.
     :param control_period: sim seconds per controller update.
@@ -47,6 +49,9 @@ class NavigationEnv(gym.Env):
         random start.
     :param sonar_per_period: sonar transducers fired per control period, 1..16 (the
         simulator node's parameter of the same name; 16: the whole ring every period).
+    :param reset_ring: a reset fires the whole sonar ring (the simulator node's parameter
+        of the same name), so the first step's action mask sees behind the robot too;
+        ``False``: only the next ``sonar_per_period`` transducers.
     :param config: a :class:`~rvmtd_ros.task.NavigationConfig` (the task as the learner
         senses and scores it: ``max_steps``, ``action_mask``, ``mask_sonar_window``,
         ``state_source``, the learner node's parameters of the same names); its fields may
@@ -58,7 +63,7 @@ class NavigationEnv(gym.Env):
 
     def __init__(self, world='s1', config=None, control_period=0.1, controller=None,
                  start_clearance=START_CLEARANCE, sonar_per_period=SONAR_PER_PERIOD,
-                 **kwargs):
+                 reset_ring=True, **kwargs):
         config = replace(config or NavigationConfig(),
                          **{k: kwargs.pop(k) for k in names(NavigationConfig) if k in kwargs})
         world_kwargs = kwargs
@@ -78,6 +83,10 @@ class NavigationEnv(gym.Env):
             raise ValueError(f'sonar_per_period must be an integer in 1..{n_sonar}, got '
                              f'{sonar_per_period!r}')
         self.sonar_per_period = int(sonar_per_period)
+        if not isinstance(reset_ring, (bool, np.bool_)):
+            raise ValueError(f'reset_ring must be true or false, got {reset_ring!r}')
+        self.reset_ring = bool(reset_ring)
+        self._n_sonar = n_sonar
         self.mask_sonar_window = config.mask_sonar_window
         self.stepper = CompassStepper(self.task, controller, self.action_mask,
                                       self.mask_sonar_window,
@@ -104,19 +113,20 @@ class NavigationEnv(gym.Env):
                          within=self.world_task.start_mask)
         self.steps = 0
         self.stepper.clear_sonar()  # taken elsewhere
-        self._observe()
+        self._observe(self._n_sonar if self.reset_ring else self.sonar_per_period)
         return self._state(), self._info()
 
     @property
     def controller(self):
         return self.stepper.controller
 
-    def _observe(self):
+    def _observe(self, n_fire=None):
         """What the simulator node publishes after each control period: the next
-        ``sonar_per_period`` transducers fire, stamped with the sim time; the laser scan is
-        cast when first read."""
+        ``n_fire`` (default ``sonar_per_period``) transducers fire, stamped with the sim
+        time; the laser scan is cast when first read."""
         w = self.world
-        for i, r in zip(*w.fire_sonar(self.sonar_per_period, self._sonar_reach())):
+        k = self.sonar_per_period if n_fire is None else n_fire
+        for i, r in zip(*w.fire_sonar(k, self._sonar_reach())):
             self.stepper.record_sonar(i, w.time, r)
         self._laser_now = None
         return self.stepper.fresh_sonar(w.time)

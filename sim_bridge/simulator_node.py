@@ -68,6 +68,9 @@ PARAMS = (
           'period, in ring order (a real ring fires in sequence, about 4 per 100 ms); 16: the '
           'whole ring each period', lambda v: None if count(v) is None and v <= 16
           else 'must be an integer in 1..16'),
+    Param('reset_ring', True, 'a reset (reset_robot, initialpose) fires the whole sonar '
+          'ring, as a robot placed at rest has read it before it moves, so that the first '
+          "step's action mask sees behind it; false: only the next sonar_per_period"),
     Param('sonar_noise_std', 0.0, 'Gaussian sonar range noise, metres', non_negative),
     Param('odom_noise_distance', 0.0, 'relative odometry error on distance', non_negative),
     Param('odom_noise_angle', 0.0, 'relative odometry error on turned angle', non_negative),
@@ -120,6 +123,7 @@ class _Robot:
         self.last_obs_time = None  # its sim time
         self.last_obs_wall = time.monotonic()
         self.reset_pending = False  # reset, its observation not published yet
+        self.ring_due = True  # placed anew: its next observation fires the whole ring
 
 
 class SimulatorNode(Node):
@@ -280,6 +284,7 @@ class SimulatorNode(Node):
         except ValueError as exc:
             self.get_logger().warning(f'ignoring initialpose: {exc}')
             return
+        robot.ring_due = True
         robot.reset_pending = False
         self._publish_observation(robot, collided=False)
 
@@ -290,6 +295,7 @@ class SimulatorNode(Node):
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response
+        robot.ring_due = True
         if len(self.robots) == 1 or self.per_robot:
             robot.world.step(robot.world.physics_dt)  # time moves on, never back
             self._observe(robot, collided=False)
@@ -396,7 +402,11 @@ class SimulatorNode(Node):
         """Take the robot's observation now (the sonar ring fires) without publishing it."""
         w, msgs = robot.world, robot.msgs
         t = w.time
-        fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])
+        k = self.cfg['sonar_per_period']
+        if robot.ring_due and self.cfg['reset_ring']:
+            k = len(w.sonar_spec.bearings_deg)
+        robot.ring_due = False
+        fire, ranges = w.fire_sonar(k)
         robot.last_obs_time = t
         robot.last_obs = (
             msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),

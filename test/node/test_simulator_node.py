@@ -124,8 +124,29 @@ def test_sonar_ring_fires_in_sequence(ros, per_period):
         assert ros.spin_until(lambda k=k: len(scans) >= k)
     assert ros.spin_until(lambda: len(sonar) >= 4 * per_period)
     fired = [int(m.header.frame_id.split('_')[1]) for m in sonar[-4 * per_period:]]
-    # the start-up observation fired the first transducers; the ring carries on from there
-    assert fired == [(per_period + j) % 16 for j in range(4 * per_period)]
+    # the start-up observation fired the whole ring; the ring carries on from there
+    assert fired == [j % 16 for j in range(4 * per_period)]
+
+
+@pytest.mark.parametrize('reset_ring', [True, False])
+def test_a_reset_fires_the_whole_ring_at_the_reset_time(ros, reset_ring):
+    make_sim(ros, lockstep=True, reset_ring=reset_ring, idle_republish=0.2)
+    sonar = ros.collect(Range, 'sonar', 64)
+    scans = ros.collect(LaserScan, 'scan')
+
+    def fired_at(t):
+        return sorted({int(m.header.frame_id.split('_')[1]) for m in sonar
+                       if seconds(m.header.stamp) == t})
+
+    assert ros.spin_until(lambda: len(scans) >= 1)
+    start = seconds(scans[0].header.stamp)
+    assert ros.spin_until(lambda: len(fired_at(start)) >= 4)
+    assert call(ros, Trigger, 'reset_robot', Trigger.Request()).success
+    assert ros.spin_until(lambda: seconds(scans[-1].header.stamp) > start)
+    t = seconds(scans[-1].header.stamp)
+    expected = list(range(16)) if reset_ring else [4, 5, 6, 7]
+    ros.spin_until(lambda: fired_at(t) == expected, 5)
+    assert fired_at(t) == expected
 
 
 def test_an_idle_lockstep_simulator_repeats_its_observation_without_firing_the_ring(ros):
@@ -138,7 +159,7 @@ def test_an_idle_lockstep_simulator_repeats_its_observation_without_firing_the_r
     assert ros.spin_until(lambda: len(scans) >= 4, 10)
     assert len({seconds(m.header.stamp) for m in scans}) == 1  # the same observation
     fired = {m.header.frame_id for m in sonar}
-    assert fired == {f'sonar_{i}' for i in range(4)}, fired
+    assert fired == {f'sonar_{i}' for i in range(16)}, fired  # the start-up's whole ring
 
 
 def test_same_seed_gives_the_same_lockstep_trajectory(ros):

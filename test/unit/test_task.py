@@ -215,7 +215,7 @@ def test_sonar_readings_keep_the_latest_per_transducer_with_its_stamp():
 def test_the_headless_env_fires_the_sonar_ring_in_sequence_as_the_simulator_does():
     from sim_bridge.sensors import SONAR_BEARINGS_DEG
 
-    env = NavigationEnv('s1')
+    env = NavigationEnv('s1', reset_ring=False)
     env.reset(options={'pose': (3.0, 4.6, 0.0)})
     w = env.world
 
@@ -240,11 +240,27 @@ def test_the_headless_env_fires_the_sonar_ring_in_sequence_as_the_simulator_does
     assert whole.stepper.sonar.within(whole.world.time, 0.0)[0].size == 16
 
 
+def test_a_reset_fires_the_whole_ring_so_the_first_mask_sees_behind_the_robot():
+    pose = (8.111, 8.916, 1.985)  # S1, facing north-west, a wall behind to the south-east
+    env = NavigationEnv('s1')
+    _, info = env.reset(options={'pose': pose})
+    w = env.world
+    stamps = env.stepper.sonar._stamps
+    assert np.all(stamps == w.time) and w.sonar_next == 0  # 16 fired: the order runs on
+    part = NavigationEnv('s1', reset_ring=False)
+    _, part_info = part.reset(options={'pose': pose})
+    whole, four = info['action_mask'], part_info['action_mask']
+    assert np.all(whole <= four) and whole[7] == 0 and four[7] == 1
+    # the heading only the whole ring masks is a collision when taken
+    assert part.step(7)[1] == pytest.approx(-100.0)
+
+
 @pytest.mark.parametrize('kwargs, name', [
     ({'sonar_per_period': 0}, 'sonar_per_period'), ({'sonar_per_period': 17}, 'sonar_per_period'),
     ({'sonar_per_period': 2.5}, 'sonar_per_period'),
     ({'mask_sonar_window': -0.1}, 'mask_sonar_window'),
-    ({'mask_sonar_window': float('nan')}, 'mask_sonar_window')])
+    ({'mask_sonar_window': float('nan')}, 'mask_sonar_window'),
+    ({'reset_ring': 'yes'}, 'reset_ring')])
 def test_bad_sensing_parameters_are_refused_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
         NavigationEnv('s1', **kwargs)
