@@ -302,6 +302,12 @@ class CellModel:
         pass. Before the first terminal step, and when a step seen had a reward >= 0, the
         optimistic value everywhere. It is a bound on the true value only as far as the
         terminal states seen are the nearest ones (a landmark reached from one side).
+    :param goal: ``None``, or ``(point (d,), radius)``, the goal region known beforehand
+        (a terminal step ends within ``radius`` of ``point``): with ``goal_bound``, until
+        the first terminal step ``h`` is the distance to the states a step of the longest
+        length seen can end a terminal step from, ``|c - point| - radius - step``, so that
+        R-max explores towards the goal before it has reached it (A*'s straight-line
+        heuristic, not a breadth-first search); from then on the terminal states seen.
     :param reward_radius: ``None``, or a radius per state dimension ``(d,)``: an untried
         pair takes the mean reward of its action's transitions from within the radius of
         its cell's centre as what its first step will give, its value lowered by how far
@@ -317,10 +323,12 @@ class CellModel:
     KERNEL_MASS = 0.5
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
-                 max_sweeps=2000, goal_bound=False, reward_radius=None):
+                 max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
         self.goal_bound = bool(goal_bound)
+        self.goal = None if goal is None else (np.asarray(goal[0], dtype=float).reshape(-1),
+                                               float(goal[1]))
         #: states a terminal step was taken from; the longest step and the highest reward
         #: of the steps seen that did not end the episode
         self._goal_from = _Rows(np.float64, self.side.size)
@@ -450,12 +458,20 @@ class CellModel:
         cells = np.atleast_2d(np.asarray(cells, dtype=float))
         length, r_hi = self._step
         goals = self._goal_from.view()
-        if not len(goals) or not length > 0 or not r_hi < 0:
+        if not (len(goals) or self.goal is not None) or not length > 0 or not r_hi < 0:
             return np.full(len(cells), np.inf)
         # from the cell's centre to the nearest goal state, less half the cell's diagonal
-        if self._goal_tree is None or self._goal_tree.n != len(goals):
-            self._goal_tree = cKDTree(goals)
-        d = self._goal_tree.query((cells + 0.5) * self.side, k=1)[0]
+        centres = (cells + 0.5) * self.side
+        d = np.full(len(cells), np.inf)
+        if len(goals):
+            if self._goal_tree is None or self._goal_tree.n != len(goals):
+                self._goal_tree = cKDTree(goals)
+            d = self._goal_tree.query(centres, k=1)[0]
+        if self.goal is not None and not len(goals):  # until a goal is reached: the states
+            # a terminal step of the longest length may start from
+            point, radius = self.goal
+            d = np.minimum(d, np.maximum(np.linalg.norm(centres - point, axis=1) - radius
+                                         - length, 0.0))
         h = np.maximum(d - 0.5 * float(np.linalg.norm(self.side)), 0.0) / length
         g = self.rmax.gamma ** h
         return r_hi * (1 - g) / (1 - self.rmax.gamma) + g * self.rmax.optimistic

@@ -57,6 +57,7 @@ RVM compresses them over the dictionary's features (:class:`KBRLTargets`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,6 +83,15 @@ from scipy.linalg import solve_banded
 from scipy.linalg.blas import dger
 
 TARGETS = ('paper', 'lambda', 'joint', 'kbrl')
+
+
+def _goal_region(v):
+    """Configuration check of ``explore_goal``: a point and a radius >= 0."""
+    ok = (isinstance(v, (list, tuple)) and len(v) >= 2
+          and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                  for x in v) and v[-1] >= 0)
+    return None if ok else ('must be [x, y, ..., radius]: finite numbers, the radius >= 0 '
+                            '(or None)')
 
 
 @dataclass(frozen=True)
@@ -266,6 +276,13 @@ class RVMTDConfig:
         "like A*'s straight-line distance): R-max explores only where a way shorter than the "
         'known one may pass, not every heading of every cell it can reach before the goal. '
         'Until the first terminal step, the optimistic value')
+    explore_goal: tuple | None = option(
+        None, "explore_goal_bound: the goal region known beforehand, [x, y, ..., radius] in "
+        'state units (a terminal step ends within the radius of the point: a navigation '
+        "task's goal): until the first terminal step the bound is the straight-line steps "
+        'to that region, so R-max explores towards the goal instead of breadth-first; from '
+        'then on the terminal states seen. None: no bound before the first terminal step',
+        optional(_goal_region))
     explore_reward_radius: float | None = option(
         None, "explore_values='cells': an untried pair's value lowered by how far the mean "
         "reward of its heading's transitions from within this radius of its cell's centre "
@@ -295,6 +312,12 @@ class RVMTDConfig:
         if self.novelty == 'soft' and self.optimistic_value is None:
             raise ValueError("RVMTDConfig: novelty='soft' needs an optimistic_value (the "
                              'value the unknown pairs are drawn towards)')
+        if self.explore_goal is not None:
+            if not self.explore_goal_bound:
+                raise ValueError('RVMTDConfig: explore_goal needs explore_goal_bound (it is '
+                                 "that bound's goal region)")
+            object.__setattr__(self, 'explore_goal',
+                               tuple(float(v) for v in self.explore_goal))
         for name in ('explore_goal_bound', 'explore_reward_radius'):
             if getattr(self, name) not in (None, False) and self.explore_values != 'cells':
                 raise ValueError(f"RVMTDConfig: {name} needs explore_values='cells' (it "
@@ -1358,6 +1381,7 @@ class RVMTD(Learner):
                       kernel=(None if config.greedy_kernel is None
                                  else self._cell_side(config.greedy_kernel)),
                       goal_bound=config.explore_goal_bound,
+                      goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None
                                      else self._cell_side(config.explore_reward_radius)))
             if 'cells' in (config.explore_values, config.greedy_values) else None)
@@ -1545,6 +1569,17 @@ class RVMTD(Learner):
         """The cells of side ``cell`` (state-kernel standard deviations; default
         ``novelty_cell``) of states ``S`` ``(m, d)``, as integer rows ``(m, d)``."""
         return np.floor(np.atleast_2d(S) / self._cell_side(cell)).astype(np.int64)
+
+    def _goal_region(self, goal):
+        """``explore_goal`` as ``(point (d,), radius)``, checked against the state's
+        dimension; ``None`` for none."""
+        if goal is None:
+            return None
+        if len(goal) != self.n_dims + 1:
+            raise ValueError(f'RVMTDConfig: explore_goal must hold {self.n_dims + 1} numbers '
+                             f'(a point of the {self.n_dims}-dimensional state and a radius), '
+                             f'got {len(goal)}')
+        return np.asarray(goal[:-1], dtype=float), float(goal[-1])
 
     def _cell_side(self, cell=None):
         """Cells of side ``cell`` state-kernel standard deviations (default

@@ -10,6 +10,7 @@ show blocked) is on, as in the learner node.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Mapping
@@ -24,6 +25,7 @@ from rvmtd_core.presets import get_preset as _get_preset
 from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.evaluate import evaluate_greedy
 from rvmtd_ros.nav_env import NavigationEnv
+from sim_bridge.worlds import load_world
 
 #: The navigation learner's settings, headless and in the learner node: the paper's
 #: Gaussian state kernel of variance 1 m^2 over (x, y) (Sec. 4.2), its ALD threshold, and
@@ -66,6 +68,27 @@ NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'greedy_kernel': 0.07}
 
 
+#: until the goal is first reached, R-max's untried pairs are bounded by the straight-line
+#: steps to the task's goal region (the learner knows it: its reward is computed from it),
+#: so it explores towards the goal instead of breadth-first (``explore_goal``;
+#: docs/RESULTS.md section 74)
+NAV_EXPLORE_GOAL = True
+
+
+@functools.lru_cache(maxsize=64)
+def nav_goal_region(world):
+    """``(x, y, radius)`` of ``world``'s goal (its task), RVMTD's ``explore_goal``."""
+    _, task = load_world(world, need_task=True)
+    return (float(task.goal[0]), float(task.goal[1]), float(task.goal_radius))
+
+
+def nav_learner_opts(world):
+    """The navigation learner options in ``world``: ``NAV_LEARNER_OPTS`` and, with
+    ``NAV_EXPLORE_GOAL``, the world's goal region as ``explore_goal``."""
+    return dict(NAV_LEARNER_OPTS,
+                **({'explore_goal': nav_goal_region(world)} if NAV_EXPLORE_GOAL else {}))
+
+
 def nav_learner_configs():
     """``(RVMTDConfig, GPTDConfig)`` the navigation task trains with by default."""
     return (RVMTDConfig(nu=NAV_NU, optimistic_value=NAV_OPTIMISTIC_VALUE, **NAV_LEARNER_OPTS),
@@ -96,7 +119,7 @@ def nav_preset(world, action_similarities=None, action_shift=None):
         nu=NAV_NU,
         optimistic_value=NAV_OPTIMISTIC_VALUE,
         note=f'robot navigation in world {world}',
-        learner_opts=dict(NAV_LEARNER_OPTS),
+        learner_opts=nav_learner_opts(world),
         evaluate=lambda learner: greedy_figures(evaluate_greedy(learner, world)),
     )
 

@@ -46,6 +46,7 @@ from rvmtd_ros.agent import CompassStepper, EpisodeCount, NavigationAgent
 from rvmtd_ros.experiment import (
     NAV_ACTION_SHIFT,
     NAV_ACTION_SIMILARITIES,
+    NAV_EXPLORE_GOAL,
     NAV_OPTIMISTIC_VALUE,
     NAV_STATE_VARIANCE,
     nav_kernel_parts,
@@ -102,6 +103,10 @@ PARAMS = (
     Param('goal_x', float('nan'), "goal x in the map frame; NaN takes the task file's"),
     Param('goal_y', float('nan'), "goal y in the map frame; NaN takes the task file's"),
     Param('goal_radius', 0.0, "goal radius (m); 0 takes the task file's"),
+    Param('explore_goal_known', NAV_EXPLORE_GOAL, 'with explore_goal_bound: until the goal '
+          'is first reached, the untried pairs are bounded by the straight-line steps to the '
+          'goal (goal_x, goal_y, goal_radius), so that the robot explores towards it (the '
+          'learner option explore_goal); false: no bound before the first goal'),
     Param('mode', 'train', 'train, or evaluate a saved model greedily without learning',
           one_of('train', 'evaluate')),
     Param('model_path', '', 'model file to resume from and save to; empty: none'),
@@ -198,6 +203,8 @@ class LearnerNode(Node):
             kernel = StateActionKernel(GaussianKernel([cfg['state_variance']] * 2), headings,
                                        shifts)
             options = {k: cfg[k] for k in LEARNER_PARAMS + ('sigma',)}
+            if cfg['explore_goal_known'] and cfg['explore_goal_bound']:
+                options['explore_goal'] = (float(goal[0]), float(goal[1]), float(radius))
             try:
                 self.learner = make_learner(cfg['method'], kernel,
                                             optimistic_value=NAV_OPTIMISTIC_VALUE, **options)

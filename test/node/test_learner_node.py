@@ -151,6 +151,11 @@ def test_the_default_learner_is_the_headless_navigation_tasks(ros):
         assert np.array_equal(node.kernel.action_kernel.table,
                               headless.kernel.action_kernel.table)
     assert _node(LearnerNode, ros).learner.config.targets == 'joint'
+    # the goal region bounds exploration from the start: the task's, or the parameters'
+    assert _node(LearnerNode, ros).learner.config.explore_goal == (13.0, 4.7, 1.0)
+    assert _node(LearnerNode, ros, goal_x=2.0, goal_y=3.0, goal_radius=0.5
+                 ).learner.config.explore_goal == (2.0, 3.0, 0.5)
+    assert _node(LearnerNode, ros, explore_goal_known=False).learner.config.explore_goal is None
     assert _node(LearnerNode, ros, targets='lambda').learner.config.targets == 'lambda'
     assert _node(LearnerNode, ros, method='gptd', sigma=0.5).learner.config.sigma == 0.5
 

@@ -350,6 +350,53 @@ def test_rvmtd_explores_with_the_goal_bound_from_its_option(tmp_path):
         RVMTD(k, nu=0.1, optimistic_value=0.0, explore_goal_bound=True)
 
 
+def test_a_known_goal_region_bounds_untried_pairs_before_any_goal_is_reached(tmp_path):
+    from rvmtd_core.cellmodel import CellModel
+    g = 0.9
+
+    def steps(n):
+        return -(1 - g ** n) / (1 - g)
+    # cells of 1 m on a line, the goal within 1 m of 0.0; one step of 1 m seen, no goal yet
+    m = CellModel(2, g, [1.0], goal_bound=True, goal=([0.0], 1.0))
+    assert m.untried_bound([[9]])[0] == np.inf  # no step seen: no step length yet
+    m.add([3.5], 1, -1.0, [4.5], False)
+    # cell 9: its centre 9.5 m from the goal, less the radius, one step and half a cell
+    assert m.untried_bound([[9]])[0] == pytest.approx(steps(7.0))
+    assert m.untried_bound([[1]])[0] == pytest.approx(0.0)
+    free = CellModel(2, g, [1.0], goal_bound=True)
+    free.add([3.5], 1, -1.0, [4.5], False)
+    assert free.untried_bound([[9]])[0] == np.inf
+    # before the first goal R-max heads for the goal side: the untried pairs away from
+    # the goal are worth less than those towards it
+    near, far = m.explore_values([[2.5]])[0], m.explore_values([[12.5]])[0]
+    assert near.max() > far.max()
+    # once a terminal step is seen, the states it was taken from bound instead, though
+    # the region's edge is nearer (the goal is approached from where it was reached)
+    m.add([0.5], 0, -1.0, [0.2], True)
+    assert m.untried_bound([[9]])[0] == pytest.approx(steps(8.5))
+
+
+def test_rvmtd_takes_the_goal_region_from_its_option(tmp_path):
+    L = _cells_learner(explore_cell=1.0, explore_goal_bound=True, explore_goal=[0.0, 1.0])
+    assert L.config.explore_goal == (0.0, 1.0)
+    L.begin_episode()
+    L.update([1.5], 0, -1.0, [0.5], 0, False, allowed_next=[1, 1])
+    L.end_episode()
+    g = 0.9  # 5.5 m from the goal, less 1 m of radius, a 1 m step and half a cell
+    assert L.q_values([5.5]) == pytest.approx([-(1 - g ** 3.0) / (1 - g)] * 2)
+    path = tmp_path / 'm.npz'
+    save_model(path, L)
+    back = load_model(path)[0]
+    assert back.config.explore_goal == (0.0, 1.0)
+    assert back.q_values([5.5]) == pytest.approx(L.q_values([5.5]))
+    with pytest.raises(ValueError, match='explore_goal needs explore_goal_bound'):
+        _cells_learner(explore_cell=1.0, explore_goal=[0.0, 1.0])
+    with pytest.raises(ValueError, match='explore_goal'):
+        _cells_learner(explore_cell=1.0, explore_goal_bound=True, explore_goal=[0.0, -1.0])
+    with pytest.raises(ValueError, match='explore_goal must hold 2 numbers'):
+        _cells_learner(explore_cell=1.0, explore_goal_bound=True, explore_goal=[0.0, 0.0, 1.0])
+
+
 def test_reward_radius_lowers_an_untried_heading_that_failed_nearby(tmp_path):
     from rvmtd_core.cellmodel import CellModel
 
