@@ -26,7 +26,9 @@ def _per_robot(out, robots):
 
 def test_robots_over_two_simulators_a_killed_one_restarts_while_the_others_go_on(tmp_path):
     out = tmp_path / 'run'
-    proc = _train(out, '--robots', '3', '--simulators', '2')
+    # a budget the two robots left cannot use up while robot 2's simulator restarts (the
+    # run is stopped below; its time limit still ends it)
+    proc = _train(out, '--robots', '3', '--simulators', '2', episodes=100000)
     try:
         assert wait_for(lambda: min(_per_robot(out, 3)) >= 1, 60), _end(proc, 1)
         cmds = {p: Path(f'/proc/{p}/cmdline').read_bytes() for p in _run_pids(out)}
