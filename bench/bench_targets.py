@@ -84,10 +84,10 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
     environment, those but ``train_loop_guard`` of the evaluation's too); return a dict of
     the figures."""
     eval_opts = {k: v for k, v in (env_options or {}).items() if k != 'train_loop_guard'}
+    eval_env = NavigationEnv(world_path(world), **eval_opts) if eval_opts else None
 
     def evaluate(model, **kw):
-        env = NavigationEnv(world_path(world), **eval_opts) if eval_opts else None
-        return evaluate_greedy(model, world_path(world), starts, env=env, **kw)
+        return evaluate_greedy(model, world_path(world), starts, env=eval_env, **kw)
 
     overrides = {**({'targets': targets} if targets else {}), **(options or {})} or None
     schedule = None if epsilon is None else EpsilonSchedule(epsilon)

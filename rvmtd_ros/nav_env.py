@@ -72,7 +72,9 @@ class NavigationEnv(gym.Env):
         self.occ_map, task = load_world(world, need_task=True)
         self.world_task = task  # the world's goal, landmark and start region
         self.task = NavigationTask(task.goal, task.goal_radius, config.max_steps)
-        self.world = World(self.occ_map, **world_kwargs)
+        if not isinstance(reset_ring, (bool, np.bool_)):
+            raise ValueError(f'reset_ring must be true or false, got {reset_ring!r}')
+        self.world = World(self.occ_map, reset_ring=bool(reset_ring), **world_kwargs)
         self.control_period = float(control_period)
         self.state_source = state_source
         self.action_mask = config.action_mask
@@ -83,10 +85,6 @@ class NavigationEnv(gym.Env):
             raise ValueError(f'sonar_per_period must be an integer in 1..{n_sonar}, got '
                              f'{sonar_per_period!r}')
         self.sonar_per_period = int(sonar_per_period)
-        if not isinstance(reset_ring, (bool, np.bool_)):
-            raise ValueError(f'reset_ring must be true or false, got {reset_ring!r}')
-        self.reset_ring = bool(reset_ring)
-        self._n_sonar = n_sonar
         self.mask_sonar_window = config.mask_sonar_window
         self.stepper = CompassStepper(self.task, controller, self.action_mask,
                                       self.mask_sonar_window,
@@ -113,20 +111,19 @@ class NavigationEnv(gym.Env):
                          within=self.world_task.start_mask)
         self.steps = 0
         self.stepper.clear_sonar()  # taken elsewhere
-        self._observe(self._n_sonar if self.reset_ring else self.sonar_per_period)
+        self._observe()  # the whole ring with reset_ring (World.fire_sonar)
         return self._state(), self._info()
 
     @property
     def controller(self):
         return self.stepper.controller
 
-    def _observe(self, n_fire=None):
+    def _observe(self):
         """What the simulator node publishes after each control period: the next
-        ``n_fire`` (default ``sonar_per_period``) transducers fire, stamped with the sim
-        time; the laser scan is cast when first read."""
+        ``sonar_per_period`` transducers fire, stamped with the sim time; the laser scan is
+        cast when first read."""
         w = self.world
-        k = self.sonar_per_period if n_fire is None else n_fire
-        for i, r in zip(*w.fire_sonar(k, self._sonar_reach())):
+        for i, r in zip(*w.fire_sonar(self.sonar_per_period, self._sonar_reach())):
             self.stepper.record_sonar(i, w.time, r)
         self._laser_now = None
         return self.stepper.fresh_sonar(w.time)

@@ -123,7 +123,6 @@ class _Robot:
         self.last_obs_time = None  # its sim time
         self.last_obs_wall = time.monotonic()
         self.reset_pending = False  # reset, its observation not published yet
-        self.ring_due = True  # placed anew: its next observation fires the whole ring
 
 
 class SimulatorNode(Node):
@@ -169,7 +168,8 @@ class SimulatorNode(Node):
             laser=LaserSpec(range_max=cfg['laser_range_max'], noise_std=cfg['laser_noise_std']),
             sonar=SonarSpec(noise_std=cfg['sonar_noise_std']),
             physics_dt=1.0 / cfg['physics_rate'],
-            odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']))
+            odometry_noise=OdometryNoise(cfg['odom_noise_distance'], cfg['odom_noise_angle']),
+            reset_ring=cfg['reset_ring'])
         # one world the robots share (they are obstacles to each other), or one world each
         self.shared = SharedWorld(
             self.map, len(prefixes), seeds=[robot_seed(seed, k) for k in indices],
@@ -284,7 +284,6 @@ class SimulatorNode(Node):
         except ValueError as exc:
             self.get_logger().warning(f'ignoring initialpose: {exc}')
             return
-        robot.ring_due = True
         robot.reset_pending = False
         self._publish_observation(robot, collided=False)
 
@@ -295,7 +294,6 @@ class SimulatorNode(Node):
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response
-        robot.ring_due = True
         if len(self.robots) == 1 or self.per_robot:
             robot.world.step(robot.world.physics_dt)  # time moves on, never back
             self._observe(robot, collided=False)
@@ -402,11 +400,7 @@ class SimulatorNode(Node):
         """Take the robot's observation now (the sonar ring fires) without publishing it."""
         w, msgs = robot.world, robot.msgs
         t = w.time
-        k = self.cfg['sonar_per_period']
-        if robot.ring_due and self.cfg['reset_ring']:
-            k = len(w.sonar_spec.bearings_deg)
-        robot.ring_due = False
-        fire, ranges = w.fire_sonar(k)
+        fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])  # after a reset: the ring
         robot.last_obs_time = t
         robot.last_obs = (
             msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),

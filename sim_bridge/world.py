@@ -127,13 +127,16 @@ class World:
     :param seed: seeds resets and sensor / odometry noise.
     :param caster: a :class:`~sim_bridge.sensors.RayCaster` of ``occ_map`` to share with other
         worlds of the same map (it keeps no state of a robot); default a new one.
+    :param reset_ring: the first :meth:`fire_sonar` after a :meth:`reset` fires the whole
+        ring, as a robot placed at rest has read it before it moves; ``False``: the ``k``
+        asked for, as always.
 
     A robot of a :class:`SharedWorld` is a ``World`` too (``SharedWorld.worlds``): its pose,
     commands, resets and sensors are its own, the space and the time its shared world's.
     """
 
     def __init__(self, occ_map, robot=None, laser=None, sonar=None, physics_dt=0.01,
-                 odometry_noise=None, seed=None, caster=None, _shared=None):
+                 odometry_noise=None, seed=None, caster=None, reset_ring=True, _shared=None):
         if not physics_dt > 0:
             raise ValueError(f'physics_dt must be > 0, got {physics_dt!r}')
         self.map = occ_map
@@ -141,6 +144,8 @@ class World:
         self.laser_spec = laser = laser or LaserSpec()
         self.sonar_spec = sonar = sonar or SonarSpec()
         self._sonar_next = 0  # the transducer the ring fires next (fire_sonar)
+        self.reset_ring = bool(reset_ring)
+        self._ring_due = False  # placed anew: the next fire_sonar fires the whole ring
         odometry_noise = odometry_noise or OdometryNoise()
         self.physics_dt = float(physics_dt)
         self.odometry_noise = odometry_noise
@@ -337,6 +342,7 @@ class World:
         self.vel = (0.0, 0.0)
         self._odom = (x, y, th)
         self.collided = False
+        self._ring_due = self.reset_ring
         return self.pose
 
     def command(self, v, w):
@@ -476,11 +482,14 @@ class World:
 
     def fire_sonar(self, k, max_range=None):
         """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in
-        sequence; the order runs on across resets.
+        sequence; the order runs on across resets. The first after a reset fires the whole
+        ring with ``reset_ring`` (16 transducers bring the order back where it was).
 
         :return: ``(indices, ranges)`` of those fired.
         """
         n = len(self.sonar_spec.bearings_deg)
+        if self._ring_due:
+            k, self._ring_due = n, False
         fire = [(self._sonar_next + j) % n for j in range(min(k, n))]
         self._sonar_next = (self._sonar_next + k) % n
         return fire, self.sonar(only=fire, max_range=max_range)
@@ -501,15 +510,15 @@ class SharedWorld:
     :param occ_map: a :class:`~sim_bridge.maps.OccupancyMap`.
     :param robots: the number of robots, >= 1.
     :param seeds: one seed per robot (each :class:`World`'s ``seed``), or ``None`` for none.
-    :param robot, laser, sonar, physics_dt, odometry_noise, caster: as :class:`World`'s, the
-        same for every robot.
+    :param robot, laser, sonar, physics_dt, odometry_noise, caster, reset_ring: as
+        :class:`World`'s, the same for every robot.
 
     At construction the robots stand on free cells clear of each other (robot 0 where a
     lone :class:`World` stands); :meth:`World.reset` places them as wanted.
     """
 
     def __init__(self, occ_map, robots, robot=None, laser=None, sonar=None, physics_dt=0.01,
-                 odometry_noise=None, seeds=None, caster=None):
+                 odometry_noise=None, seeds=None, caster=None, reset_ring=True):
         if isinstance(robots, bool) or int(robots) != robots or robots < 1:
             raise ValueError(f'robots must be an integer >= 1, got {robots!r}')
         robots = int(robots)
@@ -527,7 +536,7 @@ class SharedWorld:
         self._owner = {}  # shape -> the World whose robot it is
         for seed in seeds:
             w = World(occ_map, robot, laser, sonar, physics_dt, odometry_noise, seed, caster,
-                      _shared=self)
+                      reset_ring, _shared=self)
             caster = w.caster
             self._owner[w.shape] = self._owner[w.disc] = w
             self.worlds.append(w)

@@ -32,7 +32,8 @@ def test_world_moves_and_senses_as_the_baseline_bit_for_bit(noise):
     occ, _ = load_world('s1', need_task=True)
     kw = dict(seed=4, odometry_noise=noise,
               laser=LaserSpec(range_max=8.0, noise_std=0.01 if noise.angle_std else 0.0))
-    old, new = sim_baseline.World(occ, **kw), World(occ, **kw)
+    # the baseline predates reset_ring: fire_sonar fires what it is asked after a reset too
+    old, new = sim_baseline.World(occ, **kw), World(occ, reset_ring=False, **kw)
     rng = np.random.default_rng(0)
     touched = 0
     for _ in range(4):
