@@ -8,7 +8,9 @@ starts through the task's loop guard. A deployment needs its store in the file:
 the transitions (``greedy_values='kbrl'``); one the file lacks is left out.
 ``'cells:W'`` is the cell model refined by ``greedy_kernel=W`` over the file's transitions
 (its own, or those of its ``'kbrl'`` store), ``'cells:W:K'`` with at most ``K`` sweeps of
-the fixed point (0: one step on the cell values).
+the fixed point (0: one step on the cell values), ``'cells:W:fF'`` (or ``'cells:W:K:fF'``)
+with ``greedy_focus=F`` (``f0``: the nearest transition's value in place of the kernel
+average).
 
     cd bench && python bench_redeploy.py DIR --greedy-values kbrl cells cells:0.07
 """
@@ -30,9 +32,16 @@ from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
+def parse(greedy_values):
+    """``(greedy values, [W[, K]], focus)`` of a deployment (see the module)."""
+    gv, *kernel = greedy_values.split(':')
+    focus = [float(k[1:]) for k in kernel if k.startswith('f')]
+    return gv, [k for k in kernel if not k.startswith('f')], focus[-1] if focus else 1.0
+
+
 def deployable(learner, greedy_values):
     """Whether ``learner`` holds what ``greedy_values`` deploys."""
-    gv, *kernel = greedy_values.split(':')
+    gv, kernel, _ = parse(greedy_values)
     need = {'cells': 'cell_model_', 'kbrl': 'greedy_kbrl_'}.get(gv)
     if need is not None and getattr(learner, need, None) is None:
         return False
@@ -51,14 +60,16 @@ def transitions(learner):
 
 def deploy(learner, greedy_values):
     """Set ``learner`` to deploy ``greedy_values`` (see the module)."""
-    gv, *kernel = greedy_values.split(':')
+    gv, kernel, focus = parse(greedy_values)
     config = dataclasses.replace(learner.config, greedy_values=gv,
-                                 greedy_kernel=float(kernel[0]) if kernel else None)
+                                 greedy_kernel=float(kernel[0]) if kernel else None,
+                                 greedy_focus=focus)
     if gv == 'cells':
         old = learner.cell_model_
         sd = np.sqrt(learner.kernel.state_kernel.variances)
         cells = CellModel(old.rmax.n_actions, old.rmax.gamma, old.side, old.rmax.optimistic,
                           kernel=None if not kernel else config.greedy_kernel * sd,
+                          kernel_focus=focus,
                           **({'max_sweeps': int(kernel[1])} if len(kernel) > 1 else {}))
         cells.rmax = old.rmax
         if kernel:

@@ -30,6 +30,21 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 
+def nearest_rows(W):
+    """The selection matrix of the largest weight per row of ``W`` (CSR, ``(m, n)``): a
+    one at the column of each nonempty row's largest entry (the nearest point under a
+    Gaussian kernel; ties go to the lowest column), rows without entries empty. A kernel
+    average taken through it is the nearest neighbour's value."""
+    W = sparse.csr_matrix(W)
+    m = W.shape[0]
+    counts = np.diff(W.indptr)
+    rows = np.repeat(np.arange(m), counts)
+    order = np.lexsort((W.indices, -W.data, rows))
+    full = np.flatnonzero(counts)
+    cols = W.indices[order[W.indptr[full]]]
+    return sparse.csr_matrix((np.ones(full.size), (full, cols)), shape=W.shape)
+
+
 class _Rows:
     """A numpy array that grows by rows, doubling its capacity, so that appending is
     amortised O(1) and a view of the rows so far costs nothing."""
@@ -314,6 +329,17 @@ class CellModel:
         that falls below the highest reward of a step seen (``u(c, a) = u(c) + min(0,
         r_near(c, a) - r_hi)``, ``u(c)`` the value without it): a heading that ran into a
         wall a step away is not tried again, at the same cost, by every cell beside it.
+    :param kernel_focus: with ``kernel``, in ``[0, 1]``: the width of the average over the
+        transitions the kernel reaches, as a share of the kernel's (which still decides,
+        by its mass, whether a pair has data enough): 1, the kernel's own average; below
+        it each weight is raised to the power ``1 / focus^2`` (a Gaussian that much
+        narrower), so the nearer transitions count more; 0, the nearest transition's
+        ``r + gamma V(s')`` alone. In the fixed point and where the values are read. The
+        step model is deterministic but its outcome can turn within centimetres (at a
+        doorway a heading passes from a strip narrower than the kernel and stops short
+        beside it): the kernel's average mixes the two outcomes, a narrower one weighs
+        the steps from where the robot stands. Every focus gives an averager (weights
+        that sum to 1), so the fixed point stays that of a contraction.
     """
 
     PREFIX = 'explore_cells_'
@@ -323,7 +349,8 @@ class CellModel:
     KERNEL_MASS = 0.5
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
-                 max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None):
+                 max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None,
+                 kernel_focus=1.0):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
         self.goal_bound = bool(goal_bound)
@@ -348,6 +375,9 @@ class CellModel:
             np.asarray(kernel, dtype=float), self.side.shape).copy()
         self.tol, self.max_sweeps = float(tol), int(max_sweeps)
         self.store = None if kernel is None else TransitionStore(self.side.size, n_actions)
+        self.kernel_focus = float(kernel_focus)
+        if not 0.0 <= self.kernel_focus <= 1.0:
+            raise ValueError(f'kernel_focus must be in [0, 1], got {kernel_focus!r}')
         self._kernel = None  # (version, [(tree, indices) per action], y)
 
     def keys(self, S):
@@ -507,8 +537,19 @@ class CellModel:
                 mass = np.asarray(W.sum(1)).ravel()
                 near = mass >= self.KERNEL_MASS
                 if near.any():
-                    Q[near, a] = (W @ y[mine])[near] / mass[near]
+                    Q[near, a] = self._average(W[near]) @ y[mine]
         return Q
+
+    def _average(self, W):
+        """The averaging matrix (rows summing to 1) of kernel weights ``W`` (CSR, every
+        row nonempty) at ``kernel_focus``."""
+        if self.kernel_focus == 0.0:
+            return nearest_rows(W)
+        W = sparse.csr_matrix(W, copy=True)
+        if self.kernel_focus < 1.0:  # over each row's largest first, so none underflows
+            top = np.maximum.reduceat(W.data, W.indptr[:-1])
+            W.data = (W.data / np.repeat(top, np.diff(W.indptr))) ** (1.0 / self.kernel_focus ** 2)
+        return sparse.diags(1.0 / np.asarray(W.sum(1)).ravel()) @ W
 
     def _kernel_solution(self):
         """Per action, a tree of its stored states (in kernel widths) and their indices;
@@ -536,7 +577,7 @@ class CellModel:
             W = kernel_matrix(X2, tree.data, 1.0, tree=tree)
             mass = np.asarray(W.sum(1)).ravel()
             near = np.flatnonzero(mass >= self.KERNEL_MASS)
-            W = sparse.diags(1.0 / mass[near]) @ W[near]
+            W = self._average(W[near])
             rows.append((a, near, W.tocsr(), mine))
         gamma, live = self.rmax.gamma, ~T
 

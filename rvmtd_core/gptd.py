@@ -53,6 +53,9 @@ class GPTDConfig:
         None, "greedy_values='cells': the width of the Gaussian over every transition seen "
         "that refines the cell values, in standard deviations of the state kernel (as "
         "RVMTD's option of the name); None: the cells alone", optional(positive))
+    greedy_focus: float = option(
+        1.0, "greedy_kernel: the width of the average over the transitions the kernel "
+        "reaches, as a share of its own (as RVMTD's option of the name)", unit_interval)
     kbrl_variance: float = option(
         0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
         "of the GP's state kernel's variances per dimension", positive)
@@ -62,7 +65,7 @@ class GPTDConfig:
     def __post_init__(self):
         validate(self)
         coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass',
-                             'explore_cell', 'greedy_kernel'))
+                             'explore_cell', 'greedy_kernel', 'greedy_focus'))
 
 
 class _PrivateEpisode:
@@ -104,7 +107,8 @@ class GPTD(Learner):
             self.n_actions, config.gamma,
             config.explore_cell * np.sqrt(kernel.state_kernel.variances),
             kernel=(None if config.greedy_kernel is None else
-                       config.greedy_kernel * np.sqrt(kernel.state_kernel.variances)))
+                       config.greedy_kernel * np.sqrt(kernel.state_kernel.variances)),
+            kernel_focus=config.greedy_focus)
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]

@@ -222,6 +222,14 @@ class RVMTDConfig:
         "from about s, iterated to its fixed point (kernel-based RL with a narrow kernel), "
         "V(s') the best among the headings allowed there; a pair with kernel mass under 0.5 "
         "keeps its cell's value; None: the cells alone", optional(positive))
+    greedy_focus: float = option(
+        1.0, "greedy_kernel: the width of the average over the transitions the kernel "
+        "reaches, as a share of greedy_kernel's (whose mass still decides whether a pair "
+        'has data enough): 1, the kernel average; below, the nearer transitions weigh more '
+        '(each weight to the power 1 / focus^2); 0, the nearest transition alone. A heading '
+        'that passes a doorway from a strip narrower than the kernel is then valued from '
+        'where the robot stands, less mixed with the steps that stopped short beside it',
+        unit_interval)
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -343,7 +351,7 @@ class RVMTDConfig:
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
                              'novelty_cell', 'explore_cell', 'explore_untried',
                              'explore_reward_radius',
-                             'greedy_kernel',
+                             'greedy_kernel', 'greedy_focus',
                              'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
 
@@ -1380,6 +1388,7 @@ class RVMTD(Learner):
                       else config.explore_untried,
                       kernel=(None if config.greedy_kernel is None
                                  else self._cell_side(config.greedy_kernel)),
+                      kernel_focus=config.greedy_focus,
                       goal_bound=config.explore_goal_bound,
                       goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None

@@ -258,6 +258,58 @@ def test_the_kernel_refines_the_cell_values_by_the_steps_taken_from_near_the_sta
         CellModel(2, g, [1.0], kernel=[0.1]).set_arrays(damaged)
 
 
+def test_nearest_rows_selects_each_rows_largest_weight():
+    from rvmtd_core.cellmodel import nearest_rows
+    from scipy import sparse
+
+    W = sparse.csr_matrix(np.array([[0.2, 0.9, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.5],
+                                    [0.0, 0.1, 0.3]]))
+    N = nearest_rows(W).toarray()
+    # a tie goes to the lowest column; an empty row stays empty
+    assert N.tolist() == [[0, 1, 0], [0, 0, 0], [1, 0, 0], [0, 0, 1]]
+
+
+def test_kernel_focus_0_values_a_pair_by_the_nearest_step_not_the_kernel_average():
+    from rvmtd_core.cellmodel import CellModel
+
+    g, low = 0.9, -3.0 / (1 - 0.9)
+    never = lambda X: np.full((len(X), 2), -50.0)  # noqa: E731
+    m = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12, kernel_focus=0.0)
+    _kernel_data(m)
+    S = np.array([[0.2], [1.5], [1.35], [0.5]])
+    Q = m.greedy_values(S, never)
+    # at 1.5 the step from 1.5 alone (the average gave (-1 - 5 e^-2) / (1 + e^-2));
+    # so from 0.2, whose step leads to 1.5, -1 + 0.9 * -1; at 1.35 the step from 1.3
+    assert Q[1].tolist() == pytest.approx([low, -1.0])
+    assert Q[0].tolist() == pytest.approx([-1.0 + g * -1.0, low])
+    assert Q[2, 1] == pytest.approx(-5.0)
+    # under the mass, the cell's value, as with the average
+    cells_only = CellModel(2, g, [1.0])
+    _kernel_data(cells_only)
+    assert Q[3].tolist() == pytest.approx(cells_only.greedy_values(S, never)[3].tolist())
+
+
+def test_kernel_focus_narrows_the_average_and_keeps_the_kernels_reach():
+    from rvmtd_core.cellmodel import CellModel
+
+    g, never = 0.9, (lambda X: np.full((len(X), 2), -50.0))
+    S = np.array([[1.5], [1.35], [0.5]])
+    plain = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12)
+    half = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12, kernel_focus=0.5)
+    for m in (plain, half):
+        _kernel_data(m)
+    Qp, Qh = plain.greedy_values(S, never), half.greedy_values(S, never)
+    # at 1.5: the steps from 1.5 (reward -1) and 1.3 (-5, two kernel widths away) weighed
+    # by a Gaussian of half the width, e^-8 against e^-2
+    e = np.exp(-8.0)
+    assert Qh[0, 1] == pytest.approx((-1.0 - 5.0 * e) / (1.0 + e))
+    assert Qh[0, 1] > Qp[0, 1]
+    # the kernel's own mass decides where the cells' values stand: the same pairs
+    assert Qh[2].tolist() == pytest.approx(Qp[2].tolist())
+    with pytest.raises(ValueError, match='kernel_focus'):
+        CellModel(2, g, [1.0], kernel=[0.1], kernel_focus=1.5)
+
+
 def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
     from rvmtd_core.gptd import GPTD
 
@@ -278,6 +330,16 @@ def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path
         save_model(tmp_path / 'l.npz', L)
         again, _ = load_model(tmp_path / 'l.npz')
         assert again.q_values([0.2], explore=False)[0] == pytest.approx(-1.9)
+    focused = [RVMTD(k, nu=0.1, targets='joint', optimistic_value=0.0, greedy_values='cells',
+                     explore_cell=1.0, greedy_kernel=0.1, greedy_focus=0.25),
+               GPTD(k, greedy_values='cells', explore_cell=1.0, greedy_kernel=0.1,
+                    greedy_focus=0.25)]
+    for L in focused:
+        assert L.cell_model_.kernel_focus == 0.25
+        save_model(tmp_path / 'f.npz', L)
+        assert load_model(tmp_path / 'f.npz')[0].cell_model_.kernel_focus == 0.25
+    with pytest.raises(ValueError, match='greedy_focus'):
+        RVMTD(k, greedy_focus=2.0)
 
 
 def _line(goal_bound):
