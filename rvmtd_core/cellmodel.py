@@ -492,16 +492,14 @@ class CellModel:
             return np.full(len(cells), np.inf)
         # from the cell's centre to the nearest goal state, less half the cell's diagonal
         centres = (cells + 0.5) * self.side
-        d = np.full(len(cells), np.inf)
         if len(goals):
             if self._goal_tree is None or self._goal_tree.n != len(goals):
                 self._goal_tree = cKDTree(goals)
             d = self._goal_tree.query(centres, k=1)[0]
-        if self.goal is not None and not len(goals):  # until a goal is reached: the states
-            # a terminal step of the longest length may start from
+        else:  # until a goal is reached: the states a terminal step of the longest length
+            # may start from
             point, radius = self.goal
-            d = np.minimum(d, np.maximum(np.linalg.norm(centres - point, axis=1) - radius
-                                         - length, 0.0))
+            d = np.maximum(np.linalg.norm(centres - point, axis=1) - radius - length, 0.0)
         h = np.maximum(d - 0.5 * float(np.linalg.norm(self.side)), 0.0) / length
         g = self.rmax.gamma ** h
         return r_hi * (1 - g) / (1 - self.rmax.gamma) + g * self.rmax.optimistic
@@ -537,19 +535,20 @@ class CellModel:
                 mass = np.asarray(W.sum(1)).ravel()
                 near = mass >= self.KERNEL_MASS
                 if near.any():
-                    Q[near, a] = self._average(W[near]) @ y[mine]
+                    Q[near, a] = self._average(W[near], mass[near]) @ y[mine]
         return Q
 
-    def _average(self, W):
+    def _average(self, W, mass):
         """The averaging matrix (rows summing to 1) of kernel weights ``W`` (CSR, every
-        row nonempty) at ``kernel_focus``."""
+        row nonempty, ``mass`` its row sums) at ``kernel_focus``."""
         if self.kernel_focus == 0.0:
             return nearest_rows(W)
-        W = sparse.csr_matrix(W, copy=True)
         if self.kernel_focus < 1.0:  # over each row's largest first, so none underflows
-            top = np.maximum.reduceat(W.data, W.indptr[:-1])
-            W.data = (W.data / np.repeat(top, np.diff(W.indptr))) ** (1.0 / self.kernel_focus ** 2)
-        return sparse.diags(1.0 / np.asarray(W.sum(1)).ravel()) @ W
+            W = sparse.csr_matrix(W, copy=True)
+            top = np.repeat(np.maximum.reduceat(W.data, W.indptr[:-1]), np.diff(W.indptr))
+            W.data = (W.data / top) ** (1.0 / self.kernel_focus ** 2)
+            mass = np.asarray(W.sum(1)).ravel()
+        return sparse.diags(1.0 / mass) @ W
 
     def _kernel_solution(self):
         """Per action, a tree of its stored states (in kernel widths) and their indices;
@@ -577,7 +576,7 @@ class CellModel:
             W = kernel_matrix(X2, tree.data, 1.0, tree=tree)
             mass = np.asarray(W.sum(1)).ravel()
             near = np.flatnonzero(mass >= self.KERNEL_MASS)
-            W = self._average(W[near])
+            W = self._average(W[near], mass[near])
             rows.append((a, near, W.tocsr(), mine))
         gamma, live = self.rmax.gamma, ~T
 
