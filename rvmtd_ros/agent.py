@@ -30,7 +30,10 @@ from rvmtd_ros.task import (
     NavigationConfig,
     SonarReadings,
     action_mask,
+    mask_range,
     sensor_points,
+    to_robot,
+    to_world,
 )
 from sim_bridge.sensors import SONAR_BEARINGS_DEG
 
@@ -46,20 +49,30 @@ class CompassStepper:
     :param mask_sonar_window: sim seconds of sonar readings before a step's end that the
         mask reads (after a reset: those stamped with the observation only).
     :param sonar_bearings_deg: bearings of the sonar ring's transducers.
+    :param mask_memory: earlier step ends whose obstacle points the mask also reads (the
+        navigation option of the same name), carried by the pose into the robot's frame;
+        forgotten at a reset and when the clock goes back.
     """
 
     def __init__(self, task, controller=None, action_mask=True,
-                 mask_sonar_window=MASK_SONAR_WINDOW, sonar_bearings_deg=SONAR_BEARINGS_DEG):
+                 mask_sonar_window=MASK_SONAR_WINDOW, sonar_bearings_deg=SONAR_BEARINGS_DEG,
+                 mask_memory=0):
         self.task = task
         self.controller = HeadingController(controller)
         self.action_mask = bool(action_mask)
         self.mask_sonar_window = float(mask_sonar_window)
         self.sonar = SonarReadings(sonar_bearings_deg)
+        if isinstance(mask_memory, bool) or int(mask_memory) != mask_memory or mask_memory < 0:
+            raise ValueError(f'mask_memory must be an integer >= 0, got {mask_memory!r}')
+        self.mask_memory = int(mask_memory)
+        self._memory = []  # (time, obstacle points in the pose's frame) of earlier masks
         self._last_t = None
 
     def clear_sonar(self):
-        """Forget every sonar reading (a teleport: they were taken somewhere else)."""
+        """Forget every sonar reading, and the mask's memory (a teleport: they were taken
+        somewhere else)."""
         self.sonar = SonarReadings(np.degrees(self.sonar.bearings))
+        self._memory = []
 
     def record_sonar(self, index, stamp, value):
         self.sonar.record(index, stamp, value)
@@ -104,7 +117,22 @@ class CompassStepper:
             return None
         window = self.mask_sonar_window if recent else 0.0
         pts = sensor_points(laser, laser_angles, *self.sonar.within(t, window))
+        if self.mask_memory:
+            pts = np.vstack([pts, self._remember(pts, pose, t, recent)])
         return action_mask(pts, pose, self.task, self.controller.cfg)
+
+    def _remember(self, pts, pose, t, recent):
+        """The points of up to ``mask_memory`` earlier masks in the robot's frame at
+        ``pose`` (those within reach of a heading's step), this mask's ``pts`` kept in
+        their place. A mask asked for twice at one time is remembered once; after a reset
+        (``recent`` false) or a clock that went back, nothing earlier is."""
+        earlier = [m for m in self._memory if m[0] < t] if recent else []
+        earlier = earlier[-self.mask_memory:]
+        self._memory = earlier + [(t, to_world(pts, pose))]
+        if not earlier:
+            return np.zeros((0, 2))
+        old = to_robot(np.vstack([p for _, p in earlier]), pose)
+        return old[np.hypot(old[:, 0], old[:, 1]) <= mask_range(self.controller.cfg)]
 
 
 class EpisodeCount:

@@ -219,7 +219,8 @@ class LearnerNode(Node):
         self.links = []
         for i, prefix in enumerate(prefixes):
             stepper = CompassStepper(self.task, action_mask=self.nav.action_mask,
-                                     mask_sonar_window=self.nav.mask_sonar_window)
+                                     mask_sonar_window=self.nav.mask_sonar_window,
+                                     mask_memory=self.nav.mask_memory)
             learner = self.learner if len(prefixes) == 1 else shared.view()
             agent = NavigationAgent(learner, stepper, self.schedule, self.rng,
                                     learn=cfg['mode'] == 'train', episode=count,

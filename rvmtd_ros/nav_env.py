@@ -88,7 +88,8 @@ class NavigationEnv(gym.Env):
         self.mask_sonar_window = config.mask_sonar_window
         self.stepper = CompassStepper(self.task, controller, self.action_mask,
                                       self.mask_sonar_window,
-                                      self.world.sonar_spec.bearings_deg)
+                                      self.world.sonar_spec.bearings_deg,
+                                      config.mask_memory)
         self._laser_now = None
         self._laser_parts = (None,)
         self._sonar_parts = (None,)

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from rvmtd_core.config import count, non_negative, option, validate
+from rvmtd_core.config import count, non_negative, non_negative_int, option, validate
 from sim_bridge.sensors import SONAR_BEARINGS_DEG, LaserSpec, SonarSpec
 from sim_bridge.world import RobotSpec, wrap_angle
 
@@ -39,6 +39,11 @@ class NavigationConfig:
         MASK_SONAR_WINDOW, 'sim seconds of sonar readings before a step ends that the '
         'action mask uses (the simulator fires the 16-transducer ring 4 per 0.1 s)',
         non_negative)
+    mask_memory: int = option(
+        0, 'earlier step ends whose laser and sonar points the action mask also reads, '
+        'carried into the robot frame by the pose (the laser looks ahead, so a heading '
+        'turned away from the facing is seen only by the sonar ring otherwise); 0 for none',
+        non_negative_int)
     state_source: str = option('ground_truth', 'pose for the state: ground_truth or odom',
                                choices=('ground_truth', 'odom'))
     loop_cell: float = option(
@@ -258,12 +263,27 @@ def drop_goal_points(points, pose, task):
     """The robot-frame ``points`` that are not within ``task``'s goal radius of the goal:
     the landmark is what the robot looks for, not an obstacle to steer around."""
     P = np.asarray(points, dtype=float).reshape(-1, 2)
+    W = to_world(P, pose)
+    far = np.hypot(W[:, 0] - task.goal[0], W[:, 1] - task.goal[1]) > task.goal_radius
+    return P[far]
+
+
+def to_world(points, pose):
+    """Robot-frame ``points`` ``(n, 2)`` of a robot at ``pose`` ``(x, y, yaw)``, in the
+    frame of the pose."""
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
     x, y, th = pose
     c, s = math.cos(th), math.sin(th)
-    wx = x + c * P[:, 0] - s * P[:, 1]
-    wy = y + s * P[:, 0] + c * P[:, 1]
-    far = np.hypot(wx - task.goal[0], wy - task.goal[1]) > task.goal_radius
-    return P[far]
+    return np.column_stack([x + c * P[:, 0] - s * P[:, 1], y + s * P[:, 0] + c * P[:, 1]])
+
+
+def to_robot(points, pose):
+    """The inverse of :func:`to_world`: ``points`` of the pose's frame in the robot's."""
+    P = np.asarray(points, dtype=float).reshape(-1, 2)
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = P[:, 0] - x, P[:, 1] - y
+    return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
 
 
 def action_mask(points, pose, task, config=None):

@@ -255,6 +255,74 @@ def test_a_reset_fires_the_whole_ring_so_the_first_mask_sees_behind_the_robot():
     assert part.step(7)[1] == pytest.approx(-100.0)
 
 
+def _stepper(memory):
+    from rvmtd_ros.agent import CompassStepper
+
+    return CompassStepper(NavigationTask(goal=(50.0, 50.0), goal_radius=0.5),
+                          mask_memory=memory)
+
+
+def test_the_mask_remembers_earlier_step_ends_points_in_the_robots_frame():
+    """A wall seen ahead-left from one pose lies behind-left after a step east, where the
+    laser does not look: the remembered points still mask the heading towards it."""
+    angles = np.radians(np.arange(-90.0, 90.5, 1.0))
+    far = np.full(angles.size, np.inf)
+    wall = far.copy()
+    wall[(angles > np.radians(20)) & (angles < np.radians(80))] = 0.7  # ahead-left
+    before, after = (1.0, 1.0, 0.0), (1.5, 1.0, 0.0)  # a step east, facing east
+    for memory, blocked in ((0, False), (1, True), (3, True)):
+        st = _stepper(memory)
+        assert st.mask(before, 1.0, wall, angles)[2] == 0  # north blocked where seen
+        mask = st.mask(after, 2.0, far, angles)
+        assert (mask[3] == 0) == blocked, memory  # north-west: behind-left now
+        assert mask[0] == 1  # east stays open
+    # asked twice at one time: the earlier step end once, not this one as earlier
+    st = _stepper(1)
+    st.mask(before, 1.0, wall, angles)
+    first = st.mask(after, 2.0, far, angles)
+    assert np.array_equal(st.mask(after, 2.0, far, angles), first)
+    # one step end only: two steps later the wall's points are forgotten
+    st.mask(after, 3.0, far, angles)
+    assert st.mask(after, 4.0, far, angles)[3] == 1
+
+
+def test_the_masks_memory_is_forgotten_at_a_reset_and_when_the_clock_goes_back():
+    angles = np.radians(np.arange(-90.0, 90.5, 1.0))
+    far = np.full(angles.size, np.inf)
+    wall = far.copy()
+    wall[(angles > np.radians(20)) & (angles < np.radians(80))] = 0.7
+    before, after = (1.0, 1.0, 0.0), (1.5, 1.0, 0.0)
+    for forget in ('reset', 'clear', 'clock'):
+        st = _stepper(2)
+        st.mask(before, 5.0, wall, angles)
+        if forget == 'clear':
+            st.clear_sonar()
+        t = 1.0 if forget == 'clock' else 6.0
+        assert st.mask(after, t, far, angles, recent=forget != 'reset')[3] == 1, forget
+    with pytest.raises(ValueError, match='mask_memory'):
+        _stepper(-1)
+    with pytest.raises(ValueError, match='mask_memory'):
+        NavigationEnv('s1', mask_memory=1.5)
+
+
+@pytest.mark.parametrize('start, first, second', [
+    ((8.487, 4.769, math.pi / 2), 2, 7), ((2.39, 5.896, -math.pi / 4), 0, 6)])
+def test_the_masks_memory_foresees_a_collision_behind_the_robot(start, first, second):
+    """In S2, one step on: the heading 135 degrees off the robot's facing looks clear to
+    the laser and the sonar window, and stops short when taken; the laser's points of the
+    step before show its way blocked."""
+    masks = {}
+    for memory in (0, 1):
+        env = NavigationEnv('s2', mask_memory=memory)
+        env.reset(options={'pose': start})
+        _, r, _, _, info = env.step(first)
+        assert r == -1.0
+        masks[memory] = info['action_mask']
+        assert env.step(second)[1] == -100.0  # the step collides either way
+    assert masks[0][second] == 1 and masks[1][second] == 0
+    assert np.all(masks[1] <= masks[0])  # the memory only adds points
+
+
 @pytest.mark.parametrize('kwargs, name', [
     ({'sonar_per_period': 0}, 'sonar_per_period'), ({'sonar_per_period': 17}, 'sonar_per_period'),
     ({'sonar_per_period': 2.5}, 'sonar_per_period'),
