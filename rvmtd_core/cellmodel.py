@@ -379,6 +379,7 @@ class CellModel:
         if not 0.0 <= self.kernel_focus <= 1.0:
             raise ValueError(f'kernel_focus must be in [0, 1], got {kernel_focus!r}')
         self._kernel = None  # (version, [(tree, indices) per action], y)
+        self._held = None    # (cell values, kernel solution) kept by hold()
 
     def keys(self, S):
         """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
@@ -517,17 +518,28 @@ class CellModel:
             self._bound = (key, done)
         return done[:n_cells]
 
-    def greedy_values(self, S, fallback):
+    def greedy_values(self, S, fallback, held=False):
         """The values of what was driven at ``S`` (untried pairs at
         :meth:`CellRMax.pessimistic`); in cells never entered ``fallback(states)``
-        ``(k, n_actions)``, asked for those states only."""
+        ``(k, n_actions)``, asked for those states only. ``held``: from the solution
+        :meth:`hold` kept (made now if none is), not one with the transitions since."""
         S = np.atleast_2d(np.asarray(S, dtype=float))
-        Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
+        if held:
+            if self._held is None:
+                self.hold()
+            Qc, solution = self._held
+            Q = np.full((len(S), self.rmax.n_actions), np.nan)
+            for i, key in enumerate(self.keys(S)):
+                c = self.rmax.cells.get(key)
+                if c is not None and c < len(Qc):
+                    Q[i] = Qc[c]
+        else:
+            Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
             Q[unseen] = fallback(S[unseen])
         if self.store is not None and len(self.store):
-            trees, y = self._kernel_solution()
+            trees, y = solution if held else self._kernel_solution()
             for a, (tree, mine) in enumerate(trees):
                 if tree is None:
                     continue
@@ -537,6 +549,16 @@ class CellModel:
                 if near.any():
                     Q[near, a] = self._average(W[near], mass[near]) @ y[mine]
         return Q
+
+    def hold(self):
+        """Keep the deployed values' solution as it is now, for ``greedy_values(...,
+        held=True)`` until the next call: a policy that acts on them for a whole episode
+        solves once, not after every step."""
+        Qc = (self.rmax.solve('pessimistic').copy() if self.rmax.cells
+              else np.zeros((0, self.rmax.n_actions)))
+        solution = (self._kernel_solution() if self.store is not None and len(self.store)
+                    else None)
+        self._held = (Qc, solution)
 
     def _average(self, W, mass):
         """The averaging matrix (rows summing to 1) of kernel weights ``W`` (CSR, every
@@ -626,7 +648,7 @@ class CellModel:
         if self.goal_bound or self.reward_radius is not None:
             self.rmax.bound = self._untried_values
         self._set_near(arrays)
-        self._kernel = None
+        self._kernel = self._held = None
         self._goal_from = _Rows(np.float64, self.side.size)
         self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None
         if self.PREFIX + 'step' in arrays:

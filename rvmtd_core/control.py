@@ -146,14 +146,22 @@ class Episode:
         its values without exploration bonuses).
     :param loop_guard: a :class:`LoopGuard` the actions go through (reset at
         :meth:`begin`); ``None`` for none.
+    :param greedy_guard: a :class:`LoopGuard` the actions go through instead while the
+        learner acts greedily on its values in training (its ``acts_greedily``, e.g.
+        RVMTD's ``exploit_values='greedy'`` once the optimism has stopped), as a deployed
+        greedy policy does; ``None`` for none.
 
     Action masks (Gymnasium's ``info['action_mask']``, 1 = allowed) restrict the actions
     chosen, and the learner's bootstrap with them.
     """
 
-    def __init__(self, learner, rng, epsilon=0.0, learn=True, loop_guard=None):
+    def __init__(self, learner, rng, epsilon=0.0, learn=True, loop_guard=None,
+                 greedy_guard=None):
         self.learner = learner
         self.loop_guard = loop_guard
+        if (loop_guard is None and greedy_guard is not None and learn
+                and getattr(learner, 'acts_greedily', False)):
+            self.loop_guard = greedy_guard
         self.rng = rng
         self.epsilon = epsilon
         self.learn_enabled = learn
@@ -213,7 +221,8 @@ class Episode:
                              self.truncated, time.perf_counter() - self._t0)
 
 
-def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None, loop_guard=None):
+def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None, loop_guard=None,
+                greedy_guard=None):
     """Run one episode (see :class:`Episode`).
 
     :param env: Gymnasium environment with a Box observation space and Discrete actions;
@@ -224,8 +233,9 @@ def run_episode(env, learner, rng, epsilon=0.0, learn=True, seed=None, loop_guar
     :param learn: update the learner (``False`` evaluates without changing it).
     :param seed: passed to ``env.reset``.
     :param loop_guard: a :class:`LoopGuard` the actions go through, or ``None``.
+    :param greedy_guard: see :class:`Episode`.
     """
-    episode = Episode(learner, rng, epsilon, learn, loop_guard)
+    episode = Episode(learner, rng, epsilon, learn, loop_guard, greedy_guard)
     s, info = env.reset(seed=seed)
     a = episode.begin(s, info.get('action_mask'))
     while a is not None:

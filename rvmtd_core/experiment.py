@@ -53,6 +53,13 @@ def training_guard(env):
     return make() if callable(make) else None
 
 
+def greedy_guard(env):
+    """The loop guard ``env``'s training episodes act through while the learner acts
+    greedily (its ``greedy_loop_guard()``, when it has one), or ``None``."""
+    make = getattr(env, 'greedy_loop_guard', None)
+    return make() if callable(make) else None
+
+
 def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
              state_variances=None, schedule=None, eval_every=0, learner_opts=None,
              progress=None, on_episode=None):
@@ -84,7 +91,7 @@ def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,
     for ep in range(episodes):
         eps = schedule(ep)
         res = run_episode(env, learner, rng, eps, learn=True, seed=seed * 100003 + ep,
-                          loop_guard=training_guard(env))
+                          loop_guard=training_guard(env), greedy_guard=greedy_guard(env))
         row = {
             'method': method, 'env': env_name, 'seed': seed, 'episode': ep + 1,
             'steps': res.steps, 'return': round(res.ret, 6),

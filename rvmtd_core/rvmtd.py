@@ -198,6 +198,11 @@ class RVMTDConfig:
         'once this many training episodes have reached a terminal state (the goal), so that '
         'the robot then drives the paths it found; None: it never stops',
         optional(count))
+    exploit_values: str = option(
+        'model', "what training acts on once the optimism has stopped (explore_goals): "
+        "'model', the learner's own values; 'greedy', the deployed greedy values "
+        "(greedy_values, e.g. the cell model's paths), solved again at each episode's start, "
+        'so that the robot drives the paths it would deploy', choices=('model', 'greedy'))
     greedy_models: int = option(
         1, 'the greedy values (explore=False: evaluation, the deployed policy) are the mean '
         'of the models fitted at the last this many episode ends, against the swing of one '
@@ -345,6 +350,9 @@ class RVMTDConfig:
         if self.posterior_sample and self.rvm_basis != 'kernel':
             raise ValueError("RVMTDConfig: posterior_sample needs rvm_basis='kernel' (the "
                              "weights' posterior is over the kernel columns)")
+        if self.exploit_values == 'greedy' and self.explore_goals is None:
+            raise ValueError("RVMTDConfig: exploit_values='greedy' needs explore_goals (it is "
+                             'what training acts on once the optimism has stopped)')
         if self.goal_forget is not None and self.targets != 'joint':
             raise ValueError("RVMTDConfig: goal_forget needs targets='joint'")
         coerce_floats(self, ('nu', 'gamma', 'lam', 'forget', 'cut_forget', 'goal_forget',
@@ -1514,6 +1522,11 @@ class RVMTD(Learner):
         if cells is not None and (explore and self.config.explore_values == 'cells'
                                   and self.exploring):
             return cells.explore_values(S)
+        exploit = explore and self.acts_greedily
+        if exploit and self.config.greedy_values != 'cells':
+            explore = False  # the deployed values themselves
+        if cells is not None and exploit and self.config.greedy_values == 'cells':
+            return cells.greedy_values(S, lambda X: self._own_values(X, False), held=True)
         if cells is not None and not explore and self.config.greedy_values == 'cells':
             # the cell model's rewards are the task's, so no floor penalty on top; the
             # learner's own values only where the robot has never been
@@ -1565,6 +1578,14 @@ class RVMTD(Learner):
                 return Q + self.residuals(S) * (bound - Q)
             Q = np.where(self.novel(S), bound, Q)
         return Q
+
+    @property
+    def acts_greedily(self):
+        """Whether training acts on the deployed greedy values now (``exploit_values=
+        'greedy'`` once the optimism has stopped), so that a loop guard belongs in its
+        episodes as in the deployment's."""
+        c = self.config
+        return c.exploit_values == 'greedy' and c.explore_goals is not None and not self.exploring
 
     @property
     def exploring(self):
@@ -1725,6 +1746,8 @@ class RVMTD(Learner):
         self.episodes_ += 1
         self.goals_ += int(ep.terminal)
         self._snapshot_greedy()
+        if self.cell_model_ is not None:
+            self.cell_model_._held = None  # the next episode's values are solved afresh
 
     def abort_episode(self):
         """Drop the episode in progress without learning from it."""

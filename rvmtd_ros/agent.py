@@ -282,7 +282,7 @@ class NavigationAgent:
         guard = (loop_guard(self.loop_cell)
                  if self.train_loop_guard or not self.learn_enabled else None)
         self.current = Episode(self.learner, self.rng, eps, learn=self.learn_enabled,
-                               loop_guard=guard)
+                               loop_guard=guard, greedy_guard=loop_guard(self.loop_cell))
         self._wall0 = time.monotonic()
         a = self.current.begin(np.array(pose[:2], dtype=float), mask)
         return self.stepper.start(a, pose, t)

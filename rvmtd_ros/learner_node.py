@@ -79,7 +79,8 @@ _RVMTD, _GPTD = nav_learner_configs()
 LEARNER_PARAMS = ('nu', 'gamma', 'targets', 'lam', 'forget', 'cut_forget', 'refit_every',
                   'novelty', 'novelty_cell', 'optimistic_cut', 'cut_refit', 'greedy_models',
                   'reward_floor', 'floor_cell', 'explore_values', 'explore_cell',
-                  'explore_goal_bound', 'greedy_values', 'greedy_kernel', 'greedy_focus')
+                  'explore_goal_bound', 'greedy_values', 'greedy_kernel', 'greedy_focus',
+                  'explore_goals', 'exploit_values')
 
 PARAMS = (
     Param('method', 'rvmtd', 'learner: rvmtd, rvmtd-paper or gptd', one_of(*METHODS)),

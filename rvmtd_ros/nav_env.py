@@ -191,6 +191,11 @@ class NavigationEnv(gym.Env):
         c = self.config
         return loop_guard(c.loop_cell) if c.train_loop_guard else None
 
+    def greedy_loop_guard(self):
+        """The :class:`~rvmtd_core.control.LoopGuard` of training episodes in which the
+        learner acts greedily (``loop_cell``, as the deployment's), or ``None``."""
+        return loop_guard(self.config.loop_cell)
+
     def allowed_headings(self):
         """int8 mask of the 8 headings, 0 where the laser and the sonar of the last
         ``mask_sonar_window`` seconds show the step blocked."""

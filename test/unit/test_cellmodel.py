@@ -310,6 +310,55 @@ def test_kernel_focus_narrows_the_average_and_keeps_the_kernels_reach():
         CellModel(2, g, [1.0], kernel=[0.1], kernel_focus=1.5)
 
 
+def test_held_greedy_values_stay_those_of_the_hold_until_the_next():
+    from rvmtd_core.cellmodel import CellModel
+
+    g, never = 0.9, (lambda X: np.full((len(X), 2), -50.0))
+    S = np.array([[0.2], [1.5], [0.5], [7.5]])
+    m = CellModel(2, g, [1.0], kernel=[0.1], tol=1e-12)
+    _kernel_data(m)
+    before = m.greedy_values(S, never)
+    m.hold()
+    assert np.allclose(m.greedy_values(S, never, held=True), before)
+    # a cheaper way from 1.5: the live values take it, the held ones not yet
+    m.add([1.5], 0, -0.5, [2.5], True)
+    m.add([7.5], 1, -1.0, [8.5], True)  # a cell new since the hold: the fallback's
+    live, held = m.greedy_values(S, never), m.greedy_values(S, never, held=True)
+    assert live[1, 0] > held[1, 0] and np.allclose(held, before)
+    assert held[3].tolist() == [-50.0, -50.0] and live[3, 1] == pytest.approx(-1.0)
+    m.hold()
+    assert np.allclose(m.greedy_values(S, never, held=True), live)
+
+
+def test_exploit_values_greedy_trains_on_the_deployed_values_once_the_optimism_stops():
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                explore_values='cells', greedy_values='cells', explore_cell=1.0,
+                greedy_kernel=0.1, explore_goals=1)
+    probe = np.array([[0.2], [1.5]])
+    learners = {v: RVMTD(k, exploit_values=v, **opts) for v in ('model', 'greedy')}
+    for L in learners.values():
+        L.begin_episode()
+        assert L.exploring and np.all(L.q_values_batch(probe) == 0.0)
+        L.update([0.2], 0, -1.0, [1.5], 1, False, allowed_next=[1, 1])
+        L.update([1.5], 1, -1.0, [2.5], 0, True)
+        L.end_episode()
+        assert not L.exploring
+    greedy, model = learners['greedy'], learners['model']
+    deployed = greedy.q_values_batch(probe, explore=False)
+    assert np.allclose(greedy.q_values_batch(probe), deployed)
+    assert deployed[0, 0] == pytest.approx(-1.0 + 0.9 * -1.0)
+    assert not np.allclose(model.q_values_batch(probe), deployed)
+    # within an episode the values are those of its start; the next one sees its steps
+    greedy.begin_episode()
+    greedy.update([0.2], 1, -0.5, [2.5], 0, True)
+    assert greedy.q_values_batch(probe)[0, 1] == pytest.approx(deployed[0, 1])
+    greedy.end_episode()
+    assert greedy.q_values_batch(probe)[0, 1] == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match='exploit_values'):
+        RVMTD(k, exploit_values='cells', **opts)
+
+
 def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
     from rvmtd_core.gptd import GPTD
 

@@ -117,3 +117,42 @@ def test_the_navigation_environment_gives_its_training_guard_only_when_asked():
     g = NavigationEnv('s1', train_loop_guard=True, loop_cell=0.25).training_loop_guard()
     assert isinstance(g, LoopGuard) and float(g.cell) == 0.25
     assert NavigationEnv('s1', train_loop_guard=True, loop_cell=0).training_loop_guard() is None
+
+
+class _ShortLine(_Line):
+    """:class:`_Line` truncated after 50 steps."""
+
+    def reset(self, seed=None):
+        self.t = 0
+        return super().reset(seed)
+
+    def step(self, a):
+        self.t += 1
+        s, r, term, _, info = super().step(a)
+        return s, r, term, self.t >= 50, info
+
+
+class _Greedy(_SwingLearner):
+    """The swinging learner, acting greedily on its values in training or not."""
+
+    def __init__(self, greedy):
+        self.acts_greedily = greedy
+
+
+def test_training_takes_the_greedy_guard_only_while_the_learner_acts_greedily():
+    from rvmtd_core.control import run_episode
+    from rvmtd_core.experiment import greedy_guard
+    from rvmtd_ros.nav_env import NavigationEnv
+
+    rng = np.random.default_rng(0)
+    env = _ShortLine()
+    for greedy, reached in ((True, True), (False, False)):
+        res = run_episode(env, _Greedy(greedy), rng, greedy_guard=LoopGuard(1.0))
+        assert res.terminated == reached, greedy
+    # a guard the environment gives for all training wins; evaluation never takes it
+    assert run_episode(env, _Greedy(False), rng, loop_guard=LoopGuard(1.0)).terminated
+    ep = Episode(_Greedy(True), rng, learn=False, greedy_guard=LoopGuard(1.0))
+    assert ep.loop_guard is None
+    g = greedy_guard(NavigationEnv('s1', loop_cell=0.25))
+    assert isinstance(g, LoopGuard) and float(g.cell) == 0.25
+    assert greedy_guard(env) is None
