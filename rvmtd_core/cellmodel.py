@@ -560,6 +560,10 @@ class CellModel:
                     else None)
         self._held = (Qc, solution)
 
+    def release(self):
+        """Drop what :meth:`hold` kept: the next held read solves afresh."""
+        self._held = None
+
     def _average(self, W, mass):
         """The averaging matrix (rows summing to 1) of kernel weights ``W`` (CSR, every
         row nonempty, ``mass`` its row sums) at ``kernel_focus``."""

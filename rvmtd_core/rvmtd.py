@@ -201,8 +201,9 @@ class RVMTDConfig:
     exploit_values: str = option(
         'model', "what training acts on once the optimism has stopped (explore_goals): "
         "'model', the learner's own values; 'greedy', the deployed greedy values "
-        "(greedy_values, e.g. the cell model's paths), solved again at each episode's start, "
-        'so that the robot drives the paths it would deploy', choices=('model', 'greedy'))
+        "(greedy_values, e.g. the cell model's paths; greedy_values='cells' solved once at "
+        "each episode's start), so that the robot drives the paths it would deploy",
+        choices=('model', 'greedy'))
     greedy_models: int = option(
         1, 'the greedy values (explore=False: evaluation, the deployed policy) are the mean '
         'of the models fitted at the last this many episode ends, against the swing of one '
@@ -1747,7 +1748,7 @@ class RVMTD(Learner):
         self.goals_ += int(ep.terminal)
         self._snapshot_greedy()
         if self.cell_model_ is not None:
-            self.cell_model_._held = None  # the next episode's values are solved afresh
+            self.cell_model_.release()  # the next episode's values are solved afresh
 
     def abort_episode(self):
         """Drop the episode in progress without learning from it."""
