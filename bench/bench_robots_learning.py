@@ -51,7 +51,8 @@ def train(world, method, robots, episodes, seed, eval_last=1):
 
     def begin(i):
         nonlocal started
-        ep = Episode(views[i], rng, schedule(done), learn=True)
+        ep = Episode(views[i], rng, schedule(done), learn=True,
+                     greedy_guard=envs[i].greedy_loop_guard())
         s, info = envs[i].reset(seed=seed * 100003 + started)
         started += 1
         running[i] = (ep, ep.begin(s, info.get('action_mask')))

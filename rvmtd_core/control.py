@@ -146,10 +146,10 @@ class Episode:
         its values without exploration bonuses).
     :param loop_guard: a :class:`LoopGuard` the actions go through (reset at
         :meth:`begin`); ``None`` for none.
-    :param greedy_guard: a :class:`LoopGuard` the actions go through instead while the
-        learner acts greedily on its values in training (its ``acts_greedily``, e.g.
-        RVMTD's ``exploit_values='greedy'`` once the optimism has stopped), as a deployed
-        greedy policy does; ``None`` for none.
+    :param greedy_guard: a :class:`LoopGuard` the actions go through instead when the
+        learner asks for one in training (its ``guards_training``, e.g. RVMTD's
+        ``exploit_values='greedy'`` once the optimism has stopped, or ``guard_training``),
+        as a deployed greedy policy does; ``None`` for none.
 
     Action masks (Gymnasium's ``info['action_mask']``, 1 = allowed) restrict the actions
     chosen, and the learner's bootstrap with them.
@@ -160,7 +160,7 @@ class Episode:
         self.learner = learner
         self.loop_guard = loop_guard
         if (loop_guard is None and greedy_guard is not None and learn
-                and getattr(learner, 'acts_greedily', False)):
+                and getattr(learner, 'guards_training', False)):
             self.loop_guard = greedy_guard
         self.rng = rng
         self.epsilon = epsilon

@@ -204,6 +204,11 @@ class RVMTDConfig:
         "(greedy_values, e.g. the cell model's paths; greedy_values='cells' solved once at "
         "each episode's start), so that the robot drives the paths it would deploy",
         choices=('model', 'greedy'))
+    guard_training: bool = option(
+        False, "every training episode acts through the environment's loop guard (the "
+        "deployment's: no heading twice from one cell while another is allowed), not only "
+        "those that exploit (exploit_values='greedy'): R-max's tries then do not swing "
+        'between two poses either')
     greedy_models: int = option(
         1, 'the greedy values (explore=False: evaluation, the deployed policy) are the mean '
         'of the models fitted at the last this many episode ends, against the swing of one '
@@ -1587,6 +1592,12 @@ class RVMTD(Learner):
         episodes as in the deployment's."""
         c = self.config
         return c.exploit_values == 'greedy' and c.explore_goals is not None and not self.exploring
+
+    @property
+    def guards_training(self):
+        """Whether training episodes act through the loop guard now (``guard_training``, or
+        :attr:`acts_greedily`)."""
+        return self.config.guard_training or self.acts_greedily
 
     @property
     def exploring(self):

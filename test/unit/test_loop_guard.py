@@ -136,7 +136,7 @@ class _Greedy(_SwingLearner):
     """The swinging learner, acting greedily on its values in training or not."""
 
     def __init__(self, greedy):
-        self.acts_greedily = greedy
+        self.guards_training = greedy
 
 
 def test_training_takes_the_greedy_guard_only_while_the_learner_acts_greedily():
@@ -156,3 +156,16 @@ def test_training_takes_the_greedy_guard_only_while_the_learner_acts_greedily():
     g = greedy_guard(NavigationEnv('s1', loop_cell=0.25))
     assert isinstance(g, LoopGuard) and float(g.cell) == 0.25
     assert greedy_guard(env) is None
+
+
+def test_rvmtd_asks_for_the_training_guard_with_guard_training_or_when_it_exploits():
+    from rvmtd_core.kernels import GaussianKernel, StateActionKernel, TableActionKernel
+    from rvmtd_core.rvmtd import RVMTD
+
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, optimistic_value=0.0, explore_goals=1, exploit_values='greedy')
+    assert RVMTD(k, guard_training=True, **opts).guards_training
+    plain = RVMTD(k, **opts)
+    assert plain.exploring and not plain.guards_training
+    plain.goals_ = 1  # the optimism has stopped: it exploits, through the guard
+    assert not plain.exploring and plain.acts_greedily and plain.guards_training
