@@ -225,12 +225,16 @@ class CellRMax:
         """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's (``untried``: see
         :meth:`solve`) for a cell seen; ``unseen`` (default the optimistic bound; one value,
         one per key, or one per key and action) for the actions of one never seen."""
-        Q = self.solve(untried) if self.cells else None
-        out = np.full((len(keys), self.n_actions),
-                      _per_pair(self.optimistic if unseen is None else unseen))
+        Q = self.solve(untried) if self.cells else np.zeros((0, self.n_actions))
+        return self.rows_of(Q, keys, self.optimistic if unseen is None else unseen)
+
+    def rows_of(self, Q, keys, unseen):
+        """The rows of ``Q`` (one per cell, in the model's order) of the cells ``keys``;
+        ``unseen`` (as in :meth:`q_values`) for a cell not among them."""
+        out = np.full((len(keys), self.n_actions), _per_pair(unseen), dtype=float)
         for i, key in enumerate(keys):
             c = self.cells.get(key)
-            if c is not None:
+            if c is not None and c < len(Q):
                 out[i] = Q[c]
         return out
 
@@ -528,11 +532,7 @@ class CellModel:
             if self._held is None:
                 self.hold()
             Qc, solution = self._held
-            Q = np.full((len(S), self.rmax.n_actions), np.nan)
-            for i, key in enumerate(self.keys(S)):
-                c = self.rmax.cells.get(key)
-                if c is not None and c < len(Qc):
-                    Q[i] = Qc[c]
+            Q = self.rmax.rows_of(Qc, self.keys(S), np.nan)
         else:
             Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
         unseen = np.isnan(Q[:, 0])

@@ -46,18 +46,21 @@ def outcome_of(result):
     return 'goal' if result.terminated else ('timeout' if result.truncated else 'stopped')
 
 
+def _env_guard(env, method):
+    make = getattr(env, method, None)
+    return make() if callable(make) else None
+
+
 def training_guard(env):
     """The loop guard ``env`` has training episodes act through (its
     ``training_loop_guard()``, when it has one), or ``None``."""
-    make = getattr(env, 'training_loop_guard', None)
-    return make() if callable(make) else None
+    return _env_guard(env, 'training_loop_guard')
 
 
 def greedy_guard(env):
-    """The loop guard ``env``'s training episodes act through while the learner acts
-    greedily (its ``greedy_loop_guard()``, when it has one), or ``None``."""
-    make = getattr(env, 'greedy_loop_guard', None)
-    return make() if callable(make) else None
+    """The loop guard ``env``'s training episodes act through while the learner asks for
+    one (its ``greedy_loop_guard()``, when it has one), or ``None``."""
+    return _env_guard(env, 'greedy_loop_guard')
 
 
 def run_seed(preset, env_name, method, seed, episodes, *, gamma=None, nu=None,

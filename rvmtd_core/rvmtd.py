@@ -1528,11 +1528,10 @@ class RVMTD(Learner):
         if cells is not None and (explore and self.config.explore_values == 'cells'
                                   and self.exploring):
             return cells.explore_values(S)
-        exploit = explore and self.acts_greedily
-        if exploit and self.config.greedy_values != 'cells':
-            explore = False  # the deployed values themselves
-        if cells is not None and exploit and self.config.greedy_values == 'cells':
-            return cells.greedy_values(S, lambda X: self._own_values(X, False), held=True)
+        if explore and self.acts_greedily:  # the deployed values themselves
+            if self.config.greedy_values == 'cells':  # held for the episode
+                return cells.greedy_values(S, lambda X: self._own_values(X, False), held=True)
+            explore = False
         if cells is not None and not explore and self.config.greedy_values == 'cells':
             # the cell model's rewards are the task's, so no floor penalty on top; the
             # learner's own values only where the robot has never been
@@ -1590,8 +1589,7 @@ class RVMTD(Learner):
         """Whether training acts on the deployed greedy values now (``exploit_values=
         'greedy'`` once the optimism has stopped), so that a loop guard belongs in its
         episodes as in the deployment's."""
-        c = self.config
-        return c.exploit_values == 'greedy' and c.explore_goals is not None and not self.exploring
+        return self.config.exploit_values == 'greedy' and not self.exploring
 
     @property
     def guards_training(self):
