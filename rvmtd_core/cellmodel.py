@@ -528,6 +528,7 @@ class CellModel:
         ``(k, n_actions)``, asked for those states only. ``held``: from the solution
         :meth:`hold` kept (made now if none is), not one with the transitions since."""
         S = np.atleast_2d(np.asarray(S, dtype=float))
+        solution = None
         if held:
             if self._held is None:
                 self.hold()
@@ -538,8 +539,10 @@ class CellModel:
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
             Q[unseen] = fallback(S[unseen])
-        if self.store is not None and len(self.store):
-            trees, y = solution if held else self._kernel_solution()
+        if not held and self.store is not None and len(self.store):
+            solution = self._kernel_solution()
+        if solution is not None:  # a hold made before any transition was stored has none
+            trees, y = solution
             for a, (tree, mine) in enumerate(trees):
                 if tree is None:
                     continue

@@ -202,7 +202,8 @@ class RVMTDConfig:
         'model', "what training acts on once the optimism has stopped (explore_goals): "
         "'model', the learner's own values; 'greedy', the deployed greedy values "
         "(greedy_values, e.g. the cell model's paths; greedy_values='cells' solved once at "
-        "each episode's start), so that the robot drives the paths it would deploy",
+        "each episode's start), so that the robot drives the paths it would deploy; targets "
+        "without optimism (targets='paper') act on their own values throughout",
         choices=('model', 'greedy'))
     guard_training: bool = option(
         False, "every training episode acts through the environment's loop guard (the "
@@ -1588,8 +1589,10 @@ class RVMTD(Learner):
     def acts_greedily(self):
         """Whether training acts on the deployed greedy values now (``exploit_values=
         'greedy'`` once the optimism has stopped), so that a loop guard belongs in its
-        episodes as in the deployment's."""
-        return self.config.exploit_values == 'greedy' and not self.exploring
+        episodes as in the deployment's. Targets without optimism (``'paper'``) have none
+        to stop: they act on their own values throughout."""
+        return (self.config.exploit_values == 'greedy' and self._optimistic
+                and not self.exploring)
 
     @property
     def guards_training(self):
@@ -1602,8 +1605,12 @@ class RVMTD(Learner):
         """Whether the optimism holds: an optimistic bound, targets that use it, and fewer
         terminal episodes so far than ``explore_goals``."""
         c = self.config
-        return (c.optimistic_value is not None and self.strategy.optimistic
-                and (c.explore_goals is None or self.goals_ < c.explore_goals))
+        return self._optimistic and (c.explore_goals is None or self.goals_ < c.explore_goals)
+
+    @property
+    def _optimistic(self):
+        """Whether there is an optimism at all: a bound, and targets that use it."""
+        return self.config.optimistic_value is not None and self.strategy.optimistic
 
     def _cells(self, S, cell=None):
         """The cells of side ``cell`` (state-kernel standard deviations; default

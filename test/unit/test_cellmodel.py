@@ -330,6 +330,38 @@ def test_held_greedy_values_stay_those_of_the_hold_until_the_next():
     assert np.allclose(m.greedy_values(S, never, held=True), live)
 
 
+def test_a_hold_made_before_any_transition_reads_no_kernel_part_after_new_ones():
+    from rvmtd_core.cellmodel import CellModel
+
+    def never(X):
+        return np.full((len(X), 2), -50.0)
+
+    S = np.array([[0.2], [1.5]])
+    m = CellModel(2, 0.9, [1.0], kernel=[0.1], tol=1e-12)
+    m.hold()  # nothing stored yet: every value is the fallback's
+    _kernel_data(m)
+    assert m.greedy_values(S, never, held=True).tolist() == [[-50.0, -50.0]] * 2
+    assert not np.allclose(m.greedy_values(S, never), -50.0)  # the live ones have them
+
+
+def test_targets_without_optimism_act_on_their_own_values_under_exploit_values_greedy():
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, gamma=0.9, optimistic_value=0.0, explore_values='cells',
+                greedy_values='cells', explore_cell=1.0, greedy_kernel=0.1, explore_goals=1,
+                exploit_values='greedy')
+    paper, joint = RVMTD(k, targets='paper', **opts), RVMTD(k, targets='joint', **opts)
+    assert not paper.exploring and not paper.acts_greedily  # no optimism to stop
+    assert joint.exploring and not joint.acts_greedily
+    joint.goals_ = paper.goals_ = 1
+    assert joint.acts_greedily and not paper.acts_greedily
+    paper.begin_episode()
+    paper.update([0.2], 0, -1.0, [1.5], 1, False)
+    paper.update([1.5], 1, -1.0, [2.5], 0, True)
+    paper.end_episode()
+    probe = np.array([[0.2], [1.5]])
+    assert np.allclose(paper.q_values_batch(probe), paper._own_values(probe, True))
+
+
 def test_exploit_values_greedy_trains_on_the_deployed_values_once_the_optimism_stops():
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,

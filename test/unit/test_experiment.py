@@ -138,6 +138,21 @@ def test_navigation_summaries_carry_the_greedy_policy_against_the_optimum(tmp_pa
     assert entry['greedy_loop_cell'] == NavigationConfig.loop_cell > 0  # the deployment
 
 
+def test_the_faithful_variant_trains_on_the_navigation_preset(tmp_path):
+    """``rvmtd-paper`` takes the navigation preset's options, the exploitation of the
+    deployed values among them, though its targets have no optimism to stop."""
+    from rvmtd_ros.experiment import main as nav_main
+
+    out = tmp_path / 'paper'
+    assert nav_main(['--env', 'nav-s1', '--method', 'rvmtd-paper', '--episodes', '2',
+                     '--seeds', '1', '--out', str(out), '--eval-every', '0', '--no-plots',
+                     '--no-progress']) == 0
+    with open(out / 'results.csv', newline='') as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r['episode']) for r in rows] == [1, 2]
+    assert all(int(r['steps']) > 0 for r in rows)
+
+
 def test_rvmtd_train_evaluates_the_saved_model(tmp_path, capsys):
     from rvmtd_core.kernels import GaussianKernel, StateActionKernel, compass_action_kernel
     from rvmtd_core.persistence import save_model
