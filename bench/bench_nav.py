@@ -157,35 +157,53 @@ def _ros(world, method, seed, episodes, starts, out):
     return rows, wall, evaluate_greedy(learner, world_path(world), starts)
 
 
+def _spread(values):
+    """``(mean, median, min, max)`` of the finite ``values`` (NaNs when none is)."""
+    v = np.asarray([x for x in values if not np.isnan(x)], dtype=float)
+    if not v.size:
+        return (float('nan'),) * 4
+    return float(v.mean()), float(np.median(v)), float(v.min()), float(v.max())
+
+
+def _fmt(spread, pattern):
+    """``mean (median; min .. max)`` of a :func:`_spread`, each by ``pattern``."""
+    mean, median, lo, hi = spread
+    if np.isnan(mean):
+        return '-'
+    return (f'{format(mean, pattern)} ({format(median, pattern)}; {format(lo, pattern)} .. '
+            f'{format(hi, pattern)})')
+
+
 def _report(label, runs):
+    """Print ``label``'s figures over the seeds of ``runs``, each as mean (median; range),
+    and return them with the per-seed values."""
     rows = [r for rs, _, _ in runs for r in rs]
-    by_seed = {}
-    for r in rows:
-        by_seed.setdefault(str(r['seed']), []).append(r)
-    last = [np.mean([float(r['return']) for r in v[-100:]]) for v in by_seed.values()]
-    goals = np.mean([np.mean([r['outcome'] == 'goal' for r in v]) for v in by_seed.values()])
-    figs = [ev.figures() for _, _, ev in runs]
-
-    def mean(key):
-        v = [f[key] for f in figs if not np.isnan(f[key])]
-        return float(np.mean(v)) if v else float('nan')
-
-    within = [f['greedy_within_10pct'] for f in figs]
+    per_seed = []
+    for rs, wall, ev in runs:  # one seed each
+        f = ev.figures()
+        per_seed.append({'seed': int(rs[0]['seed']),
+                         'last100_return': float(np.mean([float(r['return'])
+                                                          for r in rs[-100:]])),
+                         'goal_rate': float(np.mean([r['outcome'] == 'goal' for r in rs])),
+                         **{k: f[k] for k in ('greedy_reach', 'greedy_steps_over_optimal',
+                                              'greedy_within_10pct',
+                                              'greedy_steps_over_lattice')},
+                         'steps_per_s': sum(int(r['steps']) for r in rs) / wall})
+    spread = {k: _spread([p[k] for p in per_seed]) for k in per_seed[0] if k != 'seed'}
     eps_per_s = sum(len(rs) for rs, _, _ in runs) / sum(w for _, w, _ in runs)
     steps_per_s = sum(int(r['steps']) for r in rows) / sum(w for _, w, _ in runs)
-    print(f'{label:22s} last-100 mean return {np.mean(last):8.1f} (seeds {min(last):.0f} .. '
-          f'{max(last):.0f}); goals in training {goals:4.0%}; greedy: reaches the goal from '
-          f'{mean("greedy_reach"):4.0%} of starts, mean steps/optimal '
-          f'{mean("greedy_steps_over_optimal"):.2f} (/lattice count '
-          f'{mean("greedy_steps_over_lattice"):.2f}), within 10% of optimal from '
-          f'{np.mean(within):4.0%} (best seed {max(within):.0%}); {eps_per_s:.2f} episodes/s, '
+    print(f'{label}, mean (median; range) over {len(per_seed)} seeds: last-100 return '
+          f'{_fmt(spread["last100_return"], ".1f")}; goals in training '
+          f'{_fmt(spread["goal_rate"], ".0%")}; greedy reach '
+          f'{_fmt(spread["greedy_reach"], ".0%")}; steps/optimal '
+          f'{_fmt(spread["greedy_steps_over_optimal"], ".3f")} (/lattice count '
+          f'{_fmt(spread["greedy_steps_over_lattice"], ".3f")}); within 10% of optimal '
+          f'{_fmt(spread["greedy_within_10pct"], ".0%")}; {eps_per_s:.2f} episodes/s, '
           f'{steps_per_s:.1f} compass steps/s', flush=True)
-    return {'last100_return': float(np.mean(last)), 'goal_rate': float(goals),
-            'greedy_reach': mean('greedy_reach'),
-            'greedy_steps_over_optimal': mean('greedy_steps_over_optimal'),
-            'greedy_within_10pct': mean('greedy_within_10pct'),
-            'greedy_steps_over_lattice': mean('greedy_steps_over_lattice'),
-            'episodes_per_s': eps_per_s, 'steps_per_s': steps_per_s}
+    return {**{k: v[0] for k, v in spread.items()},
+            **{f'{k}_median': v[1] for k, v in spread.items()},
+            **{f'{k}_range': [v[2], v[3]] for k, v in spread.items()},
+            'episodes_per_s': eps_per_s, 'steps_per_s': steps_per_s, 'per_seed': per_seed}
 
 
 def main():
