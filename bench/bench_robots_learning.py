@@ -84,6 +84,11 @@ def train(world, method, robots, episodes, seed, eval_last=1):
     return returns, goals, figures
 
 
+def _ratio(x):
+    """A steps / optimum figure, ``-`` where no start was reached."""
+    return '-' if x is None else f'{x:.3f}'
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--world', default='s1')
@@ -107,7 +112,9 @@ def main():
             print(f'  robots {futs[f][0]} seed {futs[f][1]}: last-{last} mean '
                   f'{np.mean(r[0][-last:]):.1f}, last-{half} mean {np.mean(r[0][-half:]):.1f}, '
                   f'goals {r[1]}, greedy reach '
-                  f'{r[2]["greedy_reach"]:.0%}' + (
+                  f'{r[2]["greedy_reach"]:.0%}, within 10% of the optimum '
+                  f'{r[2]["greedy_within_10pct"]:.0%}, steps / optimum '
+                  f'{_ratio(r[2]["greedy_steps_over_optimal"])}' + (
                       f' (mean of the last {a.eval_last} models '
                       f'{r[2]["greedy_reach_mean_last"]:.0%})' if a.eval_last > 1 else ''),
                   flush=True)
@@ -115,19 +122,24 @@ def main():
           f'the last {last} and the last {half}, goals in training, greedy reach from 30 '
           f'starts')
     for n in a.robots:
-        means, halves, reach, goals, last_k = [], [], [], [], []
+        means, halves, reach, goals, last_k, within, ratio = [], [], [], [], [], [], []
         for s in a.seeds:
             returns, g, fig = got[(n, s)]
             means.append(float(np.mean(returns[-last:])))
             halves.append(float(np.mean(returns[-half:])))
             reach.append(fig['greedy_reach'])
+            within.append(fig['greedy_within_10pct'])
+            ratio.append(fig['greedy_steps_over_optimal'])
             last_k.append(fig.get('greedy_reach_mean_last', fig['greedy_reach']))
             goals.append(g / a.episodes)
         print(f'robots {n}: last-{last} mean {np.mean(means):7.1f} (seeds '
               f'{", ".join(f"{m:.0f}" for m in means)}); last-{half} {np.mean(halves):.1f} '
               f'(seeds {", ".join(f"{m:.0f}" for m in halves)}); goals {np.mean(goals):.0%}; '
               f'greedy '
-              f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)})'
+              f'reach {np.mean(reach):.0%} (seeds {", ".join(f"{x:.0%}" for x in reach)}); '
+              f'within 10% {np.mean(within):.0%} (seeds '
+              f'{", ".join(f"{x:.0%}" for x in within)}); steps / optimum (seeds '
+              f'{", ".join(_ratio(x) for x in ratio)})'
               + (f'; mean of the last {a.eval_last} models {np.mean(last_k):.0%} (seeds '
                  f'{", ".join(f"{x:.0%}" for x in last_k)})' if a.eval_last > 1 else ''))
 
