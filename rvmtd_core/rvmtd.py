@@ -198,6 +198,12 @@ class RVMTDConfig:
         'once this many training episodes have reached a terminal state (the goal), so that '
         'the robot then drives the paths it found; None: it never stops',
         optional(count))
+    explore_share: float = option(
+        0.0, 'once the optimism has stopped (explore_goals), this share of the training '
+        'episodes still explores with it, spread evenly over them (episode k explores when '
+        'floor((k + 1) * share) > floor(k * share)), so that the paths driven keep gaining '
+        "the optimism's tries; 0: none explores",
+        unit_interval)
     exploit_values: str = option(
         'model', "what training acts on once the optimism has stopped (explore_goals): "
         "'model', the learner's own values; 'greedy', the deployed greedy values "
@@ -366,7 +372,7 @@ class RVMTDConfig:
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
                              'novelty_cell', 'explore_cell', 'explore_untried',
                              'explore_reward_radius',
-                             'greedy_kernel', 'greedy_focus',
+                             'greedy_kernel', 'greedy_focus', 'explore_share',
                              'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
 
@@ -1603,9 +1609,15 @@ class RVMTD(Learner):
     @property
     def exploring(self):
         """Whether the optimism holds: an optimistic bound, targets that use it, and fewer
-        terminal episodes so far than ``explore_goals``."""
+        terminal episodes so far than ``explore_goals`` (after them, in the episodes of
+        ``explore_share``)."""
         c = self.config
-        return self._optimistic and (c.explore_goals is None or self.goals_ < c.explore_goals)
+        if not self._optimistic:
+            return False
+        if c.explore_goals is None or self.goals_ < c.explore_goals:
+            return True
+        k, share = self.episodes_, c.explore_share
+        return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
 
     @property
     def _optimistic(self):

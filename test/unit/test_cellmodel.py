@@ -391,6 +391,29 @@ def test_exploit_values_greedy_trains_on_the_deployed_values_once_the_optimism_s
         RVMTD(k, exploit_values='cells', **opts)
 
 
+def test_explore_share_spreads_exploring_episodes_over_those_after_the_trigger():
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=2,
+                exploit_values='greedy', explore_values='cells', greedy_values='cells',
+                explore_cell=1.0)
+    plain, shared = RVMTD(k, **opts), RVMTD(k, explore_share=0.25, **opts)
+    turns = {id(plain): [], id(shared): []}
+    for L in (plain, shared):
+        for _ in range(10):
+            L.begin_episode()
+            turns[id(L)].append(L.exploring)
+            L.update([0.2], 0, -1.0, [1.5], 1, False)
+            L.update([1.5], 1, -1.0, [2.5], 0, True)
+            L.end_episode()
+    assert turns[id(plain)] == [True, True] + [False] * 8
+    # episodes 3, 7 (k = 3, 7: floor((k + 1) / 4) steps up) explore again, the rest exploit
+    assert turns[id(shared)] == [True, True, False, True, False, False, False, True, False,
+                                 False]
+    assert shared.acts_greedily and not shared.exploring  # k = 10: floor(11/4) == floor(10/4)
+    with pytest.raises(ValueError, match='explore_share'):
+        RVMTD(k, explore_share=1.5, **opts)
+
+
 def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
     from rvmtd_core.gptd import GPTD
 
