@@ -731,6 +731,8 @@ class Episode:
     #: the episode's standard normal draws, one per dictionary entry (``posterior_sample``)
     sample_z: np.ndarray | None = None
     sample_rng: np.random.Generator | None = None
+    #: its start order among the training episodes (``explore_share``'s turns)
+    index: int = 0
 
 
 @dataclass
@@ -1616,7 +1618,9 @@ class RVMTD(Learner):
             return False
         if c.explore_goals is None or self.goals_ < c.explore_goals:
             return True
-        k, share = self.episodes_, c.explore_share
+        share = c.explore_share
+        # an episode's turn is that of its start, whichever robot's episodes end meanwhile
+        k = self.episodes_ if self._episode is None else self._episode.index
         return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
 
     @property
@@ -1719,6 +1723,8 @@ class RVMTD(Learner):
     def begin_episode(self):
         self._close(self._episode)
         self._episode = self.strategy.begin()
+        # the episodes ended and those other robots are driving came before it
+        self._episode.index = self.episodes_ + len(self.open_episodes_)
         if self.config.posterior_sample:
             self._episode.sample_rng = np.random.default_rng(
                 [self.config.sample_seed, self.sample_draws_])

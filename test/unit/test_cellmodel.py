@@ -414,6 +414,33 @@ def test_explore_share_spreads_exploring_episodes_over_those_after_the_trigger()
         RVMTD(k, explore_share=1.5, **opts)
 
 
+def test_an_explore_share_turn_is_the_episode_start_s_whatever_other_robots_end():
+    from rvmtd_core.learner import SharedLearner
+
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    L = RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=1,
+              exploit_values='greedy', explore_values='cells', greedy_values='cells',
+              explore_cell=1.0, explore_share=0.5)
+    shared = SharedLearner(L)
+    a, b = shared.view(), shared.view()
+    for v in (a, b):  # episodes 0 and 1, both reach the goal
+        v.begin_episode()
+        v.update([0.2], 0, -1.0, [1.5], 0, True)
+    a.end_episode()
+    b.end_episode()
+    a.begin_episode()  # episode 2: exploits (floor(3/2) == floor(2/2))
+    b.begin_episode()  # episode 3: explores
+    seen = {}
+    for name, v in (('a', a), ('b', b)):
+        seen[name] = v._run(lambda: L.exploring)
+    assert seen == {'a': False, 'b': True}
+    b.update([0.2], 0, -1.0, [1.5], 0, True)
+    b.end_episode()  # 3 episodes ended: a's turn stays its own
+    assert not a._run(lambda: L.exploring)
+    a.update([0.2], 0, -1.0, [1.5], 0, True)
+    a.end_episode()
+
+
 def test_rvmtd_and_gptd_deploy_the_kernel_refinement_from_their_options(tmp_path):
     from rvmtd_core.gptd import GPTD
 
