@@ -65,14 +65,18 @@ NAV_ACTION_SHIFT = 0.5
 #: has reached the goal 100 times the optimism stops and the robot drives what it would
 #: deploy, through the deployment's loop guard (``explore_goals``, ``exploit_values``;
 #: docs/RESULTS.md section 84); every training episode goes through that guard
-#: (``guard_training``), which lets gen1's exploration through its doorways.
+#: (``guard_training``), which lets gen1's exploration through its doorways. After the
+#: 100th goal one episode in four still explores (``explore_share``): the deployed paths
+#: keep gaining R-max's tries, 5 points within 10% of the optimum on S1 and 4 on S2 over
+#: 10 seeds, for 10-25 of the return (docs/RESULTS.md section 87).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
                     'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
                     'explore_cell': 0.25, 'explore_goal_bound': True, 'greedy_values': 'cells',
                     'greedy_kernel': 0.07, 'greedy_focus': 0.35, 'explore_goals': 100,
-                    'exploit_values': 'greedy', 'guard_training': True}
+                    'explore_share': 0.25, 'exploit_values': 'greedy',
+                    'guard_training': True}
 
 
 #: until the goal is first reached, R-max's untried pairs are bounded by the straight-line
