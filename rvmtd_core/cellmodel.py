@@ -528,7 +528,6 @@ class CellModel:
         ``(k, n_actions)``, asked for those states only. ``held``: from the solution
         :meth:`hold` kept (made now if none is), not one with the transitions since."""
         S = np.atleast_2d(np.asarray(S, dtype=float))
-        solution = None
         if held:
             if self._held is None:
                 self.hold()
@@ -536,12 +535,11 @@ class CellModel:
             Q = self.rmax.rows_of(Qc, self.keys(S), np.nan)
         else:
             Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
+            solution = self._stored_solution()
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
             Q[unseen] = fallback(S[unseen])
-        if not held and self.store is not None and len(self.store):
-            solution = self._kernel_solution()
-        if solution is not None:  # a hold made before any transition was stored has none
+        if solution is not None:  # none with nothing stored (at the time of a hold)
             trees, y = solution
             for a, (tree, mine) in enumerate(trees):
                 if tree is None:
@@ -559,9 +557,12 @@ class CellModel:
         solves once, not after every step."""
         Qc = (self.rmax.solve('pessimistic').copy() if self.rmax.cells
               else np.zeros((0, self.rmax.n_actions)))
-        solution = (self._kernel_solution() if self.store is not None and len(self.store)
-                    else None)
-        self._held = (Qc, solution)
+        self._held = (Qc, self._stored_solution())
+
+    def _stored_solution(self):
+        """:meth:`_kernel_solution`, or ``None`` while no transition is stored."""
+        return (self._kernel_solution() if self.store is not None and len(self.store)
+                else None)
 
     def release(self):
         """Drop what :meth:`hold` kept: the next held read solves afresh."""

@@ -68,7 +68,8 @@ NAV_ACTION_SHIFT = 0.5
 #: (``guard_training``), which lets gen1's exploration through its doorways. After the
 #: 100th goal one episode in four still explores (``explore_share``): the deployed paths
 #: keep gaining R-max's tries, 5 points within 10% of the optimum on S1 and 4 on S2 over
-#: 10 seeds, for 10-25 of the return (docs/RESULTS.md section 87).
+#: 10 seeds, for 10-25 of the return; 0.125 and 0.5 gained nothing, so part of it may
+#: be chance (docs/RESULTS.md section 87).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
