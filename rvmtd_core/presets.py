@@ -104,6 +104,12 @@ _CORE_PRESETS = {
         optimistic_value=None,
         solved=_cart_pole_solved,
         note='solved = 1000 steps balanced',
+        # no forgetting: once the pole balances for 1000 steps, 0.999 per step leaves the
+        # falls of the first episodes about a third of their weight, and the greedy policy
+        # that balanced drifts off the track again (20 seeds: 42% of the last 10
+        # evaluations balanced against 9%). Mountain car keeps 0.999: without forgetting
+        # it never settled within reach (one seed, 18 minutes)
+        learner_opts={'forget': 1.0},
     ),
 }
 

@@ -61,6 +61,32 @@ def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
         assert seen[-1] == want
 
 
+def test_the_forgetting_defaults_to_the_tasks_and_the_flag_changes_it(tmp_path, monkeypatch):
+    """Cart pole learns without forgetting, mountain car with RVMTD's 0.999 per step, and
+    ``--forget`` sets it for either."""
+    import pytest
+    from rvmtd_core import experiment as core
+    from rvmtd_core.rvmtd import RVMTDConfig
+    from rvmtd_ros.experiment import PRESETS
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_seed(*args, learner_opts, **kwargs):
+        seen.append(learner_opts['forget'])
+        raise Stop
+
+    monkeypatch.setattr(core, 'run_seed', fake_run_seed)
+    for argv, want in ((['--env', 'cart-pole'], 1.0),
+                       (['--env', 'mountain-car'], RVMTDConfig.forget),
+                       (['--env', 'cart-pole', '--forget', '0.99'], 0.99)):
+        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
+        with pytest.raises(Stop):
+            core.run_experiment(args, PRESETS)
+        assert seen[-1] == want, argv
+
+
 def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tmp_path,
                                                                              monkeypatch):
     """``rvmtd-experiment --env nav-s1`` trains with the navigation preset's options (its
