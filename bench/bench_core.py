@@ -25,11 +25,12 @@ from rvmtd_core.threads import limit_blas_threads
 
 
 def _job(args):
-    env, method, seed, episodes, options = args
+    env, method, seed, episodes, options, epsilon, nu = args
     preset = PRESETS[env]
-    eps0 = 0.0 if method == 'rvmtd' else 0.1
+    eps0 = (0.0 if method == 'rvmtd' else 0.1) if epsilon is None else epsilon
     t0 = time.perf_counter()
-    rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99, nu=preset.nu,
+    rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99,
+                       nu=preset.nu if nu is None else nu,
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
                        learner_opts=dict(preset_learner_opts(preset, method),
@@ -46,6 +47,12 @@ def main():
     p.add_argument('--methods', nargs='+', default=list(METHODS))
     p.add_argument('--workers', type=int, default=os.cpu_count() or 1)
     p.add_argument('--out', default='runs/bench_core')
+    p.add_argument('--epsilon', type=float, default=None,
+                   help="the first episode's epsilon, decaying 0.9 per episode (default: 0 "
+                        'for rvmtd, which explores by optimism where the task has a bound, '
+                        '0.1 for the others)')
+    p.add_argument('--nu', type=float, default=None,
+                   help="the ALD threshold (default: the task's, as the paper's)")
     p.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
                    help='RVMTD options to change, VALUE as JSON or a plain string')
     p.add_argument('--from-csv', default=None,
@@ -55,7 +62,8 @@ def main():
         report(summarise(read_results(a.from_csv)), a.envs)
         return
     options = parse_set(a.set)
-    jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes, options)
+    jobs = [(env, m, s, a.episodes if env == 'mountain-car' else a.cart_episodes, options,
+             a.epsilon, a.nu)
             for env in a.envs for m in a.methods for s in range(a.seeds)]
     os.makedirs(a.out, exist_ok=True)
     rows = []
