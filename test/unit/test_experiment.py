@@ -39,62 +39,11 @@ def test_experiment_refuses_bad_arguments(tmp_path, capsys):
     assert main(['--state-var', '-1', '1', '--out', str(tmp_path), '--no-progress']) == 2
 
 
-def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
+def _learner_opts_of(argv, tmp_path, monkeypatch):
+    """The learner options ``rvmtd-experiment argv`` would train its first seed with."""
     import pytest
     from rvmtd_core import experiment as core
     from rvmtd_ros.experiment import PRESETS
-    seen = []
-
-    class Stop(Exception):
-        pass
-
-    def fake_run_seed(*args, learner_opts, **kwargs):
-        seen.append(learner_opts['targets'])
-        raise Stop
-
-    monkeypatch.setattr(core, 'run_seed', fake_run_seed)
-    for argv, want in ((['--env', 'mountain-car'], 'lambda'), (['--env', 'nav-s1'], 'joint'),
-                       (['--env', 'nav-s2', '--targets', 'lambda'], 'lambda')):
-        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
-        with pytest.raises(Stop):
-            core.run_experiment(args, PRESETS)
-        assert seen[-1] == want
-
-
-def test_the_forgetting_defaults_to_the_tasks_and_the_flag_changes_it(tmp_path, monkeypatch):
-    """Cart pole learns without forgetting, mountain car with RVMTD's 0.999 per step, and
-    ``--forget`` sets it for either."""
-    import pytest
-    from rvmtd_core import experiment as core
-    from rvmtd_core.rvmtd import RVMTDConfig
-    from rvmtd_ros.experiment import PRESETS
-    seen = []
-
-    class Stop(Exception):
-        pass
-
-    def fake_run_seed(*args, learner_opts, **kwargs):
-        seen.append(learner_opts['forget'])
-        raise Stop
-
-    monkeypatch.setattr(core, 'run_seed', fake_run_seed)
-    for argv, want in ((['--env', 'cart-pole'], 1.0),
-                       (['--env', 'mountain-car'], RVMTDConfig.forget),
-                       (['--env', 'cart-pole', '--forget', '0.99'], 0.99)):
-        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
-        with pytest.raises(Stop):
-            core.run_experiment(args, PRESETS)
-        assert seen[-1] == want, argv
-
-
-def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tmp_path,
-                                                                             monkeypatch):
-    """``rvmtd-experiment --env nav-s1`` trains with the navigation preset's options (its
-    exploration: visits, cells, cuts), as the learner node and the benches do; a flag
-    changes only what it names."""
-    import pytest
-    from rvmtd_core import experiment as core
-    from rvmtd_ros.experiment import NAV_LEARNER_OPTS, PRESETS
     seen = []
 
     class Stop(Exception):
@@ -105,10 +54,36 @@ def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tm
         raise Stop
 
     monkeypatch.setattr(core, 'run_seed', fake_run_seed)
-    for argv in (['--env', 'nav-s1'], ['--env', 'nav-s1', '--forget', '0.99']):
-        args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
-        with pytest.raises(Stop):
-            core.run_experiment(args, PRESETS)
+    args = core.build_parser().parse_args(argv + ['--out', str(tmp_path), '--no-progress'])
+    with pytest.raises(Stop):
+        core.run_experiment(args, PRESETS)
+    return seen[-1]
+
+
+def test_targets_default_to_the_tasks_and_can_be_chosen(tmp_path, monkeypatch):
+    for argv, want in ((['--env', 'mountain-car'], 'lambda'), (['--env', 'nav-s1'], 'joint'),
+                       (['--env', 'nav-s2', '--targets', 'lambda'], 'lambda')):
+        assert _learner_opts_of(argv, tmp_path, monkeypatch)['targets'] == want
+
+
+def test_the_forgetting_defaults_to_the_tasks_and_the_flag_changes_it(tmp_path, monkeypatch):
+    """Cart pole learns without forgetting, mountain car with RVMTD's 0.999 per step, and
+    ``--forget`` sets it for either."""
+    from rvmtd_core.rvmtd import RVMTDConfig
+    for argv, want in ((['--env', 'cart-pole'], 1.0),
+                       (['--env', 'mountain-car'], RVMTDConfig.forget),
+                       (['--env', 'cart-pole', '--forget', '0.99'], 0.99)):
+        assert _learner_opts_of(argv, tmp_path, monkeypatch)['forget'] == want, argv
+
+
+def test_the_navigation_presets_exploration_reaches_the_learner_flags_over_it(tmp_path,
+                                                                             monkeypatch):
+    """``rvmtd-experiment --env nav-s1`` trains with the navigation preset's options (its
+    exploration: visits, cells, cuts), as the learner node and the benches do; a flag
+    changes only what it names."""
+    from rvmtd_ros.experiment import NAV_LEARNER_OPTS
+    seen = [_learner_opts_of(argv, tmp_path, monkeypatch)
+            for argv in (['--env', 'nav-s1'], ['--env', 'nav-s1', '--forget', '0.99'])]
     assert {k: seen[0][k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
     assert seen[0]['forget'] == NAV_LEARNER_OPTS['forget'] != 0.99
     assert seen[1]['forget'] == 0.99
