@@ -45,6 +45,19 @@ def nearest_rows(W):
     return sparse.csr_matrix((np.ones(full.size), (full, cols)), shape=W.shape)
 
 
+def compass_step(length, n_actions, n_dims):
+    """The displacement ``(n_actions, n_dims)`` of a step of ``length`` along each of
+    ``n_actions`` compass headings (action ``k`` at ``k 360 / n_actions`` degrees from the
+    first state dimension towards the second), over the first two dimensions."""
+    if n_dims < 2:
+        raise ValueError(f'a compass step needs two position dimensions, the state has '
+                         f'{n_dims}')
+    angle = 2.0 * np.pi * np.arange(n_actions) / n_actions
+    out = np.zeros((n_actions, n_dims))
+    out[:, 0], out[:, 1] = length * np.cos(angle), length * np.sin(angle)
+    return out
+
+
 class _Rows:
     """A numpy array that grows by rows, doubling its capacity, so that appending is
     amortised O(1) and a view of the rows so far costs nothing."""
@@ -105,6 +118,12 @@ class CellRMax:
         #: pair per cell ``(n_cells,)`` or per pair ``(n_cells, n_actions)`` in place of
         #: ``optimistic`` (at most it)
         self.bound = None
+        #: ``None``, or a function of the number of cells giving, per (cell, action), where
+        #: an untried pair's step would lead: ``(next cell index or -1, ends the episode,
+        #: reward of the step, reward of a step that ends it)``; the pessimistic solution
+        #: then values an untried pair as that step (``-1``, not ending it: the lower
+        #: bound)
+        self.nominal = None
 
     def _cell(self, key):
         i = self.cells.get(key)
@@ -178,6 +197,8 @@ class CellRMax:
         n_cells, n_pairs = len(self.cells), self._count.n
         if untried is not None:
             untried = self.pessimistic()
+            if self.nominal is not None:
+                untried = self._nominal_values(untried, n_cells)
         elif self.bound is None:
             untried = self.optimistic
         else:
@@ -193,7 +214,8 @@ class CellRMax:
         pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
-        V = np.full(n_cells, untried if np.ndim(untried) < 2 else untried.max(1))
+        V = np.full(n_cells, self.pessimistic() if callable(untried) else
+                    untried if np.ndim(untried) < 2 else untried.max(1))
         V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
         V[:V0.size] = V0
         for _ in range(self.max_iter):
@@ -205,14 +227,29 @@ class CellRMax:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = np.full((n_cells, self.n_actions), _per_pair(untried))
+        Q = np.full((n_cells, self.n_actions), untried(V) if callable(untried)
+                    else _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         self._solutions[key] = (self._version, V, Q)
         return Q
 
+    def _nominal_values(self, low, n_cells):
+        """The untried pairs' values as a function of the cell values ``V``: each the
+        reward of its step (see ``nominal``) plus ``gamma V`` of the cell it leads to,
+        the reward of an ending step where it ends the episode, ``low`` where it leads
+        to no cell of the model."""
+        nxt, ends, r, r_end = self.nominal(n_cells)
+        known = nxt >= 0
+        at = np.maximum(nxt, 0)
+
+        def values(V):
+            return np.where(ends, r_end, np.where(known, r + self.gamma * V[at], low))
+        return values
+
     def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
                 arrived, untried):
-        Q = np.full((arrived.size, self.n_actions), _per_pair(untried))
+        Q = np.full((arrived.size, self.n_actions), untried(V) if callable(untried)
+                    else _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
         V_new = Q.max(1)
@@ -344,6 +381,16 @@ class CellModel:
         beside it): the kernel's average mixes the two outcomes, a narrower one weighs
         the steps from where the robot stands. Every focus gives an averager (weights
         that sum to 1), so the fixed point stays that of a contraction.
+    :param nominal_step: ``None``, or the displacement of each action's step in state
+        units ``(n_actions, d)``: in the deployed (pessimistic) values an untried pair of a
+        cell entered is valued as that step from the cell's centre, the highest reward of
+        a step seen that did not end the episode plus ``gamma`` times the value of the cell
+        the step ends in (a cell a step that ended the episode ended in: the mean reward of
+        such steps), in place of the lower bound (which it keeps where the step ends in a
+        cell never entered). Tried pairs keep their data; the headings the sensors block
+        are masked where the robot stands. So a heading never driven from a cell is not
+        ruled out where a step along it is known to lead somewhere better: the robot
+        knows what a step of its own does in free space, the data what the world does.
     """
 
     PREFIX = 'explore_cells_'
@@ -354,7 +401,7 @@ class CellModel:
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
                  max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None,
-                 kernel_focus=1.0):
+                 kernel_focus=1.0, nominal_step=None):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
         self.goal_bound = bool(goal_bound)
@@ -363,6 +410,9 @@ class CellModel:
         #: states a terminal step was taken from; the longest step and the highest reward
         #: of the steps seen that did not end the episode
         self._goal_from = _Rows(np.float64, self.side.size)
+        #: states a terminal step ended in; the sum and the count of those steps' rewards
+        self._goal_to = _Rows(np.float64, self.side.size)
+        self._goal_reward = np.zeros(2)
         self._step = np.array([0.0, -np.inf])
         self._bound = None   # (goals, step, reward) -> per-cell bounds so far
         self._goal_tree = None
@@ -384,6 +434,12 @@ class CellModel:
             raise ValueError(f'kernel_focus must be in [0, 1], got {kernel_focus!r}')
         self._kernel = None  # (version, [(tree, indices) per action], y)
         self._held = None    # (cell values, kernel solution) kept by hold()
+        self.nominal_step = None
+        if nominal_step is not None:
+            self.nominal_step = np.asarray(nominal_step, dtype=float).reshape(
+                self.rmax.n_actions, self.side.size)
+            self.rmax.nominal = self._nominal
+        self._nominal_cache = None  # (key, tables) of _nominal
 
     def keys(self, S):
         """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
@@ -395,6 +451,8 @@ class CellModel:
         self.rmax.add(c, a, r, c2, terminal, allowed_next)
         if terminal:
             self._goal_from.append(np.asarray(s, dtype=float).reshape(-1))
+            self._goal_to.append(np.asarray(s_next, dtype=float).reshape(-1))
+            self._goal_reward += [float(r), 1.0]
         else:
             length = float(np.linalg.norm(np.asarray(s_next, float) - np.asarray(s, float)))
             self._step = np.maximum(self._step, [length, float(r)])
@@ -402,6 +460,31 @@ class CellModel:
             self._spread(np.asarray(s, dtype=float).reshape(-1), int(a), float(r))
         if self.store is not None:
             self.store.add(s, a, r, s_next, terminal, allowed_next)
+
+    def _nominal(self, n_cells):
+        """``CellRMax.nominal`` for ``nominal_step``: per cell and action the cell a step
+        from its centre ends in, whether a step that ended the episode ended there, the
+        highest reward of a step seen that did not, and the mean reward of those that did."""
+        length, r_hi = self._step
+        key = (n_cells, self._goal_to.n)
+        if self._nominal_cache is None or self._nominal_cache[0] != key:
+            cells = self.rmax.cells
+            keys = np.array(list(itertools.islice(cells, n_cells)),
+                            dtype=float).reshape(n_cells, self.side.size)
+            ends_in = set(self.keys(self._goal_to.view())) if self._goal_to.n else set()
+            nxt = np.full((n_cells, self.rmax.n_actions), -1, dtype=np.int64)
+            ends = np.zeros((n_cells, self.rmax.n_actions), dtype=bool)
+            for a, step in enumerate(self.nominal_step):
+                to = self.keys((keys + 0.5) * self.side + step) if n_cells else []
+                nxt[:, a] = [cells.get(k, -1) for k in to]
+                ends[:, a] = [k in ends_in for k in to]
+            self._nominal_cache = (key, (nxt, ends))
+        nxt, ends = self._nominal_cache[1]
+        if not np.isfinite(r_hi):  # no step seen that did not end the episode
+            nxt = np.full_like(nxt, -1)
+        count = self._goal_reward[1]
+        r_end = self._goal_reward[0] / count if count else 0.0
+        return nxt, ends & (count > 0), float(r_hi) if np.isfinite(r_hi) else 0.0, r_end
 
     def _sync_near(self):
         """Rows of the nearby rewards for the cells the model took in since the last call."""
@@ -636,6 +719,8 @@ class CellModel:
         out = self.rmax.to_arrays(self.PREFIX)
         if out:
             out[self.PREFIX + 'goal_from'] = self._goal_from.view().copy()
+            out[self.PREFIX + 'goal_to'] = self._goal_to.view().copy()
+            out[self.PREFIX + 'goal_reward'] = self._goal_reward.copy()
             out[self.PREFIX + 'step'] = self._step.copy()
         if out and self.reward_radius is not None:
             self._sync_near()
@@ -657,8 +742,27 @@ class CellModel:
             self.rmax.bound = self._untried_values
         self._set_near(arrays)
         self._kernel = self._held = None
+        if self.nominal_step is not None:
+            self.rmax.nominal = self._nominal
+        self._nominal_cache = None
         self._goal_from = _Rows(np.float64, self.side.size)
+        self._goal_to = _Rows(np.float64, self.side.size)
+        self._goal_reward = np.zeros(2)
         self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None
+        # a file written before the ending states were kept has none: a nominal step
+        # into the goal is then valued at the lower bound until the next goal
+        goal_to = np.asarray(arrays.get(self.PREFIX + 'goal_to', np.zeros(0)), float)
+        goal_reward = np.asarray(arrays.get(self.PREFIX + 'goal_reward', np.zeros(2)),
+                                 float).reshape(-1)
+        if (goal_to.size % self.side.size or not np.isfinite(goal_to).all()
+                or goal_reward.size != 2 or not np.isfinite(goal_reward).all()
+                or goal_reward[1] < 0):
+            raise ValueError("model file: the cell model's goal ends are malformed (ending "
+                             f'states of {goal_to.size} values for {self.side.size} '
+                             f'dimensions, reward sum and count {goal_reward.tolist()})')
+        for g in goal_to.reshape(-1, self.side.size):
+            self._goal_to.append(g)
+        self._goal_reward = goal_reward
         if self.PREFIX + 'step' in arrays:
             goals = np.asarray(arrays.get(self.PREFIX + 'goal_from', np.zeros(0)), float)
             step = np.asarray(arrays[self.PREFIX + 'step'], float).reshape(-1)

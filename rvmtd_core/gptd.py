@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from rvmtd_core.cellmodel import CellModel
+from rvmtd_core.cellmodel import CellModel, compass_step
 from rvmtd_core.config import (
     as_dict,
     count,
@@ -56,6 +56,10 @@ class GPTDConfig:
     greedy_focus: float = option(
         1.0, "greedy_kernel: the width of the average over the transitions the kernel "
         "reaches, as a share of its own (as RVMTD's option of the name)", unit_interval)
+    greedy_step: float | None = option(
+        None, "greedy_values='cells': metres of a compass step, along which an untried "
+        "heading from a cell entered is valued (as RVMTD's option of the name); None: "
+        'untried pairs at the lower bound', optional(positive))
     kbrl_variance: float = option(
         0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
         "of the GP's state kernel's variances per dimension", positive)
@@ -65,7 +69,7 @@ class GPTDConfig:
     def __post_init__(self):
         validate(self)
         coerce_floats(self, ('nu', 'gamma', 'sigma', 'kbrl_variance', 'kbrl_min_mass',
-                             'explore_cell', 'greedy_kernel', 'greedy_focus'))
+                             'explore_cell', 'greedy_kernel', 'greedy_focus', 'greedy_step'))
 
 
 class _PrivateEpisode:
@@ -108,7 +112,9 @@ class GPTD(Learner):
             config.explore_cell * np.sqrt(kernel.state_kernel.variances),
             kernel=(None if config.greedy_kernel is None else
                        config.greedy_kernel * np.sqrt(kernel.state_kernel.variances)),
-            kernel_focus=config.greedy_focus)
+            kernel_focus=config.greedy_focus,
+            nominal_step=(None if config.greedy_step is None else compass_step(
+                config.greedy_step, self.n_actions, self.n_dims)))
 
     def q_values(self, s, explore=True):
         return self.q_values_batch(np.asarray(s, dtype=float).reshape(1, -1), explore)[0]

@@ -61,7 +61,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from rvmtd_core.cellmodel import CellModel
+from rvmtd_core.cellmodel import CellModel, compass_step
 from rvmtd_core.config import (
     as_dict,
     count,
@@ -248,6 +248,14 @@ class RVMTDConfig:
         'that passes a doorway from a strip narrower than the kernel is then valued from '
         'where the robot stands, less mixed with the steps that stopped short beside it',
         unit_interval)
+    greedy_step: float | None = option(
+        None, "greedy_values='cells': metres of a compass step (actions as compass headings, "
+        'action k at k 360 / n_actions degrees from the first state dimension towards the '
+        "second, the robot's position): in the deployed values an untried heading from a "
+        "cell entered is valued as a step of this length along it from the cell's centre "
+        '(the highest reward of a step seen plus gamma times the value of the cell it ends '
+        'in), not at the lower bound; None: untried pairs at the lower bound',
+        optional(positive))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -372,7 +380,7 @@ class RVMTDConfig:
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
                              'novelty_cell', 'explore_cell', 'explore_untried',
                              'explore_reward_radius',
-                             'greedy_kernel', 'greedy_focus', 'explore_share',
+                             'greedy_kernel', 'greedy_focus', 'greedy_step', 'explore_share',
                              'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
 
@@ -1412,6 +1420,8 @@ class RVMTD(Learner):
                       kernel=(None if config.greedy_kernel is None
                                  else self._cell_side(config.greedy_kernel)),
                       kernel_focus=config.greedy_focus,
+                      nominal_step=(None if config.greedy_step is None else compass_step(
+                          config.greedy_step, self.n_actions, self.n_dims)),
                       goal_bound=config.explore_goal_bound,
                       goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None

@@ -634,3 +634,86 @@ def test_rvmtd_takes_the_reward_radius_from_its_option(tmp_path):
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     with pytest.raises(ValueError, match='explore_reward_radius'):
         RVMTD(k, nu=0.1, optimistic_value=0.0, explore_reward_radius=0.5)
+
+
+def _square(nominal):
+    """Cells of 1 m in the plane, 8 compass headings, states at the centres: A (0, 0)
+    north to C (0, 1), C east to D (1, 1), D south to B (1, 0), B east into the goal
+    (terminal, reward 0 as it ends); every other step reward -1. East from A, never
+    driven, is one step to B."""
+    from rvmtd_core.cellmodel import CellModel, compass_step
+    m = CellModel(8, 0.9, [1.0, 1.0], optimistic=0.0,
+                  nominal_step=None if not nominal else compass_step(1.0, 8, 2))
+    for s, a, s2 in (((0.5, 0.5), 2, (0.5, 1.5)), ((0.5, 1.5), 0, (1.5, 1.5)),
+                     ((1.5, 1.5), 6, (1.5, 0.5))):
+        m.add(s, a, -1.0, s2, False, [1] * 8)
+    m.add((1.5, 0.5), 0, 0.0, (2.5, 0.5), True)
+    return m
+
+
+def test_compass_step_moves_along_each_heading_over_the_position():
+    from rvmtd_core.cellmodel import compass_step
+    d = compass_step(0.5, 8, 3)
+    assert d.shape == (8, 3) and not d[:, 2].any()
+    assert d[0].tolist() == pytest.approx([0.5, 0.0, 0.0])
+    assert d[2].tolist() == pytest.approx([0.0, 0.5, 0.0], abs=1e-12)
+    assert d[5].tolist() == pytest.approx([-0.5 / np.sqrt(2)] * 2 + [0.0])
+    with pytest.raises(ValueError, match='two position dimensions'):
+        compass_step(0.5, 8, 1)
+
+
+def test_nominal_step_values_an_untried_heading_by_the_cell_its_step_ends_in(tmp_path):
+    from rvmtd_core.cellmodel import CellModel
+    g = 0.9
+    plain, nominal = _square(False), _square(True)
+    low = plain.rmax.pessimistic()
+    A, C, D = [0.5, 0.5], [0.5, 1.5], [1.5, 1.5]
+    QA = plain.greedy_values([A], None)[0]
+    assert QA[2] == pytest.approx(-1.0 + g * (-1.0 + g * (-1.0 + g * 0.0)))
+    assert QA[0] == pytest.approx(low)
+    QA = nominal.greedy_values([A], None)[0]
+    # east from A: one step to B, whose value is the goal step's
+    assert QA[0] == pytest.approx(-1.0 + g * 0.0)
+    # west from A ends in a cell never entered: the lower bound
+    assert QA[4] == pytest.approx(low)
+    # south-east from D (1.5, 1.5) + (0.71, -0.71) ends in the cell the goal step ended
+    # in: that step's reward
+    assert nominal.greedy_values([D], None)[0, 7] == pytest.approx(0.0)
+    # the tried pair keeps its transitions, valued by where they lead: north from A to
+    # C, from which south-east is one step to B
+    assert nominal.greedy_values([C], None)[0, 7] == pytest.approx(-1.0 + g * 0.0)
+    assert QA[2] == pytest.approx(-1.0 + g * (-1.0 + g * 0.0))
+    # R-max's optimistic values are not changed by it
+    assert np.array_equal(plain.explore_values([A, C, D]), nominal.explore_values([A, C, D]))
+    # the goal steps' ends go into the model file and come back
+    again = CellModel(8, g, [1.0, 1.0], optimistic=0.0, nominal_step=nominal.nominal_step)
+    again.set_arrays(nominal.to_arrays())
+    assert again.greedy_values([D], None)[0] == pytest.approx(
+        nominal.greedy_values([D], None)[0])
+    arrays = nominal.to_arrays()
+    arrays[CellModel.PREFIX + 'goal_reward'] = np.array([0.0, -1.0])
+    with pytest.raises(ValueError, match='goal ends'):
+        again.set_arrays(arrays)
+
+
+def test_rvmtd_and_gptd_value_untried_headings_by_a_step_from_their_option(tmp_path):
+    from rvmtd_core.gptd import GPTD
+    from rvmtd_ros.experiment import nav_kernel_parts
+
+    k = StateActionKernel(GaussianKernel([1.0, 1.0]), nav_kernel_parts()[0])
+    made = [RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                  greedy_values='cells', explore_cell=1.0, greedy_step=1.0),
+            GPTD(k, gamma=0.9, greedy_values='cells', explore_cell=1.0, greedy_step=1.0)]
+    for L in made:
+        L.begin_episode()
+        L.update([0.5, 0.5], 2, -1.0, [0.5, 1.5], 0, False, allowed_next=[1] * 8)
+        L.update([0.5, 1.5], 0, -1.0, [1.5, 1.5], 6, False, allowed_next=[1] * 8)
+        L.update([1.5, 1.5], 6, -1.0, [1.5, 0.5], 0, False, allowed_next=[1] * 8)
+        L.update([1.5, 0.5], 0, 0.0, [2.5, 0.5], 0, True)
+        L.end_episode()
+        assert L.q_values([0.5, 0.5], explore=False)[0] == pytest.approx(-1.0)
+        save_model(tmp_path / 'm.npz', L)
+        again, _ = load_model(tmp_path / 'm.npz')
+        assert again.q_values([0.5, 0.5], explore=False)[0] == pytest.approx(-1.0)
+    with pytest.raises(ValueError, match='greedy_step'):
+        RVMTD(k, greedy_step=-0.5)
