@@ -10,7 +10,8 @@ the transitions (``greedy_values='kbrl'``); one the file lacks is left out.
 (its own, or those of its ``'kbrl'`` store), ``'cells:W:K'`` with at most ``K`` sweeps of
 the fixed point (0: one step on the cell values), ``'cells:W:fF'`` (or ``'cells:W:K:fF'``)
 with ``greedy_focus=F`` (``f0``: the nearest transition's value in place of the kernel
-average).
+average); a further ``:sL`` values untried headings as a compass step of ``L`` metres
+(``greedy_step=L``).
 
     cd bench && python bench_redeploy.py DIR --greedy-values kbrl cells cells:0.07
 """
@@ -26,22 +27,24 @@ import os
 import numpy as np
 from bench_nav import world_path
 from bench_targets import greedy_row
-from rvmtd_core.cellmodel import CellModel
+from rvmtd_core.cellmodel import CellModel, compass_step
 from rvmtd_core.persistence import load_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
 
 
 def parse(greedy_values):
-    """``(greedy values, [W[, K]], focus)`` of a deployment (see the module)."""
+    """``(greedy values, [W[, K]], focus, step)`` of a deployment (see the module)."""
     gv, *kernel = greedy_values.split(':')
     focus = [float(k[1:]) for k in kernel if k.startswith('f')]
-    return gv, [k for k in kernel if not k.startswith('f')], focus[-1] if focus else 1.0
+    step = [float(k[1:]) for k in kernel if k.startswith('s')]
+    return (gv, [k for k in kernel if k[:1] not in ('f', 's')], focus[-1] if focus else 1.0,
+            step[-1] if step else None)
 
 
 def deployable(learner, greedy_values):
     """Whether ``learner`` holds what ``greedy_values`` deploys."""
-    gv, kernel, _ = parse(greedy_values)
+    gv, kernel, _, _ = parse(greedy_values)
     need = {'cells': 'cell_model_', 'kbrl': 'greedy_kbrl_'}.get(gv)
     if need is not None and getattr(learner, need, None) is None:
         return False
@@ -60,18 +63,26 @@ def transitions(learner):
 
 def deploy(learner, greedy_values):
     """Set ``learner`` to deploy ``greedy_values`` (see the module)."""
-    gv, kernel, focus = parse(greedy_values)
+    gv, kernel, focus, step = parse(greedy_values)
     config = dataclasses.replace(learner.config, greedy_values=gv,
                                  greedy_kernel=float(kernel[0]) if kernel else None,
-                                 greedy_focus=focus)
+                                 greedy_focus=focus, greedy_step=step)
     if gv == 'cells':
         old = learner.cell_model_
         sd = np.sqrt(learner.kernel.state_kernel.variances)
-        cells = CellModel(old.rmax.n_actions, old.rmax.gamma, old.side, old.rmax.optimistic,
+        n_actions = old.rmax.n_actions
+        cells = CellModel(n_actions, old.rmax.gamma, old.side, old.rmax.optimistic,
                           kernel=None if not kernel else config.greedy_kernel * sd,
                           kernel_focus=focus,
+                          nominal_step=(None if step is None else
+                                        compass_step(step, n_actions, old.side.size)),
                           **({'max_sweeps': int(kernel[1])} if len(kernel) > 1 else {}))
+        # what the cell model learned beside the counts: the goal steps and step bounds
+        for name in ('_goal_from', '_goal_to', '_goal_reward', '_step'):
+            setattr(cells, name, getattr(old, name))
         cells.rmax = old.rmax
+        cells.rmax.nominal = None if step is None else cells._nominal
+        cells.rmax._solutions.pop('pessimistic', None)
         if kernel:
             cells.store = transitions(learner)
         learner.cell_model_ = cells

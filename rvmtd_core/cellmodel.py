@@ -118,12 +118,6 @@ class CellRMax:
         #: pair per cell ``(n_cells,)`` or per pair ``(n_cells, n_actions)`` in place of
         #: ``optimistic`` (at most it)
         self.bound = None
-        #: ``None``, or a function of the number of cells giving, per (cell, action), where
-        #: an untried pair's step would lead: ``(next cell index or -1, ends the episode,
-        #: reward of the step, reward of a step that ends it)``; the pessimistic solution
-        #: then values an untried pair as that step (``-1``, not ending it: the lower
-        #: bound)
-        self.nominal = None
 
     def _cell(self, key):
         i = self.cells.get(key)
@@ -197,8 +191,6 @@ class CellRMax:
         n_cells, n_pairs = len(self.cells), self._count.n
         if untried is not None:
             untried = self.pessimistic()
-            if self.nominal is not None:
-                untried = self._nominal_values(untried, n_cells)
         elif self.bound is None:
             untried = self.optimistic
         else:
@@ -214,8 +206,7 @@ class CellRMax:
         pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
-        V = np.full(n_cells, self.pessimistic() if callable(untried) else
-                    untried if np.ndim(untried) < 2 else untried.max(1))
+        V = np.full(n_cells, untried if np.ndim(untried) < 2 else untried.max(1))
         V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
         V[:V0.size] = V0
         for _ in range(self.max_iter):
@@ -227,29 +218,14 @@ class CellRMax:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = np.full((n_cells, self.n_actions), untried(V) if callable(untried)
-                    else _per_pair(untried))
+        Q = np.full((n_cells, self.n_actions), _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         self._solutions[key] = (self._version, V, Q)
         return Q
 
-    def _nominal_values(self, low, n_cells):
-        """The untried pairs' values as a function of the cell values ``V``: each the
-        reward of its step (see ``nominal``) plus ``gamma V`` of the cell it leads to,
-        the reward of an ending step where it ends the episode, ``low`` where it leads
-        to no cell of the model."""
-        nxt, ends, r, r_end = self.nominal(n_cells)
-        known = nxt >= 0
-        at = np.maximum(nxt, 0)
-
-        def values(V):
-            return np.where(ends, r_end, np.where(known, r + self.gamma * V[at], low))
-        return values
-
     def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
                 arrived, untried):
-        Q = np.full((arrived.size, self.n_actions), untried(V) if callable(untried)
-                    else _per_pair(untried))
+        Q = np.full((arrived.size, self.n_actions), _per_pair(untried))
         Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
         best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
         V_new = Q.max(1)
@@ -257,6 +233,21 @@ class CellRMax:
         V_new[met] = (np.bincount(pat_cell, pat_w * best, minlength=arrived.size)[met]
                       / arrived[met])
         return V_new
+
+    def cell_values(self, untried=None):
+        """The cell values ``V`` ``(n_cells,)`` of :meth:`solve`'s solution (``untried``:
+        as there): per cell the best allowed pair's value, averaged over the action masks
+        the robot arrived there with."""
+        if not self.cells:
+            return np.zeros(0)
+        self.solve(untried)
+        return self._solutions[untried or 'optimistic'][1]
+
+    def tried(self):
+        """Which pairs were tried: ``(n_cells, n_actions)`` booleans."""
+        out = np.zeros((len(self.cells), self.n_actions), dtype=bool)
+        out[self._pair_cell.view(), self._pair_action.view()] = True
+        return out
 
     def q_values(self, keys, untried=None, unseen=None):
         """``Q`` ``(m, n_actions)`` of the cells ``keys``: the solution's (``untried``: see
@@ -382,15 +373,20 @@ class CellModel:
         the steps from where the robot stands. Every focus gives an averager (weights
         that sum to 1), so the fixed point stays that of a contraction.
     :param nominal_step: ``None``, or the displacement of each action's step in state
-        units ``(n_actions, d)``: in the deployed (pessimistic) values an untried pair of a
-        cell entered is valued as that step from the cell's centre, the highest reward of
-        a step seen that did not end the episode plus ``gamma`` times the value of the cell
-        the step ends in (a cell a step that ended the episode ended in: the mean reward of
-        such steps), in place of the lower bound (which it keeps where the step ends in a
-        cell never entered). Tried pairs keep their data; the headings the sensors block
-        are masked where the robot stands. So a heading never driven from a cell is not
-        ruled out where a step along it is known to lead somewhere better: the robot
-        knows what a step of its own does in free space, the data what the world does.
+        units ``(n_actions, d)``: where the deployed values are read at a state ``s`` of a
+        cell entered, an action never tried from that cell is worth at least its step
+        from ``s``: the highest reward of a step seen that did not end the episode plus
+        ``gamma`` times the value of the cell ``s + step`` lies in (in a cell a step that
+        ended the episode ended in, the mean reward of those steps; in a cell never
+        entered, nothing more than the lower bound). Only at the read, and not in the
+        values :meth:`hold` keeps (training's): the fixed point keeps untried pairs at the
+        lower bound, so an idealised step does not spread through the values of the cells
+        around it, and training drives what the data alone say (with the step in training
+        as well, the paths came out better on some worlds and worse on others, by as much
+        as the spread between seeds). The headings the sensors block are masked where the
+        robot stands. So a heading never driven from a cell is not ruled
+        out where a step along it is known to lead somewhere better: the robot knows what
+        a step of its own does in free space, the data what the world does.
     """
 
     PREFIX = 'explore_cells_'
@@ -433,13 +429,10 @@ class CellModel:
         if not 0.0 <= self.kernel_focus <= 1.0:
             raise ValueError(f'kernel_focus must be in [0, 1], got {kernel_focus!r}')
         self._kernel = None  # (version, [(tree, indices) per action], y)
-        self._held = None    # (cell values, kernel solution) kept by hold()
-        self.nominal_step = None
-        if nominal_step is not None:
-            self.nominal_step = np.asarray(nominal_step, dtype=float).reshape(
-                self.rmax.n_actions, self.side.size)
-            self.rmax.nominal = self._nominal
-        self._nominal_cache = None  # (key, tables) of _nominal
+        self._held = None    # (cell Q, cell V, kernel solution) kept by hold()
+        self.nominal_step = None if nominal_step is None else np.asarray(
+            nominal_step, dtype=float).reshape(self.rmax.n_actions, self.side.size)
+        self._nominal_cache = None  # (version, tables) of _nominal_tables
 
     def keys(self, S):
         """The cells of states ``S`` ``(m, d)``, as tuples of integers."""
@@ -461,30 +454,45 @@ class CellModel:
         if self.store is not None:
             self.store.add(s, a, r, s_next, terminal, allowed_next)
 
-    def _nominal(self, n_cells):
-        """``CellRMax.nominal`` for ``nominal_step``: per cell and action the cell a step
-        from its centre ends in, whether a step that ended the episode ended there, the
-        highest reward of a step seen that did not, and the mean reward of those that did."""
+    def _nominal(self, S, Q, V):
+        """Raise ``Q`` ``(m, n_actions)`` read at ``S`` to ``nominal_step``'s value of
+        each action never tried from the cell of its state (see ``nominal_step``); ``V``
+        the cell values the read is of."""
         length, r_hi = self._step
-        key = (n_cells, self._goal_to.n)
-        if self._nominal_cache is None or self._nominal_cache[0] != key:
-            cells = self.rmax.cells
-            keys = np.array(list(itertools.islice(cells, n_cells)),
-                            dtype=float).reshape(n_cells, self.side.size)
-            ends_in = set(self.keys(self._goal_to.view())) if self._goal_to.n else set()
-            nxt = np.full((n_cells, self.rmax.n_actions), -1, dtype=np.int64)
-            ends = np.zeros((n_cells, self.rmax.n_actions), dtype=bool)
-            for a, step in enumerate(self.nominal_step):
-                to = self.keys((keys + 0.5) * self.side + step) if n_cells else []
-                nxt[:, a] = [cells.get(k, -1) for k in to]
-                ends[:, a] = [k in ends_in for k in to]
-            self._nominal_cache = (key, (nxt, ends))
-        nxt, ends = self._nominal_cache[1]
-        if not np.isfinite(r_hi):  # no step seen that did not end the episode
-            nxt = np.full_like(nxt, -1)
+        rm = self.rmax
+        if not np.isfinite(r_hi) or not V.size:
+            return Q
+        here = np.array([rm.cells.get(k, -1) for k in self.keys(S)], dtype=np.int64)
+        here = np.where(here < V.size, here, -1)
+        if not (here >= 0).any():
+            return Q
+        tried, ends_in = self._nominal_tables()
+        untried = ~tried[np.maximum(here, 0)] & (here >= 0)[:, None]
+        rows, actions = np.nonzero(untried)
+        if not rows.size:
+            return Q
         count = self._goal_reward[1]
-        r_end = self._goal_reward[0] / count if count else 0.0
-        return nxt, ends & (count > 0), float(r_hi) if np.isfinite(r_hi) else 0.0, r_end
+        r_end = self._goal_reward[0] / count if count else None
+        to = self.keys(S[rows] + self.nominal_step[actions])
+        for i, a, key in zip(rows, actions, to):
+            if r_end is not None and key in ends_in:
+                value = r_end
+            else:
+                j = rm.cells.get(key, -1)
+                if not 0 <= j < V.size:
+                    continue
+                value = r_hi + rm.gamma * V[j]
+            Q[i, a] = max(Q[i, a], value)
+        return Q
+
+    def _nominal_tables(self):
+        """Which (cell, action) pairs were tried, and the cells a step that ended the
+        episode ended in; kept while no transition is added."""
+        key = (self.rmax._version, self._goal_to.n)
+        if self._nominal_cache is None or self._nominal_cache[0] != key:
+            ends_in = set(self.keys(self._goal_to.view())) if self._goal_to.n else set()
+            self._nominal_cache = (key, (self.rmax.tried(), ends_in))
+        return self._nominal_cache[1]
 
     def _sync_near(self):
         """Rows of the nearby rewards for the cells the model took in since the last call."""
@@ -614,10 +622,11 @@ class CellModel:
         if held:
             if self._held is None:
                 self.hold()
-            Qc, solution = self._held
+            Qc, Vc, solution = self._held
             Q = self.rmax.rows_of(Qc, self.keys(S), np.nan)
         else:
             Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
+            Vc = self.rmax.cell_values('pessimistic')
             solution = self._stored_solution()
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
@@ -632,6 +641,8 @@ class CellModel:
                 near = mass >= self.KERNEL_MASS
                 if near.any():
                     Q[near, a] = self._average(W[near], mass[near]) @ y[mine]
+        if self.nominal_step is not None and not held:
+            Q = self._nominal(S, Q, Vc)
         return Q
 
     def hold(self):
@@ -640,7 +651,8 @@ class CellModel:
         solves once, not after every step."""
         Qc = (self.rmax.solve('pessimistic').copy() if self.rmax.cells
               else np.zeros((0, self.rmax.n_actions)))
-        self._held = (Qc, self._stored_solution())
+        self._held = (Qc, self.rmax.cell_values('pessimistic').copy(),
+                      self._stored_solution())
 
     def _stored_solution(self):
         """:meth:`_kernel_solution`, or ``None`` while no transition is stored."""
@@ -741,10 +753,7 @@ class CellModel:
         if self.goal_bound or self.reward_radius is not None:
             self.rmax.bound = self._untried_values
         self._set_near(arrays)
-        self._kernel = self._held = None
-        if self.nominal_step is not None:
-            self.rmax.nominal = self._nominal
-        self._nominal_cache = None
+        self._kernel = self._held = self._nominal_cache = None
         self._goal_from = _Rows(np.float64, self.side.size)
         self._goal_to = _Rows(np.float64, self.side.size)
         self._goal_reward = np.zeros(2)

@@ -57,9 +57,10 @@ class GPTDConfig:
         1.0, "greedy_kernel: the width of the average over the transitions the kernel "
         "reaches, as a share of its own (as RVMTD's option of the name)", unit_interval)
     greedy_step: float | None = option(
-        None, "greedy_values='cells': metres of a compass step, along which an untried "
-        "heading from a cell entered is valued (as RVMTD's option of the name); None: "
-        'untried pairs at the lower bound', optional(positive))
+        None, "greedy_values='cells': metres of a compass step, along which a heading "
+        "never tried from the state's cell is valued where the deployed values are read "
+        "(as RVMTD's option of the name); None: untried pairs at the lower bound",
+        optional(positive))
     kbrl_variance: float = option(
         0.075, "'kbrl' greedy values: variance of the Gaussian state kernel, as a multiple "
         "of the GP's state kernel's variances per dimension", positive)

@@ -251,10 +251,12 @@ class RVMTDConfig:
     greedy_step: float | None = option(
         None, "greedy_values='cells': metres of a compass step (actions as compass headings, "
         'action k at k 360 / n_actions degrees from the first state dimension towards the '
-        "second, the robot's position): in the deployed values an untried heading from a "
-        "cell entered is valued as a step of this length along it from the cell's centre "
-        '(the highest reward of a step seen plus gamma times the value of the cell it ends '
-        'in), not at the lower bound; None: untried pairs at the lower bound',
+        "second, the robot's position): where the deployed values are read (not in "
+        "training's, exploit_values='greedy'), a heading never tried from the state's cell "
+        'is worth at least a step of this length along it from the state (the highest '
+        'reward of a step seen plus gamma times the value of the cell it ends in), not the '
+        'lower bound; the fixed point keeps the bound, so the idealised step does not '
+        'spread to the cells around; None: untried pairs at the lower bound',
         optional(positive))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '

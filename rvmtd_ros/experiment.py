@@ -25,6 +25,7 @@ from rvmtd_core.presets import get_preset as _get_preset
 from rvmtd_core.rvmtd import RVMTDConfig
 from rvmtd_ros.evaluate import evaluate_greedy
 from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.task import ControllerConfig
 from sim_bridge.worlds import load_world
 
 #: The navigation learner's settings, headless and in the learner node: the paper's
@@ -69,13 +70,17 @@ NAV_ACTION_SHIFT = 0.5
 #: 100th goal one episode in four still explores (``explore_share``): the deployed paths
 #: keep gaining R-max's tries, 5 points within 10% of the optimum on S1 and 4 on S2 over
 #: 10 seeds, for 10-25 of the return; 0.125 and 0.5 gained nothing, so part of it may
-#: be chance (docs/RESULTS.md section 87).
+#: be chance (docs/RESULTS.md section 87). Where the policy is deployed, a heading never
+#: tried from the robot's cell is worth at least a compass step along it from where the
+#: robot stands (``greedy_step``; training's exploitation keeps the data's values): S1's
+#: wide rooms leave headings untried that lead straight on (docs/RESULTS.md section 91).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
                     'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
                     'explore_cell': 0.25, 'explore_goal_bound': True, 'greedy_values': 'cells',
-                    'greedy_kernel': 0.07, 'greedy_focus': 0.35, 'explore_goals': 100,
+                    'greedy_kernel': 0.07, 'greedy_focus': 0.35,
+                    'greedy_step': ControllerConfig.step_length, 'explore_goals': 100,
                     'explore_share': 0.25, 'exploit_values': 'greedy',
                     'guard_training': True}
 

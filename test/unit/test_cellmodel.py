@@ -679,10 +679,22 @@ def test_nominal_step_values_an_untried_heading_by_the_cell_its_step_ends_in(tmp
     # south-east from D (1.5, 1.5) + (0.71, -0.71) ends in the cell the goal step ended
     # in: that step's reward
     assert nominal.greedy_values([D], None)[0, 7] == pytest.approx(0.0)
-    # the tried pair keeps its transitions, valued by where they lead: north from A to
-    # C, from which south-east is one step to B
+    # from C, south-east is one step to B; but only where the values are read: the
+    # fixed point keeps untried pairs at the bound, so north from A, to C, is still worth
+    # the way driven
     assert nominal.greedy_values([C], None)[0, 7] == pytest.approx(-1.0 + g * 0.0)
-    assert QA[2] == pytest.approx(-1.0 + g * (-1.0 + g * 0.0))
+    assert QA[2] == pytest.approx(-1.0 + g * (-1.0 + g * (-1.0 + g * 0.0)))
+    # read from where the robot stands, not from the cell's centre: east from
+    # (0.9, 0.5) ends at (1.9, 0.5), still B; from (0.05, 0.95) north-east ends at
+    # (0.76, 1.66), C
+    assert nominal.greedy_values([[0.9, 0.5]], None)[0, 0] == pytest.approx(-1.0)
+    assert nominal.greedy_values([[0.05, 0.95]], None)[0, 1] == pytest.approx(
+        -1.0 + g * (-1.0 + g * (-1.0 + g * 0.0)))
+    # the held values (training's) are those of the data alone
+    nominal.hold()
+    assert nominal.greedy_values([A], None, held=True)[0] == pytest.approx(
+        plain.greedy_values([A], None)[0])
+    assert nominal.greedy_values([A], None)[0] == pytest.approx(QA)
     # R-max's optimistic values are not changed by it
     assert np.array_equal(plain.explore_values([A, C, D]), nominal.explore_values([A, C, D]))
     # the goal steps' ends go into the model file and come back
