@@ -746,6 +746,13 @@ class CellModel:
             out.update(self.store.to_arrays(self.STORE_PREFIX))
         return out
 
+    def _state_rows(self, values):
+        """Growing rows of the states ``values`` (flat, ``d`` values a state)."""
+        rows = _Rows(np.float64, self.side.size)
+        for g in np.reshape(values, (-1, self.side.size)):
+            rows.append(g)
+        return rows
+
     def set_arrays(self, arrays):
         """Take back :meth:`to_arrays`'s counts (and with ``kernel``, the transitions;
         a file written without them deploys on the cells alone until new ones come)."""
@@ -754,9 +761,7 @@ class CellModel:
             self.rmax.bound = self._untried_values
         self._set_near(arrays)
         self._kernel = self._held = self._nominal_cache = None
-        self._goal_from = _Rows(np.float64, self.side.size)
-        self._goal_to = _Rows(np.float64, self.side.size)
-        self._goal_reward = np.zeros(2)
+        self._goal_from = self._state_rows(np.zeros(0))
         self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None
         # a file written before the ending states were kept has none: a nominal step
         # into the goal is then valued at the lower bound until the next goal
@@ -769,8 +774,7 @@ class CellModel:
             raise ValueError("model file: the cell model's goal ends are malformed (ending "
                              f'states of {goal_to.size} values for {self.side.size} '
                              f'dimensions, reward sum and count {goal_reward.tolist()})')
-        for g in goal_to.reshape(-1, self.side.size):
-            self._goal_to.append(g)
+        self._goal_to = self._state_rows(goal_to)
         self._goal_reward = goal_reward
         if self.PREFIX + 'step' in arrays:
             goals = np.asarray(arrays.get(self.PREFIX + 'goal_from', np.zeros(0)), float)
@@ -780,8 +784,7 @@ class CellModel:
                 raise ValueError("model file: the cell model's goal states or step "
                                  f'bounds are malformed (goal states of {goals.size} values '
                                  f'for {self.side.size} dimensions, {step.size} step bounds)')
-            for g in goals.reshape(-1, self.side.size):
-                self._goal_from.append(g)
+            self._goal_from = self._state_rows(goals)
             self._step = step
         if self.store is not None:
             self.store = TransitionStore(self.side.size, self.rmax.n_actions)
