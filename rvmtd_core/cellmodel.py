@@ -384,9 +384,9 @@ class CellModel:
         around it, and training drives what the data alone say (with the step in training
         as well, the paths came out better on some worlds and worse on others, by as much
         as the spread between seeds). The headings the sensors block are masked where the
-        robot stands. So a heading never driven from a cell is not ruled
-        out where a step along it is known to lead somewhere better: the robot knows what
-        a step of its own does in free space, the data what the world does.
+        robot stands. So a heading never driven from a cell is not ruled out where a step
+        along it is known to lead somewhere better: the robot knows what a step of its own
+        does in free space, the data what the world does.
     """
 
     PREFIX = 'explore_cells_'
@@ -458,7 +458,7 @@ class CellModel:
         """Raise ``Q`` ``(m, n_actions)`` read at ``S`` to ``nominal_step``'s value of
         each action never tried from the cell of its state (see ``nominal_step``); ``V``
         the cell values the read is of."""
-        length, r_hi = self._step
+        r_hi = self._step[1]
         rm = self.rmax
         if not np.isfinite(r_hi) or not V.size:
             return Q
