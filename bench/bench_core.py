@@ -28,13 +28,15 @@ def _job(args):
     env, method, seed, episodes, options, epsilon, nu = args
     preset = PRESETS[env]
     eps0 = (0.0 if method == 'rvmtd' else 0.1) if epsilon is None else epsilon
+    opts = dict(preset_learner_opts(preset, method),
+                **(options if method.startswith('rvmtd') else {}))
+    gamma = opts.pop('gamma', 0.99)  # --set gamma=G as well
     t0 = time.perf_counter()
-    rows, _ = run_seed(preset, env, method, seed, episodes, gamma=0.99,
+    rows, _ = run_seed(preset, env, method, seed, episodes, gamma=gamma,
                        nu=preset.nu if nu is None else nu,
                        state_variances=preset.state_variances,
                        schedule=EpsilonSchedule(eps0, 0.9, 0.0), eval_every=1,
-                       learner_opts=dict(preset_learner_opts(preset, method),
-                                         **(options if method.startswith('rvmtd') else {})))
+                       learner_opts=opts)
     return rows, time.perf_counter() - t0
 
 
