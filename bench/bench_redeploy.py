@@ -81,8 +81,6 @@ def deploy(learner, greedy_values):
         for name in ('_goal_from', '_goal_to', '_goal_reward', '_step'):
             setattr(cells, name, getattr(old, name))
         cells.rmax = old.rmax
-        cells.rmax.nominal = None if step is None else cells._nominal
-        cells.rmax._solutions.pop('pessimistic', None)
         if kernel:
             cells.store = transitions(learner)
         learner.cell_model_ = cells

@@ -429,7 +429,7 @@ class CellModel:
         if not 0.0 <= self.kernel_focus <= 1.0:
             raise ValueError(f'kernel_focus must be in [0, 1], got {kernel_focus!r}')
         self._kernel = None  # (version, [(tree, indices) per action], y)
-        self._held = None    # (cell Q, cell V, kernel solution) kept by hold()
+        self._held = None    # (cell values, kernel solution) kept by hold()
         self.nominal_step = None if nominal_step is None else np.asarray(
             nominal_step, dtype=float).reshape(self.rmax.n_actions, self.side.size)
         self._nominal_cache = None  # (version, tables) of _nominal_tables
@@ -622,11 +622,10 @@ class CellModel:
         if held:
             if self._held is None:
                 self.hold()
-            Qc, Vc, solution = self._held
+            Qc, solution = self._held
             Q = self.rmax.rows_of(Qc, self.keys(S), np.nan)
         else:
             Q = self.rmax.q_values(self.keys(S), 'pessimistic', np.nan)
-            Vc = self.rmax.cell_values('pessimistic')
             solution = self._stored_solution()
         unseen = np.isnan(Q[:, 0])
         if unseen.any():
@@ -642,7 +641,7 @@ class CellModel:
                 if near.any():
                     Q[near, a] = self._average(W[near], mass[near]) @ y[mine]
         if self.nominal_step is not None and not held:
-            Q = self._nominal(S, Q, Vc)
+            Q = self._nominal(S, Q, self.rmax.cell_values('pessimistic'))
         return Q
 
     def hold(self):
@@ -651,8 +650,7 @@ class CellModel:
         solves once, not after every step."""
         Qc = (self.rmax.solve('pessimistic').copy() if self.rmax.cells
               else np.zeros((0, self.rmax.n_actions)))
-        self._held = (Qc, self.rmax.cell_values('pessimistic').copy(),
-                      self._stored_solution())
+        self._held = (Qc, self._stored_solution())
 
     def _stored_solution(self):
         """:meth:`_kernel_solution`, or ``None`` while no transition is stored."""
