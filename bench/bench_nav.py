@@ -34,7 +34,7 @@ import numpy as np
 from rvmtd_core import experiment as core
 from rvmtd_core import presets, results
 from rvmtd_core.control import run_episode
-from rvmtd_core.persistence import load_model
+from rvmtd_core.persistence import load_model, save_model
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros import experiment as nav
 from rvmtd_ros.evaluate import evaluate_greedy
@@ -138,8 +138,12 @@ def _kernel_fields(kernel):
     return out
 
 
-def _headless(world, method, seed, episodes, starts):
+def _headless(world, method, seed, episodes, starts, save_dir=None):
     rows, learner, wall = train_headless(world, method, seed, episodes)
+    if save_dir and method != TABULAR:
+        os.makedirs(save_dir, exist_ok=True)
+        name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
+        save_model(os.path.join(save_dir, name), learner)
     ev = evaluate_greedy(learner, world_path(world), starts)
     return rows, wall, ev
 
@@ -218,26 +222,40 @@ def main():
     ap.add_argument('--ros', action='store_true', help='also train over ROS in lockstep')
     ap.add_argument('--ros-seeds', type=int, default=None, help='seeds over ROS (default all)')
     ap.add_argument('--out', default=None)
+    ap.add_argument('--save-models', default=None, metavar='DIR',
+                    help="save each seed's trained learner (not the tabular baseline's) "
+                         'as DIR/<world>_<method>_s<seed>.npz')
     a = ap.parse_args()
     out = a.out or tempfile.mkdtemp(prefix='bench_nav_')
+    os.makedirs(out, exist_ok=True)
     summary = {}
-    for world in a.worlds:
-        for method in a.methods:
-            with ProcessPoolExecutor(a.jobs) as pool:
-                runs = list(pool.map(_headless, *zip(*[
-                    (world, method, s, a.episodes, a.starts) for s in range(a.seeds)])))
+    cells = [(world, method) for world in a.worlds for method in a.methods]
+    # one pool over every run, so that no core idles between a world's seeds; the figures
+    # are printed (and the summary written) per world and method, in order, as they finish
+    with ProcessPoolExecutor(a.jobs) as pool:
+        futures = {cell: [pool.submit(_headless, *cell, s, a.episodes, a.starts,
+                                      a.save_models) for s in range(a.seeds)]
+                   for cell in cells}
+        for world, method in cells:
+            runs = [f.result() for f in futures[(world, method)]]
             d = os.path.join(out, f'{world}_{method}_headless')
             os.makedirs(d, exist_ok=True)
             results.write_results(os.path.join(d, 'results.csv'), [r for rs, _, _ in runs
                                                                  for r in rs])
             summary[f'{world}/{method}/headless'] = _report(f'{world} {method} headless', runs)
-            if a.ros:
-                n = a.seeds if a.ros_seeds is None else a.ros_seeds
-                runs = [_ros(world, method, s, a.episodes, a.starts, out) for s in range(n)]
-                summary[f'{world}/{method}/ros'] = _report(f'{world} {method} ROS', runs)
+            _write_summary(out, summary)
+    if a.ros:
+        for world, method in cells:
+            n = a.seeds if a.ros_seeds is None else a.ros_seeds
+            runs = [_ros(world, method, s, a.episodes, a.starts, out) for s in range(n)]
+            summary[f'{world}/{method}/ros'] = _report(f'{world} {method} ROS', runs)
+            _write_summary(out, summary)
+    print(f'files in {out}')
+
+
+def _write_summary(out, summary):
     with open(os.path.join(out, 'summary.json'), 'w') as f:
         json.dump(summary, f, indent=1)
-    print(f'files in {out}')
 
 
 if __name__ == '__main__':
