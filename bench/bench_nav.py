@@ -138,12 +138,18 @@ def _kernel_fields(kernel):
     return out
 
 
+def save_trained(save_dir, world, method, seed, learner):
+    """Save a trained learner as ``save_dir/<world>_<method>_s<seed>.npz`` (the names
+    ``bench_redeploy.py`` reads)."""
+    os.makedirs(save_dir, exist_ok=True)
+    name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
+    save_model(os.path.join(save_dir, name), learner)
+
+
 def _headless(world, method, seed, episodes, starts, save_dir=None):
     rows, learner, wall = train_headless(world, method, seed, episodes)
     if save_dir and method != TABULAR:
-        os.makedirs(save_dir, exist_ok=True)
-        name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
-        save_model(os.path.join(save_dir, name), learner)
+        save_trained(save_dir, world, method, seed, learner)
     ev = evaluate_greedy(learner, world_path(world), starts)
     return rows, wall, ev
 

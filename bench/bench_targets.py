@@ -17,10 +17,9 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from bench_nav import ALL_WORLDS, parse_set, train_headless, world_path
+from bench_nav import ALL_WORLDS, parse_set, save_trained, train_headless, world_path
 from rvmtd_core.control import EpsilonSchedule
 from rvmtd_core.kbrl import KBRLPolicy
-from rvmtd_core.persistence import save_model
 from rvmtd_core.sparse_bayes import FastRVM
 from rvmtd_core.threads import limit_blas_threads
 from rvmtd_ros.evaluate import evaluate_greedy
@@ -111,9 +110,7 @@ def run(world, method, seed, episodes, targets=None, starts=30, options=None, ep
                                          if eval_last > 1 or eval_every else None)
     wall -= eval_s[0]
     if save_dir:
-        os.makedirs(save_dir, exist_ok=True)
-        name = f'{os.path.splitext(os.path.basename(world))[0]}_{method}_s{seed}.npz'
-        save_model(os.path.join(save_dir, name), learner)
+        save_trained(save_dir, world, method, seed, learner)
     ev = evaluate(learner)
     extra = {}
     if loop_cells:

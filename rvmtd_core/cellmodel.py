@@ -463,7 +463,6 @@ class CellModel:
         if not np.isfinite(r_hi) or not V.size:
             return Q
         here = np.array([rm.cells.get(k, -1) for k in self.keys(S)], dtype=np.int64)
-        here = np.where(here < V.size, here, -1)
         if not (here >= 0).any():
             return Q
         tried, ends_in = self._nominal_tables()
@@ -479,7 +478,7 @@ class CellModel:
                 value = r_end
             else:
                 j = rm.cells.get(key, -1)
-                if not 0 <= j < V.size:
+                if j < 0:
                     continue
                 value = r_hi + rm.gamma * V[j]
             Q[i, a] = max(Q[i, a], value)
