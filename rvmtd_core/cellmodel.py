@@ -109,6 +109,8 @@ class CellRMax:
         self._count, self._reward = _Rows(np.float64), _Rows(np.float64)
         self._edge_pair, self._edge_next = _Rows(np.int64), _Rows(np.int64)
         self._edge_count = _Rows(np.float64)
+        #: edges seen, and the order and keys of those that do not end the episode
+        self._order = (0, np.zeros(0, np.int64), np.zeros(0, np.int64))
         self._pat_cell, self._pat_w = _Rows(np.int64), _Rows(np.float64)
         self._pat_mask = _Rows(bool, self.n_actions)
         self.V = np.zeros(0)     # the optimistic solution's cell values
@@ -197,42 +199,70 @@ class CellRMax:
             untried = np.minimum(self.bound(n_cells), self.optimistic)
         cell_of, action_of = self._pair_cell.view(), self._pair_action.view()
         count = self._count.view()
-        e_pair, e_next = self._edge_pair.view(), self._edge_next.view()
-        keep = e_next != self.TERMINAL
-        P = sparse.csr_matrix(
-            (self._edge_count.view()[keep] / count[e_pair[keep]],
-             (e_pair[keep], e_next[keep])), shape=(n_pairs, n_cells))
+        # each pair's expected next value, sum_j P(j | p) V(j), summed over its edges in the
+        # order of their next cells (a CSR product's, without building the matrix)
+        order = self._edge_order()
+        to_pair, to_cell = self._edge_pair.view()[order], self._edge_next.view()[order]
+        prob = self._edge_count.view()[order] / count[to_pair]
+
+        def expected(V):
+            return np.bincount(to_pair, prob * V[to_cell], minlength=n_pairs)
+
         mean_r = self._reward.view() / count
+        flat = cell_of * self.n_actions + action_of
         pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
+        met = arrived > 0
+        Q0 = np.full((n_cells, self.n_actions), _per_pair(untried), dtype=float)
         V = np.full(n_cells, untried if np.ndim(untried) < 2 else untried.max(1))
         V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
         V[:V0.size] = V0
         for _ in range(self.max_iter):
-            V_new = self._backup(V, P, mean_r, cell_of, action_of, pat_cell, pat_mask,
-                                 pat_w, arrived, untried)
+            Q = self._backup(Q0, flat, mean_r + self.gamma * expected(V))
+            best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
+            V_new = Q.max(1)
+            V_new[met] = (np.bincount(pat_cell, pat_w * best, minlength=n_cells)[met]
+                          / arrived[met])
             done = np.abs(V_new - V).max(initial=0.0) <= self.tol
             V = V_new
             if done:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = np.full((n_cells, self.n_actions), _per_pair(untried))
-        Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
+        Q = self._backup(Q0, flat, mean_r + self.gamma * expected(V))
         self._solutions[key] = (self._version, V, Q)
         return Q
 
-    def _backup(self, V, P, mean_r, cell_of, action_of, pat_cell, pat_mask, pat_w,
-                arrived, untried):
-        Q = np.full((arrived.size, self.n_actions), _per_pair(untried))
-        Q[cell_of, action_of] = mean_r + self.gamma * (P @ V)
-        best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
-        V_new = Q.max(1)
-        met = arrived > 0
-        V_new[met] = (np.bincount(pat_cell, pat_w * best, minlength=arrived.size)[met]
-                      / arrived[met])
-        return V_new
+    def _edge_order(self):
+        """The edges that do not end the episode, sorted by pair and then next cell; kept
+        between solves, the edges added since inserted."""
+        n, order, keys = self._order
+        total = self._edge_pair.n
+        if total == n:
+            return order
+        new = np.arange(n, total)
+        new = new[self._edge_next.view()[new] != self.TERMINAL]
+        new_keys = self._edge_pair.view()[new] * (1 << 32) + self._edge_next.view()[new]
+        by = np.argsort(new_keys, kind='stable')
+        new, new_keys = new[by], new_keys[by]
+        if new.size > 64:  # many at once (a model file): sort them all
+            keys = np.concatenate([keys, new_keys])
+            by = np.argsort(keys, kind='stable')
+            order, keys = np.concatenate([order, new])[by], keys[by]
+        else:
+            at = np.searchsorted(keys, new_keys)
+            order, keys = np.insert(order, at, new), np.insert(keys, at, new_keys)
+        self._order = (total, order, keys)
+        return order
+
+    @staticmethod
+    def _backup(Q0, flat, q):
+        """The table ``Q0`` (the untried pairs' values) with the tried pairs (flat indices
+        ``flat``) at their values ``q``."""
+        Q = Q0.copy()
+        Q.reshape(-1)[flat] = q
+        return Q
 
     def cell_values(self, untried=None):
         """The cell values ``V`` ``(n_cells,)`` of :meth:`solve`'s solution (``untried``:

@@ -67,6 +67,71 @@ def test_outcomes_average_by_their_counts_and_warm_solves_match_cold_ones():
     assert np.allclose(m.q_values(keys), cold.q_values(keys), atol=1e-9)
 
 
+def _dense_solution(transitions, n_actions, gamma, untried):
+    """The values of the cell model of ``transitions`` ``(cell, a, r, next, terminal,
+    mask)`` by plain value iteration over dense tables, to convergence: the oracle of
+    :meth:`CellRMax.solve`."""
+    cells = sorted({t[0] for t in transitions} | {t[3] for t in transitions if not t[4]})
+    at = {c: i for i, c in enumerate(cells)}
+    n = len(cells)
+    count, reward = np.zeros((n, n_actions)), np.zeros((n, n_actions))
+    P = np.zeros((n, n_actions, n))
+    masks = {}
+    for c, a, r, c2, term, mask in transitions:
+        count[at[c], a] += 1
+        reward[at[c], a] += r
+        if not term:
+            P[at[c], a, at[c2]] += 1
+            masks.setdefault(at[c2], []).append(np.asarray(mask, bool))
+    tried = count > 0
+    P[tried] /= count[tried][:, None]
+    mean_r = np.where(tried, reward / np.maximum(count, 1), 0.0)
+    V = np.zeros(n)
+    for _ in range(5000):
+        Q = np.where(tried, mean_r + gamma * P @ V, untried)
+        V_new = Q.max(1)
+        for j, ms in masks.items():
+            V_new[j] = np.mean([Q[j][m].max() for m in ms])
+        if np.abs(V_new - V).max() < 1e-13:
+            break
+        V = V_new
+    return {c: Q[at[c]] for c in cells}
+
+
+def test_solves_after_each_batch_and_after_a_reload_match_dense_value_iteration():
+    # many random transitions over a small grid, solved as they come (the edges' order
+    # is kept between solves), then saved, reloaded and extended
+    rng = np.random.default_rng(3)
+    g = 0.9
+    m = CellRMax(4, g, optimistic=0.0, tol=1e-12)
+    seen = []
+    for batch in range(6):
+        for _ in range(40 if batch < 5 else 200):
+            c = tuple(int(v) for v in rng.integers(0, 5, 2))
+            a = int(rng.integers(4))
+            term = bool(rng.random() < 0.05)
+            c2 = None if term else tuple(int(v) for v in np.clip(
+                np.add(c, rng.integers(-1, 2, 2)), 0, 4))
+            mask = rng.random(4) < 0.7
+            mask[a] = True
+            r = -1.0 - float(rng.integers(3))
+            m.add(c, a, r, c2, term, mask)
+            seen.append((c, a, r, c2, term, mask))
+        if batch == 3:  # through a model file's arrays, then on
+            arrays = m.to_arrays('x_')
+            m = CellRMax(4, g, optimistic=0.0, tol=1e-12)
+            m.set_arrays(arrays, 'x_')
+        oracle = _dense_solution(seen, 4, g, 0.0)
+        keys = list(oracle)
+        assert np.allclose(m.q_values(keys), [oracle[k] for k in keys], atol=1e-9)
+        # the expectation sums each pair's edges in the order of their next cells, as a
+        # CSR product does: every edge that does not end the episode, once, in that order
+        order = m._edge_order()
+        pair, nxt = m._edge_pair.view()[order], m._edge_next.view()[order]
+        assert sorted(order.tolist()) == np.flatnonzero(m._edge_next.view() >= 0).tolist()
+        assert np.all(np.diff(pair * 1000 + nxt) > 0)
+
+
 def _cells_learner(**extra):
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     return RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
