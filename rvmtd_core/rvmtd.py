@@ -421,12 +421,19 @@ class RowStatistics:
                    np.zeros(0))
 
     @classmethod
-    def from_rows(cls, A, y, K):
+    def from_rows(cls, A, y, K, weights=None):
         """The statistics of rows ``A`` ``(T, M)`` with targets ``y`` over the Gram matrix
-        ``K`` ``(M, M)`` of the dictionary."""
+        ``K`` ``(M, M)`` of the dictionary; ``weights`` ``(T,)``: each row's weight (``None``:
+        1 each)."""
         P = A @ K
-        return cls(A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
-                   float(y.sum()), A.sum(axis=0))
+        if weights is None:
+            return cls(A.T @ A, A.T @ y, P.T @ P, P.T @ y, float(y @ y), float(y.size),
+                       float(y.sum()), A.sum(axis=0))
+        w = np.asarray(weights, dtype=float)
+        root = np.sqrt(w)[:, None]
+        Aw, Pw, yw = A * root, P * root, y * root[:, 0]
+        return cls(Aw.T @ Aw, Aw.T @ yw, Pw.T @ Pw, Pw.T @ yw, float(yw @ yw),
+                   float(w.sum()), float(w @ y), w @ A)
 
     @property
     def size(self):
@@ -858,10 +865,14 @@ class RowTargets(Targets):
 
     def statistics(self, K):
         """The committed statistics (none yet: empty), grown to the dictionary ``K``."""
+        self._flush(K)
         if not hasattr(self, 'stats_'):
             self.stats_ = RowStatistics.empty()
         self.stats_.grow(K)
         return self.stats_
+
+    def _flush(self, K):
+        """Commit what waits to be committed (over the dictionary ``K``); nothing here."""
 
     def get_arrays(self):
         return self.stats_.to_arrays('rows_') if hasattr(self, 'stats_') else {}
@@ -984,13 +995,22 @@ class JointTargets(RowTargets):
     """
 
     name = 'joint'
-    #: keep the episode's rows as :class:`EpisodeSums` (``O(M^2)`` a step); ``False``
-    #: rebuilds them at every refit (``O(T M^2)``), the reference the sums are tested against
+    #: keep the episode's rows as :class:`EpisodeSums` (``O(M^2)`` a step) when it is
+    #: refitted within (``refit_every`` > 0); ``False`` rebuilds them at every refit
+    #: (``O(T M^2)``), the reference the sums are tested against
     incremental = True
+    #: keep a cut's rows as they are until the statistics are next read (a fit, a commit,
+    #: a save) and commit every cut since in one product then, instead of an ``O(M^2)``
+    #: update of the statistics at each cut; ``False`` commits each cut at once (the
+    #: reference the deferred commit is tested against)
+    defer_cuts = True
 
     def __init__(self, gamma, forget, refit_every, cut_value=None, td_weight=0.0,
                  cut_refit=False, anchored_noise='white', cut_forget=None, goal_forget=None):
         super().__init__(gamma, forget, refit_every)
+        #: the cuts not yet committed, in order: (rows in ALD coordinates, targets, steps),
+        #: and the dictionary they are over
+        self._pending, self._pending_dictionary = [], None
         self.cut_value = cut_value
         self.cut_forget = cut_forget
         self.goal_forget = goal_forget
@@ -1018,7 +1038,9 @@ class JointTargets(RowTargets):
             ep.td.add_row(coef, r, K, self.td_weight)
 
     def _new_sums(self):
-        return EpisodeSums(self.gamma) if self.incremental else None
+        # the sums serve the fits within an episode; without those (refit_every=0) the
+        # rows are built once, where the episode or a cut is committed
+        return EpisodeSums(self.gamma) if self.incremental and self.refit_every else None
 
     def _observe(self, model, ep, coef, r):
         ep.since_refit += 1
@@ -1035,13 +1057,18 @@ class JointTargets(RowTargets):
     def _cut(self, model, ep):
         """Commit the rows so far as ending at the optimistic bound, and start anew."""
         tail = self.gamma * self.cut_value
-        if self._has_sums(model, ep):
-            ep.sums.r += tail
-            rows = ep.sums.statistics(terminal=True)
+        K = model.dictionary.K_
+        if self.defer_cuts and ep.td is None:
+            A, y = self.rows(ep, K.shape[0], tail=tail)
+            self._pending.append((A, y, ep.steps))
+            self._pending_dictionary = model.dictionary
         else:
-            K = model.dictionary.K_
-            rows = RowStatistics.from_rows(*self.rows(ep, K.shape[0], tail=tail), K)
-        self._commit(model.dictionary.K_, self._with_td(model, ep, rows), ep.steps, cut=True)
+            if self._has_sums(model, ep):
+                ep.sums.r += tail
+                rows = ep.sums.statistics(terminal=True)
+            else:
+                rows = RowStatistics.from_rows(*self.rows(ep, K.shape[0], tail=tail), K)
+            self._commit(K, self._with_td(model, ep, rows), ep.steps, cut=True)
         ep.clear_rows()
         ep.sums = self._new_sums()
 
@@ -1087,10 +1114,47 @@ class JointTargets(RowTargets):
             self.share_statistics(name, K).scaled_add(factor ** steps, rows,
                                                       1.0 if kind else 0.0)
 
+    @property
+    def stats_(self):
+        """The committed rows' statistics (the cuts waiting committed first)."""
+        if self._pending:
+            self._flush(self._pending_dictionary.K_)
+        try:
+            return self.__dict__['_stats']
+        except KeyError:
+            raise AttributeError('stats_') from None
+
+    @stats_.setter
+    def stats_(self, value):
+        self.__dict__['_stats'] = value
+
+    def _flush(self, K):
+        """Commit the cuts that wait as one: a commit of rows over ``N`` steps ages what was
+        committed before by ``forget^N`` (each share by its own factor), so the cuts in
+        order, of ``T_i`` steps each, are the commit of all their rows over ``N = sum T_i``
+        steps with cut ``i``'s rows weighted by the cut rows' factor (``cut_forget``, else
+        ``forget``) to the power of the steps after it, ``sum_{j > i} T_j``."""
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        factor = self.forget if self.cut_forget is None else self.cut_forget
+        M = K.shape[0]
+        A = np.zeros((sum(len(y) for _, y, _ in pending), M))
+        y, w = np.empty(len(A)), np.empty(len(A))
+        at, later = len(A), 0
+        for rows, targets, steps in reversed(pending):
+            at -= len(targets)
+            A[at:at + len(targets), :rows.shape[1]] = rows
+            y[at:at + len(targets)] = targets
+            w[at:at + len(targets)] = factor ** later
+            later += steps
+        self._commit(K, RowStatistics.from_rows(A, y, K, w), later, cut=True)
+
     def share_statistics(self, name, K):
         """The share of the committed statistics of the cut rows (``'cut'``, with
         ``cut_forget``) or of the terminal episodes' rows (``'goal'``, with
         ``goal_forget``), grown to the dictionary ``K``."""
+        self._flush(K)
         attr = f'{name}_stats_'
         if not hasattr(self, attr):
             setattr(self, attr, RowStatistics.empty())
@@ -1101,13 +1165,14 @@ class JointTargets(RowTargets):
     _SHARES = (('cut_stats_', 'cutrows_'), ('goal_stats_', 'goalrows_'))
 
     def get_arrays(self):
-        out = super().get_arrays()
+        out = super().get_arrays()  # the cuts waiting committed (stats_)
         for attr, prefix in self._SHARES:
             if hasattr(self, attr):
                 out.update(getattr(self, attr).to_arrays(prefix))
         return out
 
     def set_arrays(self, arrays, size):
+        self._pending = []  # the file's statistics replace whatever was learned here
         super().set_arrays(arrays, size)
         for attr, prefix in self._SHARES:
             if prefix + 'd' in arrays:

@@ -52,7 +52,9 @@ def test_running_sums_equal_the_rebuilt_statistics_at_every_step(gamma):
     give the statistics of the anchored rows and, as if the episode ended there in a
     terminal state, of its discounted returns, alone and added to the committed rows'."""
     rng = np.random.default_rng(7)
-    L = RVMTD(_kernel(), nu=0.05, gamma=gamma, targets='joint', refit_every=0, forget=0.99)
+    # refits within the episode keep the sums; none falls due within these episodes
+    L = RVMTD(_kernel(), nu=0.05, gamma=gamma, targets='joint', refit_every=1000,
+              forget=0.99)
     strategy = L.strategy
     grew_mid_episode = 0
     for episode in range(6):
@@ -154,8 +156,8 @@ def test_whitened_running_sums_equal_the_whitened_rebuilt_rows():
     """With GPTD's noise the anchored rows' statistics from the sums are those of the
     rebuilt rows whitened, alone and added to the committed rows'."""
     rng = np.random.default_rng(3)
-    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=0, forget=0.99,
-              anchored_noise='gptd')
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=1000,
+              forget=0.99, anchored_noise='gptd')  # sums kept, no refit falls due
     checked = 0
     for _episode in range(4):
         T = int(rng.integers(3, 30))
@@ -478,3 +480,65 @@ def test_gptd_kbrl_greedy_values_where_known_and_its_own_elsewhere(tmp_path):
     save_model(tmp_path / 'g.npz', L)
     loaded, _ = load_model(tmp_path / 'g.npz')
     np.testing.assert_allclose(loaded.q_values_batch(X, explore=False), greedy, atol=1e-6)
+
+
+def _cut_run(defer, read_mid_episode, cut_forget=0.95, goal_forget=None):
+    """Random walks with cuts (a step to a pair never visited ends the rows at the
+    optimistic bound), the cuts' rows committed at once or deferred."""
+    rng = np.random.default_rng(5)
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.9, targets='joint', refit_every=0, forget=0.99,
+              optimistic_value=0.0, optimistic_cut=True, novelty='visits',
+              novelty_cell=0.5, cut_forget=cut_forget, goal_forget=goal_forget)
+    L.strategy.defer_cuts = defer
+    seen = []
+    for episode in range(8):
+        s = rng.normal(size=2)
+        L.begin_episode()
+        T = int(rng.integers(5, 30))
+        for t in range(T):
+            s_next = s + 0.5 * rng.normal(size=2)
+            L.update(s, int(rng.integers(3)), float(rng.normal()), s_next, None,
+                     episode % 3 == 0 and t == T - 1)
+            if read_mid_episode and t % 7 == 3:
+                seen.append(L.strategy.stats_)  # a read commits the cuts so far
+            s = s_next
+        L.end_episode()
+    return L, seen
+
+
+@pytest.mark.parametrize('cut_forget, goal_forget', [(0.95, None), (None, None),
+                                                     (0.95, 0.9)])
+def test_deferred_cuts_commit_the_same_statistics_as_cuts_committed_at_once(
+        cut_forget, goal_forget):
+    now, _ = _cut_run(False, False, cut_forget, goal_forget)
+    for read in (False, True):
+        later, _ = _cut_run(True, read, cut_forget, goal_forget)
+        assert len(later.dictionary) == len(now.dictionary)
+        assert later.strategy._pending == []  # every episode end committed its cuts
+        _assert_same(later.strategy.stats_, now.strategy.stats_)
+        for name in ('cut', 'goal'):
+            if getattr(now.strategy, f'{name}_stats_', None) is not None:
+                K = now.dictionary.K_
+                _assert_same(later.strategy.share_statistics(name, K),
+                             now.strategy.share_statistics(name, K))
+    shares = now.strategy.cut_stats_ if cut_forget else None
+    assert shares is None or shares.n > 10  # cuts did happen, many rows of them
+    assert now.strategy.stats_.n > shares.n if shares else True
+
+
+def test_a_model_saved_with_cuts_waiting_keeps_them(tmp_path):
+    rng = np.random.default_rng(2)
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.9, targets='joint', refit_every=0, forget=0.99,
+              optimistic_value=0.0, optimistic_cut=True, novelty='visits',
+              novelty_cell=0.5, cut_forget=0.95)
+    L.begin_episode()
+    s = rng.normal(size=2)
+    for _ in range(25):
+        s_next = s + 0.5 * rng.normal(size=2)
+        L.update(s, int(rng.integers(3)), -1.0, s_next, None, False)
+        s = s_next
+    assert L.strategy._pending  # cuts wait for the episode's end
+    save_model(tmp_path / 'm.npz', L)
+    back, _ = load_model(tmp_path / 'm.npz')
+    assert L.strategy.stats_.n > 0
+    _assert_same(back.strategy.stats_, L.strategy.stats_)
