@@ -209,19 +209,23 @@ class CellRMax:
             return np.bincount(to_pair, prob * V[to_cell], minlength=n_pairs)
 
         mean_r = self._reward.view() / count
-        flat = cell_of * self.n_actions + action_of
-        pat_cell, pat_mask = self._pat_cell.view(), self._pat_mask.view()
+        # the tables are kept action by cell, so that the max over the actions runs over
+        # the outer axis (numpy reduces a short inner axis many times slower)
+        flat = action_of * n_cells + cell_of
+        pat_cell = self._pat_cell.view()
+        pat_mask = np.ascontiguousarray(self._pat_mask.view().T)
         pat_w = self._pat_w.view()
         arrived = np.bincount(pat_cell, pat_w, minlength=n_cells)
         met = arrived > 0
-        Q0 = np.full((n_cells, self.n_actions), _per_pair(untried), dtype=float)
+        Q0 = np.empty((self.n_actions, n_cells))
+        Q0[:] = untried if np.ndim(untried) < 2 else untried.T
         V = np.full(n_cells, untried if np.ndim(untried) < 2 else untried.max(1))
         V0 = self.V if key == 'optimistic' else (last[1] if last is not None else V[:0])
         V[:V0.size] = V0
         for _ in range(self.max_iter):
             Q = self._backup(Q0, flat, mean_r + self.gamma * expected(V))
-            best = np.where(pat_mask, Q[pat_cell], -np.inf).max(1)
-            V_new = Q.max(1)
+            best = np.where(pat_mask, Q.take(pat_cell, axis=1), -np.inf).max(0)
+            V_new = Q.max(0)
             V_new[met] = (np.bincount(pat_cell, pat_w * best, minlength=n_cells)[met]
                           / arrived[met])
             done = np.abs(V_new - V).max(initial=0.0) <= self.tol
@@ -230,7 +234,7 @@ class CellRMax:
                 break
         if key == 'optimistic':
             self.V = V
-        Q = self._backup(Q0, flat, mean_r + self.gamma * expected(V))
+        Q = np.ascontiguousarray(self._backup(Q0, flat, mean_r + self.gamma * expected(V)).T)
         self._solutions[key] = (self._version, V, Q)
         return Q
 
@@ -258,8 +262,8 @@ class CellRMax:
 
     @staticmethod
     def _backup(Q0, flat, q):
-        """The table ``Q0`` (the untried pairs' values) with the tried pairs (flat indices
-        ``flat``) at their values ``q``."""
+        """The table ``Q0`` ``(n_actions, n_cells)`` (the untried pairs' values) with the
+        tried pairs (flat indices ``flat``) at their values ``q``."""
         Q = Q0.copy()
         Q.reshape(-1)[flat] = q
         return Q
