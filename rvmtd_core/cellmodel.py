@@ -735,15 +735,17 @@ class CellModel:
             W = self._average(W[near], mass[near])
             rows.append((a, near, W.tocsr(), mine))
         gamma, live = self.rmax.gamma, ~T
+        # action by transition, so that the max over the actions reduces the outer axis
+        Q_cells, M = np.ascontiguousarray(Q_cells.T), np.ascontiguousarray(M.T)
 
         def backup(y):
             Qn = Q_cells.copy()
             for a, near, W, mine in rows:
-                Qn[near, a] = W @ y[mine]
-            return R + gamma * np.where(live, np.where(M, Qn, -np.inf).max(1), 0.0)
+                Qn[a, near] = W @ y[mine]
+            return R + gamma * np.where(live, np.where(M, Qn, -np.inf).max(0), 0.0)
 
         # from the cells' values one step on (and the last solution where there is one)
-        y = R + gamma * np.where(live, np.where(M, Q_cells, -np.inf).max(1), 0.0)
+        y = R + gamma * np.where(live, np.where(M, Q_cells, -np.inf).max(0), 0.0)
         if last is not None and last[2].size <= y.size:
             y[:last[2].size] = last[2]
         for _ in range(self.max_sweeps):
