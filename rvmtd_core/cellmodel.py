@@ -600,16 +600,24 @@ class CellModel:
         """R-max's values at ``S``: untried pairs and cells never entered at the bound
         (``goal_bound``: each cell's)."""
         keys = self.keys(S)
+        # the bound of a cell never entered, asked for those cells only (the others read
+        # the solution)
+        new = [i for i, k in enumerate(keys) if k not in self.rmax.cells]
+        if not new or not (self.goal_bound or self.reward_radius is not None):
+            return self.rmax.q_values(keys)
+        fresh = [keys[i] for i in new]
         unseen = None
         if self.goal_bound:
-            unseen = np.minimum(self.untried_bound(np.array(keys, dtype=float)),
+            unseen = np.minimum(self.untried_bound(np.array(fresh, dtype=float)),
                                 self.rmax.optimistic)
         if self.reward_radius is not None:
             rows = np.array([self._near_pending.get(k, np.zeros((2, self.rmax.n_actions)))
-                             for k in keys]).reshape(len(keys), 2, self.rmax.n_actions)
+                             for k in fresh]).reshape(len(fresh), 2, self.rmax.n_actions)
             unseen = (np.reshape(self.rmax.optimistic if unseen is None else unseen, (-1, 1))
                       + self._near_penalty(rows[:, 0], rows[:, 1]))
-        return self.rmax.q_values(keys, unseen=unseen)
+        full = np.full((len(keys),) + np.shape(unseen)[1:], self.rmax.optimistic)
+        full[new] = unseen
+        return self.rmax.q_values(keys, unseen=full)
 
     def untried_bound(self, cells):
         """``goal_bound``'s value of an untried pair in each of ``cells`` ``(m, d)`` (cell

@@ -567,6 +567,8 @@ def test_goal_bound_values_an_untried_pair_by_the_fewest_steps_to_the_goal(tmp_p
     # the untried pair; bounded, it is worth 3 steps and then at least 7.5 more, so a step
     # right is best followed by the way back (1 + 7 steps)
     Q_free, Q_bound = free.explore_values([[5.5]])[0], bound.explore_values([[5.5]])[0]
+    assert bound.explore_values([[20.5], [5.5], [0.5]]) == pytest.approx(np.vstack(
+        [bound.explore_values([[x]]) for x in (20.5, 5.5, 0.5)]))
     assert Q_free[1] == pytest.approx(steps(3), abs=1e-3)
     # (left, the next cell's best is back to the untried pair)
     assert Q_free[0] == pytest.approx(steps(5), abs=1e-3)
@@ -677,6 +679,10 @@ def test_reward_radius_lowers_an_untried_heading_that_failed_nearby(tmp_path):
     # clear one) expects the wall; cell 3 averages both steps of heading 1
     wide = model([2.5])
     assert wide.explore_values([[4.5]])[0, 1] == pytest.approx(-100.0 - -1.0)
+    # cells entered and never entered read together as each alone
+    mixed = [[4.5], [3.5], [0.5], [1.5], [9.5]]
+    assert wide.explore_values(mixed) == pytest.approx(
+        np.vstack([wide.explore_values([x]) for x in mixed]))
     assert wide.explore_values([[3.5]])[0, 1] == pytest.approx((-100.0 + -1.0) / 2 - -1.0)
     again = CellModel(2, 0.9, [1.0], reward_radius=[0.7])
     again.set_arrays(near.to_arrays())
