@@ -238,11 +238,16 @@ def _assert_same_apart_from(got, got_share, want, want_share):
                                    rtol=1e-9, atol=1e-9, err_msg=name)
 
 
-def _feed_cut_episodes(**options):
-    """A fixed stream of random-walk episodes, some terminal, with cuts at novel pairs."""
-    options = {'optimistic_cut': True, **options}
-    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', refit_every=3,
-              optimistic_value=0.0, novelty='visits', **options)
+def _feed_cut_episodes(defer=True, read_every=0, **options):
+    """A fixed stream of random-walk episodes, some terminal, with cuts at novel pairs.
+
+    :param defer: the cuts' rows wait until the statistics are read (the default), or are
+        committed at once. :param read_every: read the statistics every this many steps
+        of an episode (0: never), which commits the cuts waiting."""
+    options = {'optimistic_cut': True, 'refit_every': 3, **options}
+    L = RVMTD(_kernel(), nu=0.05, gamma=0.95, targets='joint', optimistic_value=0.0,
+              novelty='visits', **options)
+    L.strategy.defer_cuts = defer
     rng = np.random.default_rng(11)
     for episode in range(8):
         s = rng.normal(size=2)
@@ -251,6 +256,8 @@ def _feed_cut_episodes(**options):
         for t in range(T):
             s_next = s + 0.3 * rng.normal(size=2)
             L.update(s, int(rng.integers(3)), -1.0, s_next, None, t == T - 1 and episode % 3 == 0)
+            if read_every and t % read_every == read_every - 1:
+                assert L.strategy.stats_.n > 0
             s = s_next
         L.end_episode()
     return L
@@ -482,37 +489,15 @@ def test_gptd_kbrl_greedy_values_where_known_and_its_own_elsewhere(tmp_path):
     np.testing.assert_allclose(loaded.q_values_batch(X, explore=False), greedy, atol=1e-6)
 
 
-def _cut_run(defer, read_mid_episode, cut_forget=0.95, goal_forget=None):
-    """Random walks with cuts (a step to a pair never visited ends the rows at the
-    optimistic bound), the cuts' rows committed at once or deferred."""
-    rng = np.random.default_rng(5)
-    L = RVMTD(_kernel(), nu=0.05, gamma=0.9, targets='joint', refit_every=0, forget=0.99,
-              optimistic_value=0.0, optimistic_cut=True, novelty='visits',
-              novelty_cell=0.5, cut_forget=cut_forget, goal_forget=goal_forget)
-    L.strategy.defer_cuts = defer
-    seen = []
-    for episode in range(8):
-        s = rng.normal(size=2)
-        L.begin_episode()
-        T = int(rng.integers(5, 30))
-        for t in range(T):
-            s_next = s + 0.5 * rng.normal(size=2)
-            L.update(s, int(rng.integers(3)), float(rng.normal()), s_next, None,
-                     episode % 3 == 0 and t == T - 1)
-            if read_mid_episode and t % 7 == 3:
-                seen.append(L.strategy.stats_)  # a read commits the cuts so far
-            s = s_next
-        L.end_episode()
-    return L, seen
-
-
 @pytest.mark.parametrize('cut_forget, goal_forget', [(0.95, None), (None, None),
                                                      (0.95, 0.9)])
 def test_deferred_cuts_commit_the_same_statistics_as_cuts_committed_at_once(
         cut_forget, goal_forget):
-    now, _ = _cut_run(False, False, cut_forget, goal_forget)
-    for read in (False, True):
-        later, _ = _cut_run(True, read, cut_forget, goal_forget)
+    opts = {'refit_every': 0, 'forget': 0.99, 'cut_forget': cut_forget,
+            'goal_forget': goal_forget}
+    now = _feed_cut_episodes(defer=False, **opts)
+    for read_every in (0, 7):
+        later = _feed_cut_episodes(read_every=read_every, **opts)
         assert len(later.dictionary) == len(now.dictionary)
         assert later.strategy._pending == []  # every episode end committed its cuts
         _assert_same(later.strategy.stats_, now.strategy.stats_)
