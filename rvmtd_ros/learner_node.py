@@ -2,7 +2,8 @@
 
 Run: ``ros2 run rvmtd_ros learner`` or ``rvmtd-learner`` (``--ros-args -p method:=gptd``).
 
-It subscribes ``scan``, ``sonar`` and ``odom`` / ``ground_truth`` (sensor-data QoS),
+It subscribes ``scan``, ``sonar_ring`` (or, with ``sonar_input:=range``, ``sonar``) and
+``odom`` / ``ground_truth`` (sensor-data QoS),
 publishes ``cmd_vel`` and ``episode_stats`` (std_msgs/String, one JSON object per episode),
 and calls the simulator's reset service between episodes. Each observation (a scan, with
 the latest pose and sonar) drives the heading controller one control period, so it works
@@ -54,9 +55,9 @@ from rvmtd_ros.experiment import (
 )
 from rvmtd_ros.scan_check import ScanCheck
 from rvmtd_ros.task import NavigationConfig, NavigationTask, heading_angle
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2, Range
 from sim_bridge.maps import MapError
-from sim_bridge.messages import quaternion_yaw, seconds
+from sim_bridge.messages import cdr_decoder, quaternion_yaw, seconds, sonar_ring_readings
 from sim_bridge.params import (
     Param,
     config_params,
@@ -120,6 +121,10 @@ PARAMS = (
           'the next episode starts where the robot is'),
     Param('sensor_timeout', 2.0, 'wall seconds without a scan before the robot is stopped '
           'and the node says what it waits for', positive),
+    Param('sonar_input', 'ring', "the sonar readings: 'ring', a sensor_msgs/PointCloud2 on "
+          "sonar_ring with fields ring (transducer index) and range, one message per control "
+          "period; 'range', one sensor_msgs/Range per transducer on sonar (frames sonar_<i>)",
+          one_of('ring', 'range')),
     Param('robots', 1, 'robots driven, each with its own episodes, all feeding the one model; '
           'their topics and services under robot_<k>/ (one robot at robot_offset 0: the '
           'bare names)', count),
@@ -233,6 +238,7 @@ class LearnerNode(Node):
         self.finished = self.episode >= cfg['episodes']
 
         cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
+        self._cmd_msg = None
         self.pub_stats = self.create_publisher(String, 'episode_stats',
                                                QoSProfile(depth=100))
         self.pub_markers = self.create_publisher(MarkerArray, 'learner_markers',
@@ -241,14 +247,11 @@ class LearnerNode(Node):
         for link in self.links:
             p = link.prefix
             link.pub_cmd = self.create_publisher(cmd_type, p + 'cmd_vel', 10)
-            self.create_subscription(LaserScan, p + 'scan',
-                                     lambda m, k=link: self._on_scan(k, m),
-                                     qos_profile_sensor_data)
-            self.create_subscription(Range, p + 'sonar', lambda m, k=link: self._on_sonar(k, m),
-                                     qos_profile_sensor_data)
-            self.create_subscription(Odometry, p + cfg['state_source'],
-                                     lambda m, k=link: self._on_pose(k, m),
-                                     qos_profile_sensor_data)
+            sonar = ((PointCloud2, 'sonar_ring', self._on_sonar_ring)
+                     if cfg['sonar_input'] == 'ring' else (Range, 'sonar', self._on_sonar))
+            for msg_type, topic, handler in ((LaserScan, 'scan', self._on_scan), sonar,
+                                             (Odometry, cfg['state_source'], self._on_pose)):
+                self._subscribe_raw(link, msg_type, p + topic, handler)
             link.reset_client = (self.create_client(Trigger, p + cfg['reset_service'])
                                  if cfg['reset_service'] else None)
         self.create_timer(0.5, self._watch_sensors)
@@ -354,12 +357,41 @@ class LearnerNode(Node):
             self._snapshot_saved = True
 
     # ------------------------------------------------------------------ inputs
+    def _subscribe_raw(self, link, msg_type, topic, handler):
+        """Subscribe ``topic`` taking its messages serialized and decoding them with
+        rosbags (``sim_bridge.messages.cdr_decoder``): each robot brings a scan, its pose and
+        a few sonar readings every control period, and rclpy's own message building cost more
+        than the learning. A message that does not decode is dropped with a warning."""
+        decode = cdr_decoder(msg_type)
+
+        def take(data):
+            try:
+                msg = decode(data)
+            except ValueError as exc:
+                self.get_logger().warning(f'{link.say}dropped a message on {topic}: {exc}',
+                                          throttle_duration_sec=5.0)
+                return
+            handler(link, msg)
+
+        self.create_subscription(msg_type, topic, take, qos_profile_sensor_data, raw=True)
+
     def _on_sonar(self, link, msg):
         try:
             i = int(msg.header.frame_id.rsplit('_', 1)[1])
         except (IndexError, ValueError):
             return
         link.agent.record_sonar(i, seconds(msg.header.stamp), msg.range)
+
+    def _on_sonar_ring(self, link, msg):
+        try:
+            index, ranges = sonar_ring_readings(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f'{link.say}dropped a sonar_ring message: {exc}',
+                                      throttle_duration_sec=5.0)
+            return
+        t = seconds(msg.header.stamp)
+        for i, r in zip(index.tolist(), ranges.tolist()):
+            link.agent.record_sonar(i, t, r)
 
     def _on_pose(self, link, msg):
         self._reset_answered(link)
@@ -570,15 +602,17 @@ class LearnerNode(Node):
                                       f'{getattr(res, "message", "no answer")}')
 
     def _command(self, link, v, w):
-        twist = Twist()
-        twist.linear.x, twist.angular.z = float(v), float(w)
+        # one message refilled: publish serializes it before it returns
+        if self._cmd_msg is None:
+            self._cmd_msg = TwistStamped() if self.cfg['use_stamped_cmd_vel'] else Twist()
+        msg = self._cmd_msg
         if self.cfg['use_stamped_cmd_vel']:
-            msg = TwistStamped()
             msg.header.stamp = self.get_clock().now().to_msg()
-            msg.twist = twist
-            link.pub_cmd.publish(msg)
+            twist = msg.twist
         else:
-            link.pub_cmd.publish(twist)
+            twist = msg
+        twist.linear.x, twist.angular.z = float(v), float(w)
+        link.pub_cmd.publish(msg)
 
 
 def main(args=None):

@@ -7,8 +7,9 @@ Messages are taken serialised (no decode, no re-encode) and written through the
 the ``episode_stats`` messages: each closes an episode. Ctrl-C closes the bag cleanly.
 
 Bags are compressed by MCAP chunk (zstd, ``compression:=zstd``, the default): about a
-seventh of the uncompressed bytes (``bench/bench_bag.py``). ``profile:=light`` records
-neither ``sonar`` nor ``odom`` and only every 5th ``scan`` (``scan_every``), keeping the
+seventh of the uncompressed bytes (``bench/bench_bag.py``). ``topics`` are all but ``sonar`` by
+default (``sonar_ring`` carries the same readings). ``profile:=light`` records
+neither the sonar nor ``odom`` and only every 5th ``scan`` (``scan_every``), keeping the
 trajectory (``ground_truth``), the commands, collisions and episode ends: about a
 twentieth. ``ros2 bag info`` and ``rosbags`` read both.
 
@@ -30,7 +31,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2, Range
 from sim_bridge.params import Param, count, declare, non_negative, one_of
 from sim_bridge.robots import robot_prefixes
 from sim_bridge.run_node import run_node
@@ -38,6 +39,7 @@ from std_msgs.msg import Bool, String
 
 TOPICS = {
     'scan': (LaserScan, 'sensor_msgs/msg/LaserScan'),
+    'sonar_ring': (PointCloud2, 'sensor_msgs/msg/PointCloud2'),
     'sonar': (Range, 'sensor_msgs/msg/Range'),
     'odom': (Odometry, 'nav_msgs/msg/Odometry'),
     'ground_truth': (Odometry, 'nav_msgs/msg/Odometry'),
@@ -51,15 +53,19 @@ READY = 'messages are coming in'
 #: (its summary: about 130 bytes per MiB of messages recorded, and ``metadata.yaml``).
 RESERVE_NAME = '.space_reserve'
 #: Per profile: the topics left out, and the default ``scan_every``.
-PROFILES = {'full': ((), 1), 'light': (('sonar', 'odom'), 5)}
+PROFILES = {'full': ((), 1), 'light': (('sonar_ring', 'sonar', 'odom'), 5)}
+#: Recorded unless ``topics`` says otherwise: all but ``sonar``, whose Range messages carry
+#: the readings of ``sonar_ring`` again (and which the simulator publishes only while someone
+#: subscribes: one DDS message per transducer).
+DEFAULT_TOPICS = [t for t in TOPICS if t != 'sonar']
 
 PARAMS = (
     Param('bag_path', 'rvmtd_bag', 'folder of the bag to write; it must not exist yet'),
-    Param('topics', list(TOPICS), 'topics to record, among ' + ', '.join(TOPICS),
+    Param('topics', DEFAULT_TOPICS, 'topics to record, among ' + ', '.join(TOPICS),
           lambda v: None if all(t in TOPICS for t in v)
           else f'unknown {[t for t in v if t not in TOPICS]}; known: {list(TOPICS)}'),
-    Param('profile', 'full', "'full': every topic of topics; 'light': without sonar and "
-          'odom, and the scan every 5th message', one_of(*PROFILES)),
+    Param('profile', 'full', "'full': every topic of topics; 'light': without the sonar "
+          'and odom, and the scan every 5th message', one_of(*PROFILES)),
     Param('scan_every', 0, "record every this many-th scan; 0: the profile's (full 1, "
           'light 5)', lambda v: None if isinstance(v, int) and v >= 0
           else 'must be an integer >= 0'),

@@ -342,8 +342,9 @@ def build_parser():
                         f'no other rvmtd-train run on this host uses)')
     p.add_argument('--no-bag', action='store_true', help='do not record a bag')
     p.add_argument('--bag-profile', default='full', choices=('full', 'light'),
-                   help="recorder profile: 'full' records every topic, 'light' every topic "
-                        "but sonar, and the scan every 5th control period")
+                   help="recorder profile: 'full' records every topic (the sonar as "
+                        "sonar_ring), 'light' every topic but the sonar and odom, and the "
+                        "scan every 5th control period")
     p.add_argument('--robots', type=int, default=1,
                    help='robots trained at once, each with its own episodes, all feeding the '
                         'one model (topics under robot_<k>/ when more than one)')

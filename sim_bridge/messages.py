@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2, PointField, Range
 from std_msgs.msg import Bool
 from visualization_msgs.msg import Marker
 
@@ -74,6 +74,83 @@ def sonar_ranges(ranges, spec, t, frame_prefix='sonar_', only=None):
     return out
 
 
+#: The point layout of ``sonar_ring`` (PointCloud2, little-endian): the echo's ``x, y, z``
+#: in the robot's frame (NaN without an echo), the transducer's ``range`` reading (REP 117,
+#: as its Range message carries it) and its index in the ring, ``ring`` (as Velodyne
+#: clouds number their lasers), 2 bytes of padding.
+SONAR_RING_FIELDS = (('x', 0, PointField.FLOAT32), ('y', 4, PointField.FLOAT32),
+                     ('z', 8, PointField.FLOAT32), ('range', 12, PointField.FLOAT32),
+                     ('ring', 16, PointField.UINT16))
+SONAR_RING_POINT_STEP = 20
+_RING_DTYPE = np.dtype({'names': ['x', 'y', 'z', 'range', 'ring'],
+                        'formats': ['<f4', '<f4', '<f4', '<f4', '<u2'],
+                        'offsets': [0, 4, 8, 12, 16], 'itemsize': SONAR_RING_POINT_STEP})
+_POINT_FORMATS = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 'i2',
+                  PointField.UINT16: 'u2', PointField.INT32: 'i4', PointField.UINT32: 'u4',
+                  PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
+
+
+def _ring_data(ranges, spec, only):
+    index = np.arange(len(ranges)) if only is None else np.asarray(only, dtype=int)
+    r = np.asarray(ranges, dtype=float)
+    bearings = np.radians(np.asarray(spec.bearings_deg, dtype=float))[index]
+    reach = np.where(np.isfinite(r) & (r >= 0), spec.ring_radius + r, np.nan)
+    points = np.zeros(index.size, dtype=_RING_DTYPE)
+    points['x'], points['y'] = reach * np.cos(bearings), reach * np.sin(bearings)
+    points['z'] = np.where(np.isnan(reach), np.nan, 0.0)
+    points['range'], points['ring'] = r, index
+    return array.array('B', points.tobytes()), index.size
+
+
+def sonar_ring(ranges, spec, t, only=None, frame_id='base_link'):
+    """The sonar readings taken at ``t`` in one PointCloud2 (``SONAR_RING_FIELDS``): one
+    point per transducer, or per transducer index in ``only`` (``ranges`` holding those
+    transducers' ranges in the same order). One message instead of one Range message per
+    transducer: a node takes each period's readings at the cost of one DDS message."""
+    msg = PointCloud2()
+    msg.header.stamp = stamp(t)
+    msg.header.frame_id = frame_id
+    msg.fields = [PointField(name=n, offset=o, datatype=d, count=1)
+                  for n, o, d in SONAR_RING_FIELDS]
+    msg.is_bigendian = False
+    msg.point_step = SONAR_RING_POINT_STEP
+    msg.is_dense = False
+    msg.data, n = _ring_data(ranges, spec, only)
+    msg.height, msg.width, msg.row_step = 1, n, n * SONAR_RING_POINT_STEP
+    return msg
+
+
+def sonar_ring_readings(msg):
+    """``(ring indices (int array), ranges (float array))`` of a PointCloud2 with the
+    fields ``ring`` (an integer) and ``range`` (a float), whatever its other fields and
+    their layout, from rclpy's message or a decoded one (:func:`cdr_decoder`).
+
+    :raises ValueError: naming the field or size that does not fit.
+    """
+    fields = {f.name: f for f in msg.fields}
+    formats, ends = [], []
+    for name, kinds, kind in (('ring', 'iu', 'integer'), ('range', 'f', 'float')):
+        f = fields.get(name)
+        code = None if f is None else _POINT_FORMATS.get(int(f.datatype))
+        if code is None or code[0] not in kinds or int(f.count) != 1:
+            raise ValueError(f'a sonar ring cloud needs a one-value {kind} field {name!r}; '
+                             f'fields: {sorted(fields)}')
+        formats.append(('>' if msg.is_bigendian else '<') + code)
+        ends.append(int(f.offset) + np.dtype(code).itemsize)
+    n, step = int(msg.width) * int(msg.height), int(msg.point_step)
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    if n and (step < max(ends) or data.size < (n - 1) * step + max(ends)):
+        raise ValueError(f'a sonar ring cloud of {n} points of {step} bytes has only '
+                         f'{data.size} bytes of data')
+    if n == 0:
+        return np.zeros(0, dtype=int), np.zeros(0)
+    layout = np.dtype({'names': ['ring', 'range'], 'formats': formats,
+                       'offsets': [int(fields['ring'].offset), int(fields['range'].offset)],
+                       'itemsize': step})
+    points = np.ndarray((n,), dtype=layout, buffer=data.data, strides=(step,))
+    return points['ring'].astype(int), points['range'].astype(float)
+
+
 def odometry(pose, vel, t, frame_id, child_frame_id='base_link'):
     msg = Odometry()
     msg.header.stamp = stamp(t)
@@ -130,6 +207,8 @@ class ObservationMessages:
     def __init__(self, laser_spec, sonar_spec):
         self._scan = laser_scan(np.zeros(laser_spec.beams), laser_spec, 0.0)
         self._sonar = sonar_ranges(np.zeros(len(sonar_spec.bearings_deg)), sonar_spec, 0.0)
+        self._sonar_spec = sonar_spec
+        self._ring = sonar_ring(np.zeros(0), sonar_spec, 0.0, only=[])
         self._odom = {}
         self._clock = Clock(clock=stamp(0.0))
         self._bool = Bool()
@@ -160,6 +239,13 @@ class ObservationMessages:
             out.append(msg)
         return out
 
+    def sonar_ring(self, ranges, t, only=None):
+        msg = self._ring
+        _restamp(msg.header, t)
+        msg.data, n = _ring_data(ranges, self._sonar_spec, only)
+        msg.width, msg.row_step = n, n * SONAR_RING_POINT_STEP
+        return msg
+
     def odometry(self, pose, vel, t, frame_id):
         msg = self._odom.get(frame_id)
         if msg is None:
@@ -173,3 +259,36 @@ class ObservationMessages:
         msg.twist.twist.linear.x = float(vel[0])
         msg.twist.twist.angular.z = float(vel[1])
         return msg
+
+
+_TYPESTORE = None
+
+
+def ros_type_name(msg_type):
+    """``'sensor_msgs/msg/LaserScan'`` of the message class ``LaserScan``."""
+    return f'{msg_type.__module__.split(".", 1)[0]}/msg/{msg_type.__name__}'
+
+
+def cdr_decoder(msg_type):
+    """A function from a serialized ``msg_type`` message (the CDR bytes a ``raw=True``
+    subscription delivers) to an object with the message's fields, nested as the message
+    nests them (arrays as numpy arrays). rosbags' generated decoder builds it in a quarter of
+    the time rclpy takes to build the message class (an ``Odometry`` 15 us against 60, a
+    ``Range`` 4.5 against 14.5): a node that takes several sensor messages per control
+    period spends that time on every one. Bytes that do not decode as ``msg_type`` raise
+    ``ValueError``."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    name = ros_type_name(msg_type)
+    deserialize = _TYPESTORE.deserialize_cdr
+    _TYPESTORE.types[name]  # an unknown type fails here, not at the first message
+
+    def decode(data):
+        try:
+            return deserialize(data, name)
+        except Exception as exc:  # struct.error, IndexError, AssertionError on bad bytes
+            raise ValueError(f'{len(data)} bytes do not decode as {name}: {exc}') from exc
+
+    return decode

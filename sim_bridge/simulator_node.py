@@ -2,8 +2,10 @@
 
 Run: ``ros2 run rvmtd_ros simulator`` or ``rvmtd-simulator`` (``--ros-args -p lockstep:=true``).
 
-Publishes ``scan`` (LaserScan), ``sonar`` (16 Range messages per cycle, frames
-``sonar_<i>``), ``odom`` and ``ground_truth`` (Odometry), ``map`` (OccupancyGrid, transient
+Publishes ``scan`` (LaserScan), ``sonar_ring`` (PointCloud2: the sonar transducers fired
+in a control period, one point each, ``sim_bridge.messages.SONAR_RING_FIELDS``), ``sonar``
+(the same readings as one Range message per transducer, frames ``sonar_<i>``, while anyone
+subscribes), ``odom`` and ``ground_truth`` (Odometry), ``map`` (OccupancyGrid, transient
 local), ``/clock``, ``collision`` (Bool) and ``landmark`` (Marker); subscribes ``cmd_vel``
 (Twist, or TwistStamped with ``use_stamped_cmd_vel``) and ``initialpose``; serves
 ``reset_robot`` (Trigger: a random pose ``reset_clearance`` from obstacles) and ``pause``
@@ -40,7 +42,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2, Range
 from sim_bridge import messages as conv
 from sim_bridge.maps import MapError
 from sim_bridge.params import Param, count, declare, non_negative, positive
@@ -210,6 +212,8 @@ class SimulatorNode(Node):
             p = r.prefix
             r.pub_scan = self.create_publisher(LaserScan, p + 'scan', SENSOR_QOS)
             r.pub_sonar = self.create_publisher(Range, p + 'sonar', sonar_qos)
+            r.pub_ring = self.create_publisher(PointCloud2, p + 'sonar_ring', QoSProfile(
+                depth=50, reliability=ReliabilityPolicy.RELIABLE))
             r.pub_odom = self.create_publisher(Odometry, p + 'odom', SENSOR_QOS)
             r.pub_truth = self.create_publisher(Odometry, p + 'ground_truth', SENSOR_QOS)
             r.pub_collision = self.create_publisher(Bool, p + 'collision', SENSOR_QOS)
@@ -403,7 +407,8 @@ class SimulatorNode(Node):
         fire, ranges = w.fire_sonar(self.cfg['sonar_per_period'])  # after a reset: the ring
         robot.last_obs_time = t
         robot.last_obs = (
-            msgs.clock(t), msgs.sonar_ranges(ranges, t, only=fire), msgs.collision(collided),
+            msgs.clock(t), (fire, ranges, msgs.sonar_ring(ranges, t, only=fire)),
+            msgs.collision(collided),
             msgs.odometry(w.pose, w.vel, t, 'map'), msgs.odometry(w.odom_pose, w.vel, t, 'odom'),
             msgs.laser_scan(w.laser(), t))
 
@@ -412,14 +417,16 @@ class SimulatorNode(Node):
         a subscriber that joins late or missed it sees the same ring order as one that did
         not). The first observation at a sim time newer than ``/clock``'s carries the clock
         (robots in step: the first robot's), and so does a repeat of one at that time."""
-        clock, sonar, collided, truth, odom, scan = robot.last_obs
+        clock, (fire, ranges, ring), collided, truth, odom, scan = robot.last_obs
         t = robot.last_obs_time
         if self.pub_clock is not None and (t > self._clock_time
                                            or repeat and t == self._clock_time):
             self._clock_time = t
             self.pub_clock.publish(clock)
-        for m in sonar:
-            robot.pub_sonar.publish(m)
+        robot.pub_ring.publish(ring)
+        if robot.pub_sonar.get_subscription_count():  # each Range a DDS message of its own
+            for m in robot.msgs.sonar_ranges(ranges, t, only=fire):
+                robot.pub_sonar.publish(m)
         robot.pub_collision.publish(collided)
         robot.pub_truth.publish(truth)
         robot.pub_odom.publish(odom)

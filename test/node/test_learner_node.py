@@ -196,6 +196,31 @@ def test_nan_and_inf_scans_do_not_crash_the_learner(ros):
     assert learner.agent.in_episode or learner.episode > 0
 
 
+@pytest.mark.parametrize('sonar_input', ['ring', 'range'])
+def test_the_learner_takes_the_sonar_as_a_ring_cloud_or_as_range_messages(ros, sonar_input):
+    from sensor_msgs.msg import PointCloud2, Range
+    from sim_bridge import messages as conv
+    from sim_bridge.sensors import SonarSpec
+
+    learner = _node(LearnerNode, ros, reset_service='', sonar_input=sonar_input)
+    ranges, only = [1.25, float('inf'), 0.5, 2.0], [6, 7, 8, 9]
+    ring = ros.probe.create_publisher(PointCloud2, 'sonar_ring', 10)
+    single = ros.probe.create_publisher(Range, 'sonar', 10)
+    pub = ring if sonar_input == 'ring' else single
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0)
+    assert (ring if pub is single else single).get_subscription_count() == 0
+    if sonar_input == 'ring':
+        ring.publish(conv.sonar_ring(ranges, SonarSpec(), 7.5, only=only))
+    else:
+        for m in conv.sonar_ranges(ranges, SonarSpec(), 7.5, only=only):
+            single.publish(m)
+    sonar = learner.agent.stepper.sonar
+    assert ros.spin_until(lambda: sonar.at(7.5)[0].size == 4)
+    got, bearings = sonar.at(7.5)
+    assert got.tolist() == ranges
+    assert np.allclose(bearings, np.radians(np.asarray(SonarSpec().bearings_deg)[only]))
+
+
 def test_scans_from_another_clock_are_dropped_and_a_second_publisher_is_reported(ros):
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import LaserScan

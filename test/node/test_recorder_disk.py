@@ -14,7 +14,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rvmtd_ros import recorder_node
 from rvmtd_ros.recorder_node import RecorderNode
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2
+from sim_bridge.messages import sonar_ring
+from sim_bridge.sensors import SonarSpec
 from std_msgs.msg import String
 
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -41,7 +43,7 @@ def _publish(ros, recorders, n):
     """Publish ``n`` control periods' worth of simulator-like messages."""
     pubs = {t: ros.probe.create_publisher(m, t, QOS) for t, m in (
         ('scan', LaserScan), ('odom', Odometry), ('ground_truth', Odometry),
-        ('sonar', Range), ('cmd_vel', Twist))}
+        ('sonar_ring', PointCloud2), ('cmd_vel', Twist))}
     ros.spin_until(lambda: all(p.get_subscription_count() >= len(recorders)
                                for p in pubs.values()), 10)
     for i in range(n):
@@ -54,7 +56,8 @@ def _publish(ros, recorders, n):
             odom.pose.pose.position.x = 0.01 * i
             odom.header.stamp.sec = i
             pubs[t].publish(odom)
-        pubs['sonar'].publish(Range(range=1.0 + 0.01 * i))
+        pubs['sonar_ring'].publish(sonar_ring([1.0 + 0.01 * i] * 4, SonarSpec(), i,
+                                              only=[(4 * i + k) % 16 for k in range(4)]))
         pubs['cmd_vel'].publish(Twist())
         ros.spin_for(0.002)
     ros.spin_until(lambda: all(c >= (1 if t == 'scan' else n) for r in recorders
@@ -72,7 +75,7 @@ def test_bags_are_compressed_by_default_and_the_light_profile_keeps_less(ros, tm
     assert _topics(tmp_path / 'none')['/scan'] == 200
     assert _size(tmp_path / 'zstd') <= _size(tmp_path / 'none') / 4
     got = _topics(tmp_path / 'light')
-    assert '/sonar' not in got and '/odom' not in got
+    assert '/sonar_ring' not in got and '/odom' not in got
     assert got['/scan'] == 40 and got['/ground_truth'] == 200  # every 5th scan
     assert _size(tmp_path / 'light') <= _size(tmp_path / 'none') / 10
 

@@ -12,11 +12,14 @@ def test_bag_reads_back_with_the_topics_and_episode_boundaries(ros, tmp_path):
     with AnyReader([bag]) as reader:
         topics = {c.topic: c.msgcount for c in reader.connections}
         assert topics['/episode_stats'] == 2
-        for t in ('/scan', '/odom', '/ground_truth', '/cmd_vel', '/sonar', '/collision'):
+        for t in ('/scan', '/odom', '/ground_truth', '/cmd_vel', '/sonar_ring', '/collision'):
             assert topics[t] > 0, t
-        # several Range messages per scan (in one process the recorder shares an executor
-        # with the simulator, so it may fall behind; the process test counts exactly)
-        assert topics['/sonar'] > 2 * topics['/scan']
+        # sonar_ring carries the readings once; their Range messages are left out
+        assert '/sonar' not in topics
+        rings = [reader.deserialize(raw, c.msgtype)
+                 for c, _, raw in reader.messages(
+                     [c for c in reader.connections if c.topic == '/sonar_ring'])]
+        assert {r.width for r in rings} <= {4, 16} and len(rings) > 2
         ends = [reader.deserialize(raw, c.msgtype).data
                 for c, _, raw in reader.messages(
                     [c for c in reader.connections if c.topic == '/episode_stats'])]

@@ -7,8 +7,9 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import LaserScan, Range
+from sensor_msgs.msg import LaserScan, PointCloud2, PointField, Range
 from sim_bridge import messages as conv
 from sim_bridge.messages import seconds
 from sim_bridge.sensors import LaserSpec, SonarSpec
@@ -106,6 +107,71 @@ def test_reused_observation_messages_equal_freshly_built_ones():
             assert msgs.collision(collided) == Bool(data=bool(collided))
 
 
+def _fields(msg, decoded, path=''):
+    """Every leaf field of ``msg`` (an rclpy message) against the same field of
+    ``decoded``, as ``(path, rclpy value, decoded value)``."""
+    out = []
+    for name in msg.get_fields_and_field_types():
+        a, b = getattr(msg, name), getattr(decoded, name)
+        if hasattr(a, 'get_fields_and_field_types'):
+            out += _fields(a, b, f'{path}{name}.')
+        else:
+            out.append((path + name, a, b))
+    return out
+
+
+def test_raw_decoded_messages_carry_what_rclpy_would_build():
+    """The learner takes its sensor messages serialized and decodes them with rosbags: each
+    field must equal what rclpy's own deserialization gives, NaN and inf included."""
+    laser, sonar = LaserSpec(range_max=8.0), SonarSpec()
+    rng = np.random.default_rng(5)
+    scan = np.where(rng.random(laser.beams) < 0.2, np.inf, rng.uniform(0.1, 8, laser.beams))
+    scan[3], scan[7] = np.nan, -np.inf
+    odom = conv.odometry(rng.uniform(-5, 5, 3), rng.uniform(-1, 1, 2), 12.345678901, 'odom')
+    messages = [conv.laser_scan(scan, laser, 3e4 + 0.1),
+                *conv.sonar_ranges(rng.uniform(0.1, 5.0, 4), sonar, 7.25, only=[3, 4, 5, 15]),
+                odom, Twist()]
+    messages[-1].linear.x, messages[-1].angular.z = 0.3, -0.7
+    for msg in messages:
+        data = serialize_message(msg)
+        want = deserialize_message(data, type(msg))
+        got = conv.cdr_decoder(type(msg))(data)
+        for path, a, b in _fields(want, got):
+            same = a == b if isinstance(a, str) else np.array_equal(
+                np.asarray(a, dtype=float), np.asarray(b, dtype=float), equal_nan=True)
+            assert same, (type(msg).__name__, path, a, b)
+    decode = conv.cdr_decoder(Odometry)
+    with pytest.raises(ValueError, match='do not decode as nav_msgs/msg/Odometry'):
+        decode(serialize_message(messages[-1]))  # a Twist is too short for an Odometry
+
+
+def test_a_sonar_ring_cloud_gives_its_readings_whatever_its_layout_or_it_says_why():
+    spec = SonarSpec()
+    ranges, only = [1.5, np.inf, 0.25, -np.inf], [15, 0, 1, 2]
+    msg = conv.sonar_ring(ranges, spec, 4.5, only=only)
+    index, got = conv.sonar_ring_readings(msg)
+    assert index.tolist() == only and np.array_equal(got, ranges)
+    pts = np.frombuffer(bytes(msg.data), dtype='<f4').reshape(4, 5)
+    # the echo at the ring's radius plus the range along the transducer's bearing
+    b = np.radians(spec.bearings_deg[15])
+    assert np.allclose(pts[0, :2], (spec.ring_radius + 1.5) * np.array([np.cos(b), np.sin(b)]))
+    assert np.isnan(pts[1, :3]).all()  # no echo: no point
+    # another publisher's layout: ring a uint8 first, range a big-endian float64 after it
+    other = PointCloud2(height=1, width=2, point_step=9, row_step=18, is_bigendian=True)
+    other.fields = [PointField(name='ring', offset=0, datatype=PointField.UINT8, count=1),
+                    PointField(name='range', offset=1, datatype=PointField.FLOAT64, count=1)]
+    other.data = bytes([3]) + np.array([2.5], '>f8').tobytes() + bytes([9]) + np.array(
+        [0.5], '>f8').tobytes()
+    index, got = conv.sonar_ring_readings(other)
+    assert index.tolist() == [3, 9] and got.tolist() == [2.5, 0.5]
+    other.data = other.data[:-1]
+    with pytest.raises(ValueError, match='2 points of 9 bytes has only 17 bytes'):
+        conv.sonar_ring_readings(other)
+    other.fields = other.fields[1:]
+    with pytest.raises(ValueError, match="integer field 'ring'"):
+        conv.sonar_ring_readings(other)
+
+
 def test_lockstep_advances_one_control_period_per_command(ros):
     sim, stamps, poses = _lockstep_run(ros)
     assert np.allclose(np.diff(stamps), 0.1, atol=1e-6)
@@ -116,6 +182,7 @@ def test_lockstep_advances_one_control_period_per_command(ros):
 def test_sonar_ring_fires_in_sequence(ros, per_period):
     make_sim(ros, lockstep=True, sonar_per_period=per_period, idle_republish=100.0)
     sonar = ros.collect(Range, 'sonar', 64)
+    rings = ros.collect(PointCloud2, 'sonar_ring', 64)
     scans = ros.collect(LaserScan, 'scan')
     cmd = ros.probe.create_publisher(Twist, 'cmd_vel', 10)
     assert ros.spin_until(lambda: cmd.get_subscription_count() > 0)
@@ -126,6 +193,14 @@ def test_sonar_ring_fires_in_sequence(ros, per_period):
     fired = [int(m.header.frame_id.split('_')[1]) for m in sonar[-4 * per_period:]]
     # the start-up observation fired the whole ring; the ring carries on from there
     assert fired == [j % 16 for j in range(4 * per_period)]
+    # sonar_ring carries the same readings, one message per period
+    assert ros.spin_until(lambda: len(rings) >= 4)
+    ring = [(seconds(c.header.stamp), i, r) for c in rings[-4:]
+            for i, r in zip(*conv.sonar_ring_readings(c))]
+    single = [(seconds(m.header.stamp), int(m.header.frame_id.split('_')[1]), m.range)
+              for m in sonar[-4 * per_period:]]
+    assert ring == single
+    assert all(c.width == per_period and c.header.frame_id == 'base_link' for c in rings[-4:])
 
 
 @pytest.mark.parametrize('reset_ring', [True, False])
