@@ -139,7 +139,10 @@ def sonar_ring_readings(msg):
         ends.append(int(f.offset) + np.dtype(code).itemsize)
     n, step = int(msg.width) * int(msg.height), int(msg.point_step)
     data = np.frombuffer(msg.data, dtype=np.uint8)
-    if n and (step < max(ends) or data.size < (n - 1) * step + max(ends)):
+    if n and step < max(ends):
+        raise ValueError(f'a sonar ring cloud with points of {step} bytes cannot hold its '
+                         f'fields ring and range (they end at byte {max(ends)})')
+    if n and data.size < (n - 1) * step + max(ends):
         raise ValueError(f'a sonar ring cloud of {n} points of {step} bytes has only '
                          f'{data.size} bytes of data')
     if n == 0:
@@ -272,8 +275,8 @@ def ros_type_name(msg_type):
 def cdr_decoder(msg_type):
     """A function from a serialized ``msg_type`` message (the CDR bytes a ``raw=True``
     subscription delivers) to an object with the message's fields, nested as the message
-    nests them (arrays as numpy arrays). rosbags' generated decoder builds it in a quarter of
-    the time rclpy takes to build the message class (an ``Odometry`` 15 us against 60, a
+    nests them (arrays as numpy arrays). rosbags' generated decoder builds it in a quarter to a
+    third of the time rclpy takes to build the message class (an ``Odometry`` 15 us against 60, a
     ``Range`` 4.5 against 14.5): a node that takes several sensor messages per control
     period spends that time on every one. Bytes that do not decode as ``msg_type`` raise
     ``ValueError``."""

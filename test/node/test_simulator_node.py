@@ -167,6 +167,9 @@ def test_a_sonar_ring_cloud_gives_its_readings_whatever_its_layout_or_it_says_wh
     other.data = other.data[:-1]
     with pytest.raises(ValueError, match='2 points of 9 bytes has only 17 bytes'):
         conv.sonar_ring_readings(other)
+    other.point_step = 8
+    with pytest.raises(ValueError, match='points of 8 bytes cannot hold its fields'):
+        conv.sonar_ring_readings(other)
     other.fields = other.fields[1:]
     with pytest.raises(ValueError, match="integer field 'ring'"):
         conv.sonar_ring_readings(other)
