@@ -198,6 +198,11 @@ class RVMTDConfig:
         'once this many training episodes have reached a terminal state (the goal), so that '
         'the robot then drives the paths it found; None: it never stops',
         optional(count))
+    explore_episodes: int | None = option(
+        None, 'with explore_goals: the optimism also stops from this training episode on '
+        '(counted from 0) once the goal has been reached at all, however few times, so that '
+        'a world where the goal is seldom found still ends up driving its paths; None: '
+        'explore_goals alone stops it', optional(count))
     explore_share: float = option(
         0.0, 'once the optimism has stopped (explore_goals), this share of the training '
         'episodes still explores with it, spread evenly over them (episode k explores when '
@@ -373,6 +378,9 @@ class RVMTDConfig:
         if self.posterior_sample and self.rvm_basis != 'kernel':
             raise ValueError("RVMTDConfig: posterior_sample needs rvm_basis='kernel' (the "
                              "weights' posterior is over the kernel columns)")
+        if self.explore_episodes is not None and self.explore_goals is None:
+            raise ValueError('RVMTDConfig: explore_episodes needs explore_goals (it is an '
+                             'earlier end of the optimism that explore_goals stops)')
         if self.exploit_values == 'greedy' and self.explore_goals is None:
             raise ValueError("RVMTDConfig: exploit_values='greedy' needs explore_goals (it is "
                              'what training acts on once the optimism has stopped)')
@@ -1693,11 +1701,12 @@ class RVMTD(Learner):
         c = self.config
         if not self._optimistic:
             return False
-        if c.explore_goals is None or self.goals_ < c.explore_goals:
-            return True
-        share = c.explore_share
         # an episode's turn is that of its start, whichever robot's episodes end meanwhile
         k = self.episodes_ if self._episode is None else self._episode.index
+        late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
+        if c.explore_goals is None or (self.goals_ < c.explore_goals and not late):
+            return True
+        share = c.explore_share
         return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
 
     @property

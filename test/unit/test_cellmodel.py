@@ -800,3 +800,29 @@ def test_rvmtd_and_gptd_value_untried_headings_by_a_step_from_their_option(tmp_p
         assert again.q_values([0.5, 0.5], explore=False)[0] == pytest.approx(-1.0)
     with pytest.raises(ValueError, match='greedy_step'):
         RVMTD(k, greedy_step=-0.5)
+
+
+def test_explore_episodes_stops_the_optimism_from_that_episode_once_a_goal_was_reached():
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=5,
+                exploit_values='greedy', explore_values='cells', greedy_values='cells',
+                explore_cell=1.0)
+    turns = {}
+    for name, goal_at in (('goal every episode', 0), ('goal from episode 4', 4),
+                          ('never a goal', 99)):
+        L = RVMTD(k, explore_episodes=3, **opts)
+        turns[name] = []
+        for e in range(7):
+            L.begin_episode()
+            turns[name].append(L.exploring)
+            L.update([0.2], 0, -1.0, [1.5], 1, False)
+            L.update([1.5], 1, -1.0, [2.5], 0, e >= goal_at)
+            L.end_episode()
+    # 5 goals would take until episode 5; from episode 3 on one goal is enough
+    assert turns['goal every episode'] == [True] * 3 + [False] * 4
+    # no goal before episode 4: it explores until one is reached, then stops
+    assert turns['goal from episode 4'] == [True] * 5 + [False] * 2
+    assert turns['never a goal'] == [True] * 7
+    with pytest.raises(ValueError, match='explore_episodes needs explore_goals'):
+        RVMTD(k, explore_episodes=3, **{**opts, 'explore_goals': None,
+                                        'exploit_values': 'model'})
