@@ -238,7 +238,8 @@ class LearnerNode(Node):
         self.finished = self.episode >= cfg['episodes']
 
         cmd_type = TwistStamped if cfg['use_stamped_cmd_vel'] else Twist
-        self._cmd_msg = None
+        # one command message refilled: publish serializes it before it returns
+        self._cmd_msg = cmd_type()
         self.pub_stats = self.create_publisher(String, 'episode_stats',
                                                QoSProfile(depth=100))
         self.pub_markers = self.create_publisher(MarkerArray, 'learner_markers',
@@ -602,15 +603,10 @@ class LearnerNode(Node):
                                       f'{getattr(res, "message", "no answer")}')
 
     def _command(self, link, v, w):
-        # one message refilled: publish serializes it before it returns
-        if self._cmd_msg is None:
-            self._cmd_msg = TwistStamped() if self.cfg['use_stamped_cmd_vel'] else Twist()
-        msg = self._cmd_msg
-        if self.cfg['use_stamped_cmd_vel']:
+        msg = twist = self._cmd_msg
+        if isinstance(msg, TwistStamped):
             msg.header.stamp = self.get_clock().now().to_msg()
             twist = msg.twist
-        else:
-            twist = msg
         twist.linear.x, twist.angular.z = float(v), float(w)
         link.pub_cmd.publish(msg)
 

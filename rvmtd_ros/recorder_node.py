@@ -32,6 +32,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan, PointCloud2, Range
+from sim_bridge.messages import typestore
 from sim_bridge.params import Param, count, declare, non_negative, one_of
 from sim_bridge.robots import robot_prefixes
 from sim_bridge.run_node import run_node
@@ -147,9 +148,8 @@ class RecorderNode(Node):
             raise ValueError(f'parameter bag_path: {path!r} exists; give a new folder, so no '
                              f'recording is overwritten')
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
 
-        typestore = get_typestore(Stores.ROS2_JAZZY)
+        store = typestore()
         self.path = path
         prefixes = robot_prefixes(cfg['robots'], cfg['robot_offset'], cfg['bare_names'])
         names = {}  # the name recorded -> its topic in TOPICS
@@ -173,7 +173,7 @@ class RecorderNode(Node):
         for topic, kind in names.items():
             msg_type, type_name = TOPICS[kind]
             conn = self.writer.add_connection(self.resolve_topic_name(topic), type_name,
-                                              typestore=typestore)
+                                              typestore=store)
             self._conn_ids[topic] = conn.id
             self.create_subscription(
                 msg_type, topic,

@@ -138,15 +138,15 @@ def sonar_ring_readings(msg):
         formats.append(('>' if msg.is_bigendian else '<') + code)
         ends.append(int(f.offset) + np.dtype(code).itemsize)
     n, step = int(msg.width) * int(msg.height), int(msg.point_step)
-    data = np.frombuffer(msg.data, dtype=np.uint8)
-    if n and step < max(ends):
-        raise ValueError(f'a sonar ring cloud with points of {step} bytes cannot hold its '
-                         f'fields ring and range (they end at byte {max(ends)})')
-    if n and data.size < (n - 1) * step + max(ends):
-        raise ValueError(f'a sonar ring cloud of {n} points of {step} bytes has only '
-                         f'{data.size} bytes of data')
     if n == 0:
         return np.zeros(0, dtype=int), np.zeros(0)
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    if step < max(ends):
+        raise ValueError(f'a sonar ring cloud with points of {step} bytes cannot hold its '
+                         f'fields ring and range (they end at byte {max(ends)})')
+    if data.size < (n - 1) * step + max(ends):
+        raise ValueError(f'a sonar ring cloud of {n} points of {step} bytes has only '
+                         f'{data.size} bytes of data')
     layout = np.dtype({'names': ['ring', 'range'], 'formats': formats,
                        'offsets': [int(fields['ring'].offset), int(fields['range'].offset)],
                        'itemsize': step})
@@ -267,6 +267,16 @@ class ObservationMessages:
 _TYPESTORE = None
 
 
+def typestore():
+    """rosbags' Jazzy type store (message definitions for its bag writer and decoder),
+    built once per process."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
 def ros_type_name(msg_type):
     """``'sensor_msgs/msg/LaserScan'`` of the message class ``LaserScan``."""
     return f'{msg_type.__module__.split(".", 1)[0]}/msg/{msg_type.__name__}'
@@ -280,13 +290,10 @@ def cdr_decoder(msg_type):
     ``Range`` 4.5 against 14.5): a node that takes several sensor messages per control
     period spends that time on every one. Bytes that do not decode as ``msg_type`` raise
     ``ValueError``."""
-    global _TYPESTORE
-    if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    store = typestore()
     name = ros_type_name(msg_type)
-    deserialize = _TYPESTORE.deserialize_cdr
-    _TYPESTORE.types[name]  # an unknown type fails here, not at the first message
+    deserialize = store.deserialize_cdr
+    store.types[name]  # an unknown type fails here, not at the first message
 
     def decode(data):
         try:
