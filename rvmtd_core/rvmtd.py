@@ -209,6 +209,13 @@ class RVMTDConfig:
         'floor((k + 1) * share) > floor(k * share)), so that the paths driven keep gaining '
         "the optimism's tries; 0: none explores",
         unit_interval)
+    exploit_share: float = option(
+        0.0, 'before the optimism has stopped (explore_goals), once the goal has been '
+        'reached, this share of the training episodes acts as after the stop '
+        '(exploit_values), spread evenly over them (episode k exploits when '
+        'floor((k + 1) * share) > floor(k * share)), so that a world where the goal is '
+        'seldom found still drives, now and then, the paths it found; 0: none does',
+        unit_interval)
     exploit_values: str = option(
         'model', "what training acts on once the optimism has stopped (explore_goals): "
         "'model', the learner's own values; 'greedy', the deployed greedy values "
@@ -381,6 +388,9 @@ class RVMTDConfig:
         if self.explore_episodes is not None and self.explore_goals is None:
             raise ValueError('RVMTDConfig: explore_episodes needs explore_goals (it is an '
                              'earlier end of the optimism that explore_goals stops)')
+        if self.exploit_share > 0 and self.explore_goals is None:
+            raise ValueError('RVMTDConfig: exploit_share needs explore_goals (it is a share '
+                             'of the episodes before the optimism stops)')
         if self.exploit_values == 'greedy' and self.explore_goals is None:
             raise ValueError("RVMTDConfig: exploit_values='greedy' needs explore_goals (it is "
                              'what training acts on once the optimism has stopped)')
@@ -1697,7 +1707,8 @@ class RVMTD(Learner):
     def exploring(self):
         """Whether the optimism holds: an optimistic bound, targets that use it, and fewer
         terminal episodes so far than ``explore_goals`` (after them, in the episodes of
-        ``explore_share``)."""
+        ``explore_share``; before them, once a goal was reached, but in the episodes of
+        ``exploit_share``)."""
         c = self.config
         if not self._optimistic:
             return False
@@ -1705,7 +1716,9 @@ class RVMTD(Learner):
         k = self.episodes_ if self._episode is None else self._episode.index
         late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
         if c.explore_goals is None or (self.goals_ < c.explore_goals and not late):
-            return True
+            share = c.exploit_share
+            return not (share > 0 and self.goals_ > 0
+                        and np.floor((k + 1) * share) > np.floor(k * share))
         share = c.explore_share
         return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
 

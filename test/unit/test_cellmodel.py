@@ -826,3 +826,30 @@ def test_explore_episodes_stops_the_optimism_from_that_episode_once_a_goal_was_r
     with pytest.raises(ValueError, match='explore_episodes needs explore_goals'):
         RVMTD(k, explore_episodes=3, **{**opts, 'explore_goals': None,
                                         'exploit_values': 'model'})
+
+
+def test_exploit_share_drives_the_deployed_values_in_its_share_of_episodes_before_the_stop():
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
+    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=6,
+                exploit_values='greedy', explore_values='cells', greedy_values='cells',
+                explore_cell=1.0)
+    turns = {}
+    for name, goal_at in (('goal from episode 2', 2), ('never a goal', 99)):
+        L = RVMTD(k, exploit_share=0.5, **opts)
+        turns[name] = []
+        for e in range(11):
+            L.begin_episode()
+            turns[name].append((L.exploring, L.acts_greedily))
+            L.update([0.2], 0, -1.0, [1.5], 1, False)
+            L.update([1.5], 1, -1.0, [2.5], 0, e >= goal_at)
+            L.end_episode()
+    # no goal in episodes 0-1, so no exploiting episode before 3; then odd episodes
+    # exploit until the 6th goal (episode 7's), after which the optimism has stopped
+    explores = [t[0] for t in turns['goal from episode 2']]
+    assert explores == [True, True, True, False, True, False, True, False, False, False,
+                        False]
+    assert [t[1] for t in turns['goal from episode 2']] == [not x for x in explores]
+    assert turns['never a goal'] == [(True, False)] * 11
+    with pytest.raises(ValueError, match='exploit_share needs explore_goals'):
+        RVMTD(k, exploit_share=0.5, **{**opts, 'explore_goals': None,
+                                       'exploit_values': 'model'})
