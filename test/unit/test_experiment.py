@@ -190,3 +190,14 @@ def test_the_navigation_kernel_moves_pairs_by_the_action_shift():
     for bad in (-0.1, float('nan')):
         with pytest.raises(ValueError, match='action_shift'):
             nav_kernel_parts(action_shift=bad)
+
+
+def test_the_learner_node_trains_with_every_option_of_the_navigation_preset():
+    """Each option of the headless navigation preset is a learner node parameter with the
+    same default, so ``ros2 run`` and ``rvmtd-train`` learn as the benches do."""
+    from rvmtd_ros.experiment import NAV_LEARNER_OPTS
+    from rvmtd_ros.learner_node import LEARNER_PARAMS, PARAMS
+    defaults = {p.name: p.default for p in PARAMS}
+    missing = sorted(set(NAV_LEARNER_OPTS) - set(LEARNER_PARAMS))
+    assert not missing, f'navigation options the learner node does not take: {missing}'
+    assert {k: defaults[k] for k in NAV_LEARNER_OPTS} == NAV_LEARNER_OPTS
