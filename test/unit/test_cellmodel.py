@@ -802,47 +802,47 @@ def test_rvmtd_and_gptd_value_untried_headings_by_a_step_from_their_option(tmp_p
         RVMTD(k, greedy_step=-0.5)
 
 
-def test_explore_episodes_stops_the_optimism_from_that_episode_once_a_goal_was_reached():
+def _optimism_turns(options, goal_at, episodes, read):
+    """``read(learner)`` at the start of each of ``episodes`` two-step episodes of a 1-D
+    RVMTD that explores and deploys on cells and stops its optimism at ``explore_goals``,
+    each episode from ``goal_at`` on ending at the goal; returns the list of readings."""
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
-    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=5,
-                exploit_values='greedy', explore_values='cells', greedy_values='cells',
-                explore_cell=1.0)
-    turns = {}
-    for name, goal_at in (('goal every episode', 0), ('goal from episode 4', 4),
-                          ('never a goal', 99)):
-        L = RVMTD(k, explore_episodes=3, **opts)
-        turns[name] = []
-        for e in range(7):
-            L.begin_episode()
-            turns[name].append(L.exploring)
-            L.update([0.2], 0, -1.0, [1.5], 1, False)
-            L.update([1.5], 1, -1.0, [2.5], 0, e >= goal_at)
-            L.end_episode()
+    L = RVMTD(k, **{**_OPTIMISM_OPTS, **options})
+    turns = []
+    for e in range(episodes):
+        L.begin_episode()
+        turns.append(read(L))
+        L.update([0.2], 0, -1.0, [1.5], 1, False)
+        L.update([1.5], 1, -1.0, [2.5], 0, e >= goal_at)
+        L.end_episode()
+    return turns
+
+
+_OPTIMISM_OPTS = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                      exploit_values='greedy', explore_values='cells',
+                      greedy_values='cells', explore_cell=1.0)
+
+
+def test_explore_episodes_stops_the_optimism_from_that_episode_once_a_goal_was_reached():
+    opts = dict(explore_goals=5, explore_episodes=3)
+    turns = {name: _optimism_turns(opts, goal_at, 7, lambda L: L.exploring)
+             for name, goal_at in (('goal every episode', 0), ('goal from episode 4', 4),
+                                   ('never a goal', 99))}
     # 5 goals would take until episode 5; from episode 3 on one goal is enough
     assert turns['goal every episode'] == [True] * 3 + [False] * 4
     # no goal before episode 4: it explores until one is reached, then stops
     assert turns['goal from episode 4'] == [True] * 5 + [False] * 2
     assert turns['never a goal'] == [True] * 7
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     with pytest.raises(ValueError, match='explore_episodes needs explore_goals'):
-        RVMTD(k, explore_episodes=3, **{**opts, 'explore_goals': None,
-                                        'exploit_values': 'model'})
+        RVMTD(k, explore_episodes=3, **{**_OPTIMISM_OPTS, 'exploit_values': 'model'})
 
 
 def test_exploit_share_drives_the_deployed_values_in_its_share_of_episodes_before_the_stop():
-    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
-    opts = dict(nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0, explore_goals=6,
-                exploit_values='greedy', explore_values='cells', greedy_values='cells',
-                explore_cell=1.0)
-    turns = {}
-    for name, goal_at in (('goal from episode 2', 2), ('never a goal', 99)):
-        L = RVMTD(k, exploit_share=0.5, **opts)
-        turns[name] = []
-        for e in range(11):
-            L.begin_episode()
-            turns[name].append((L.exploring, L.acts_greedily))
-            L.update([0.2], 0, -1.0, [1.5], 1, False)
-            L.update([1.5], 1, -1.0, [2.5], 0, e >= goal_at)
-            L.end_episode()
+    opts = dict(explore_goals=6, exploit_share=0.5)
+    turns = {name: _optimism_turns(opts, goal_at, 11,
+                                   lambda L: (L.exploring, L.acts_greedily))
+             for name, goal_at in (('goal from episode 2', 2), ('never a goal', 99))}
     # no goal in episodes 0-1, so no exploiting episode before 3; then odd episodes
     # exploit until the 6th goal (episode 7's), after which the optimism has stopped
     explores = [t[0] for t in turns['goal from episode 2']]
@@ -850,6 +850,6 @@ def test_exploit_share_drives_the_deployed_values_in_its_share_of_episodes_befor
                         False]
     assert [t[1] for t in turns['goal from episode 2']] == [not x for x in explores]
     assert turns['never a goal'] == [(True, False)] * 11
+    k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     with pytest.raises(ValueError, match='exploit_share needs explore_goals'):
-        RVMTD(k, exploit_share=0.5, **{**opts, 'explore_goals': None,
-                                       'exploit_values': 'model'})
+        RVMTD(k, exploit_share=0.5, **{**_OPTIMISM_OPTS, 'exploit_values': 'model'})
