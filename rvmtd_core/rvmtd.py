@@ -1465,6 +1465,12 @@ def make_targets(config):
                          config.prior_mean)
 
 
+def _share_turn(k, share):
+    """Whether episode ``k`` is one of a ``share`` of the episodes spread evenly over
+    them (``floor((k + 1) * share) > floor(k * share)``; never for a share of 0)."""
+    return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
+
+
 class RVMTD(Learner):
     """Sparse Bayesian TD learner of ``Q(s, a)``.
 
@@ -1716,11 +1722,8 @@ class RVMTD(Learner):
         k = self.episodes_ if self._episode is None else self._episode.index
         late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
         if c.explore_goals is None or (self.goals_ < c.explore_goals and not late):
-            share = c.exploit_share
-            return not (share > 0 and self.goals_ > 0
-                        and np.floor((k + 1) * share) > np.floor(k * share))
-        share = c.explore_share
-        return share > 0 and np.floor((k + 1) * share) > np.floor(k * share)
+            return not (self.goals_ > 0 and _share_turn(k, c.exploit_share))
+        return _share_turn(k, c.explore_share)
 
     @property
     def _optimistic(self):
