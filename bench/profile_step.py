@@ -29,6 +29,10 @@ PARTS = {
     'learner update (all)': [('rvmtd.py', 'update'), ('gptd.py', 'update')],
     'learner episode end (all)': [('rvmtd.py', 'end_episode'), ('gptd.py', 'end_episode')],
     'RVM fit': [('sparse_bayes.py', 'fit_gram'), ('sparse_bayes.py', 'fit')],
+    # the O(k^2 M) matrix products after each noise re-estimate: BLAS-bound, so what a
+    # compiled iteration loop could not shorten
+    'of which refactors (BLAS)': [('sparse_bayes.py', 'refactor')],
+    'of which selections': [('sparse_bayes.py', 'select'), ('sparse_bayes.py', 'select_direct')],
     'action choice (Q values)': [('control.py', 'select_action')],
 }
 
