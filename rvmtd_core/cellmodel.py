@@ -27,6 +27,7 @@ import itertools
 import numpy as np
 from rvmtd_core.kbrl import TransitionStore, kernel_matrix
 from scipy import sparse
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 
@@ -421,6 +422,18 @@ class CellModel:
         robot stands. So a heading never driven from a cell is not ruled out where a step
         along it is known to lead somewhere better: the robot knows what a step of its own
         does in free space, the data what the world does.
+    :param free_space: with ``goal_bound`` (two state dimensions, 8 or 4 compass actions),
+        ``h`` is the length of the shortest way from the cell to the goal over a grid of
+        cells of ``side`` that every heading crosses except those the robot found blocked:
+        a heading masked in every action mask the robot arrived in a cell with (its sensors
+        saw the step blocked) closes that cell's side towards it; cells never entered are
+        open (the free-space assumption of navigation in unknown terrain, Koenig, Tovey &
+        Smirnov 2003). The straight line passes through a wall the robot has already
+        sensed, so with it R-max tries every cell along that wall; the way around the
+        walls it knows sends it to where they may end. Never shorter than the straight
+        line; the grid spans the cells entered and the goal, with a margin of
+        ``FREE_SPACE_MARGIN`` cells, and is solved again once an episode (at
+        :meth:`release`).
     """
 
     PREFIX = 'explore_cells_'
@@ -428,12 +441,22 @@ class CellModel:
     #: kernel mass under which a pair keeps its cell's value: half the weight of one
     #: transition from the state itself
     KERNEL_MASS = 0.5
+    #: ``free_space``: cells of open grid around the cells entered and the goal
+    FREE_SPACE_MARGIN = 8
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
                  max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None,
-                 kernel_focus=1.0, nominal_step=None):
+                 kernel_focus=1.0, nominal_step=None, free_space=False):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
+        self.free_space = bool(free_space)
+        if self.free_space and (not goal_bound or self.side.size != 2
+                                or n_actions not in (4, 8)):
+            raise ValueError('CellModel: free_space needs goal_bound, two state dimensions '
+                             f'and 4 or 8 compass actions (got goal_bound={goal_bound}, '
+                             f'{self.side.size} dimensions, {n_actions} actions)')
+        self._plan = None       # (key, grid origin, grid shape, distances) of free_space
+        self._plan_epoch = 0    # episodes released: the grid is solved once an episode
         self.goal_bound = bool(goal_bound)
         self.goal = None if goal is None else (np.asarray(goal[0], dtype=float).reshape(-1),
                                                float(goal[1]))
@@ -628,23 +651,101 @@ class CellModel:
         if not (len(goals) or self.goal is not None) or not length > 0 or not r_hi < 0:
             return np.full(len(cells), np.inf)
         # from the cell's centre to the nearest goal state, less half the cell's diagonal
-        centres = (cells + 0.5) * self.side
-        if len(goals):
-            if self._goal_tree is None or self._goal_tree.n != len(goals):
-                self._goal_tree = cKDTree(goals)
-            d = self._goal_tree.query(centres, k=1)[0]
-        else:  # until a goal is reached: the states a terminal step of the longest length
-            # may start from
-            point, radius = self.goal
-            d = np.maximum(np.linalg.norm(centres - point, axis=1) - radius - length, 0.0)
+        d = self._straight_distance(cells)
+        if self.free_space:
+            d = np.maximum(d, self._plan_distance(cells))
         h = np.maximum(d - 0.5 * float(np.linalg.norm(self.side)), 0.0) / length
         g = self.rmax.gamma ** h
         return r_hi * (1 - g) / (1 - self.rmax.gamma) + g * self.rmax.optimistic
 
+    def _straight_distance(self, cells):
+        """From the centres of ``cells`` (keys ``(m, d)``) to the nearest state a terminal
+        step was taken from; before the first, to the nearest a step of the longest length
+        seen may end a terminal step from (``goal``)."""
+        centres = (np.asarray(cells, dtype=float) + 0.5) * self.side
+        goals = self._goal_from.view()
+        if len(goals):
+            if self._goal_tree is None or self._goal_tree.n != len(goals):
+                self._goal_tree = cKDTree(goals)
+            return self._goal_tree.query(centres, k=1)[0]
+        point, radius = self.goal
+        return np.maximum(np.linalg.norm(centres - point, axis=1) - radius - self._step[0],
+                          0.0)
+
+    def _plan_distance(self, cells):
+        """``free_space``: the grid's way from each of ``cells`` (keys ``(m, 2)``) to the
+        goal (see ``free_space``); ``0`` outside the grid (the straight line decides)."""
+        _, origin, shape, dist = self._plan_field()
+        idx = np.asarray(cells, dtype=np.int64).reshape(-1, 2) - origin
+        inside = ((idx >= 0) & (idx < shape)).all(1)
+        out = np.zeros(len(idx))
+        out[inside] = dist[idx[inside, 0] * shape[1] + idx[inside, 1]]
+        return out
+
+    def _plan_field(self):
+        """The free-space grid's distances to the goal, solved when the episode, the goal
+        states or the step length changed since the last solve."""
+        key = (self._plan_epoch, self._goal_from.n, float(self._step[0]))
+        if self._plan is not None and self._plan[0] == key:
+            return self._plan
+        rm, n_actions = self.rmax, self.rmax.n_actions
+        entered = np.array(list(rm.cells), dtype=np.int64).reshape(-1, 2)
+        goals = self._goal_from.view()
+        if len(goals):
+            near = np.floor(goals / self.side).astype(np.int64)
+        else:
+            point, radius = self.goal
+            reach = radius + self._step[0]
+            near = np.floor(np.array([point - reach, point + reach]) / self.side).astype(
+                np.int64)
+        span = np.concatenate([entered, near])
+        origin = span.min(0) - self.FREE_SPACE_MARGIN
+        shape = span.max(0) + self.FREE_SPACE_MARGIN + 1 - origin
+        nx, ny = (int(v) for v in shape)
+        gx, gy = np.meshgrid(np.arange(nx), np.arange(ny), indexing='ij')
+        keys = np.column_stack([gx.ravel(), gy.ravel()]) + origin
+        # the grid's sources: cells near the goal, at their straight-line distance
+        straight = self._straight_distance(keys)
+        sources = np.flatnonzero(straight <= 1.5 * float(np.linalg.norm(self.side)))
+        # a heading is closed from a cell entered when every mask met there blocked it
+        open_ = np.ones((nx * ny, n_actions), dtype=bool)
+        if len(entered):
+            pat_cell = rm._pat_cell.view()
+            seen = np.zeros((len(entered), n_actions), dtype=bool)
+            met = np.zeros(len(entered), dtype=bool)
+            np.logical_or.at(seen, pat_cell, rm._pat_mask.view())
+            met[pat_cell] = True
+            at = (entered[:, 0] - origin[0]) * ny + (entered[:, 1] - origin[1])
+            open_[at[met]] = seen[met]
+        angle = 2.0 * np.pi * np.arange(n_actions) / n_actions
+        steps = np.rint(np.column_stack([np.cos(angle), np.sin(angle)])).astype(np.int64)
+        rows, cols, weights = [], [], []
+        flat = np.arange(nx * ny)
+        for a, (dx, dy) in enumerate(steps):
+            tx, ty = gx.ravel() + dx, gy.ravel() + dy
+            ok = (tx >= 0) & (tx < nx) & (ty >= 0) & (ty < ny) & open_[:, a]
+            # reversed (to -> from), so that one search from the goal gives every cell's
+            # distance to it
+            rows.append(tx[ok] * ny + ty[ok])
+            cols.append(flat[ok])
+            weights.append(np.full(ok.sum(), float(np.hypot(dx * self.side[0],
+                                                            dy * self.side[1]))))
+        n = nx * ny
+        rows.append(np.full(sources.size, n))  # one root joined to every source
+        cols.append(sources)
+        weights.append(np.maximum(straight[sources], 1e-9))  # 0 would be no edge
+        graph = sparse.csr_matrix((np.concatenate(weights),
+                                   (np.concatenate(rows), np.concatenate(cols))),
+                                  shape=(n + 1, n + 1))
+        dist = dijkstra(graph, directed=True, indices=n)[:n]
+        self._plan = (key, origin, np.array([nx, ny]), dist)
+        return self._plan
+
     def _cell_bounds(self, n_cells):
         """:meth:`untried_bound` of the model's first ``n_cells`` cells, those computed
         before kept while no goal state, step length or reward changed."""
-        key = (self._goal_from.n, *self._step.tolist())
+        key = (self._goal_from.n, *self._step.tolist(),
+               self._plan_epoch if self.free_space else 0)
         done = self._bound[1] if self._bound is not None and self._bound[0] == key \
             else np.zeros(0)
         if done.size < n_cells:
@@ -699,8 +800,10 @@ class CellModel:
                 else None)
 
     def release(self):
-        """Drop what :meth:`hold` kept: the next held read solves afresh."""
+        """Drop what :meth:`hold` kept: the next held read solves afresh (and with
+        ``free_space``, the next bound's grid)."""
         self._held = None
+        self._plan_epoch += 1
 
     def _average(self, W, mass):
         """The averaging matrix (rows summing to 1) of kernel weights ``W`` (CSR, every
@@ -804,6 +907,7 @@ class CellModel:
         self._kernel = self._held = self._nominal_cache = None
         self._goal_from = self._state_rows(np.zeros(0))
         self._step, self._bound, self._goal_tree = np.array([0.0, -np.inf]), None, None
+        self._plan = None
         # a file written before the ending states were kept has none: a nominal step
         # into the goal is then valued at the lower bound until the next goal
         goal_to = np.asarray(arrays.get(self.PREFIX + 'goal_to', np.zeros(0)), float)

@@ -331,6 +331,14 @@ class RVMTDConfig:
         'to that region, so R-max explores towards the goal instead of breadth-first; from '
         'then on the terminal states seen. None: no bound before the first terminal step',
         optional(_goal_region))
+    explore_free_space: bool = option(
+        False, "explore_goal_bound: the bound's steps are those of the shortest way to the "
+        'goal over the cells (explore_cell) through every heading but those the robot found '
+        'blocked (masked in every action mask it met in a cell), not the straight line: the '
+        'free-space assumption of navigation in unknown terrain (Koenig, Tovey & Smirnov '
+        '2003), so that R-max does not try every cell along a wall it has sensed, between '
+        'it and the goal; solved again once an episode. Two state dimensions and 4 or 8 '
+        'compass actions')
     explore_reward_radius: float | None = option(
         None, "explore_values='cells': an untried pair's value lowered by how far the mean "
         "reward of its heading's transitions from within this radius of its cell's centre "
@@ -366,6 +374,9 @@ class RVMTDConfig:
                                  "that bound's goal region)")
             object.__setattr__(self, 'explore_goal',
                                tuple(float(v) for v in self.explore_goal))
+        if self.explore_free_space and not self.explore_goal_bound:
+            raise ValueError('RVMTDConfig: explore_free_space needs explore_goal_bound (it '
+                             "is that bound's way to the goal)")
         for name in ('explore_goal_bound', 'explore_reward_radius'):
             if getattr(self, name) not in (None, False) and self.explore_values != 'cells':
                 raise ValueError(f"RVMTDConfig: {name} needs explore_values='cells' (it "
@@ -1514,6 +1525,7 @@ class RVMTD(Learner):
                       nominal_step=(None if config.greedy_step is None else compass_step(
                           config.greedy_step, self.n_actions, self.n_dims)),
                       goal_bound=config.explore_goal_bound,
+                      free_space=config.explore_free_space,
                       goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None
                                      else self._cell_side(config.explore_reward_radius)))

@@ -853,3 +853,58 @@ def test_exploit_share_drives_the_deployed_values_in_its_share_of_episodes_befor
     k = StateActionKernel(GaussianKernel([1.0]), TableActionKernel(np.eye(2)))
     with pytest.raises(ValueError, match='exploit_share needs explore_goals'):
         RVMTD(k, exploit_share=0.5, **{**_OPTIMISM_OPTS, 'exploit_values': 'model'})
+
+
+def _walled(free_space, wall=True):
+    """Cells of 1 m, 4 compass actions (E, N, W, S); one goal step taken from (0.5, 4.5);
+    the robot drove east along the row y = 1 from x = -3 to 2, every arrival's mask
+    blocking north (``wall``: a wall above the cells x = -2..2 of that row)."""
+    from rvmtd_core.cellmodel import CellModel
+    m = CellModel(4, 0.9, [1.0, 1.0], goal_bound=True, goal=([0.5, 6.0], 1.0),
+                  free_space=free_space)
+    mask = [1, 0, 1, 1] if wall else [1, 1, 1, 1]
+    for x in range(-3, 2):
+        m.add([x + 0.5, 1.5], 0, -1.0, [x + 1.5, 1.5], False, mask)
+    m.add([0.5, 4.5], 1, -1.0, [0.5, 5.2], True)
+    return m
+
+
+def test_the_free_space_bound_goes_around_the_walls_the_robot_sensed():
+    from rvmtd_core.cellmodel import CellModel
+    g = 0.9
+
+    def bound(d):  # the goal bound of a cell d metres from a goal state (1 m steps)
+        h = d - 0.5 * np.sqrt(2.0)
+        return -(1 - g ** h) / (1 - g)
+    below, above = [[0, 0]], [[0, 3]]
+    straight, free = _walled(False), _walled(True)
+    assert straight.untried_bound(below)[0] == pytest.approx(bound(4.0))
+    # the wall's row is closed northwards from x = -2 to 2: the way goes round its end at
+    # x = 3 (or -3): 3 east, 2 north, 1 west and 2 more to (1, 3), from which the goal
+    # state is sqrt(2) m away
+    assert free.untried_bound(below)[0] == pytest.approx(bound(8.0 + np.sqrt(2.0)))
+    assert free.untried_bound(above)[0] == pytest.approx(straight.untried_bound(above)[0])
+    # where nothing is blocked the way is the straight line (along a grid axis here)
+    assert _walled(True, wall=False).untried_bound(below)[0] == pytest.approx(bound(4.0))
+    # the grid is solved once an episode: a wall sensed now counts after release()
+    late = CellModel(4, 0.9, [1.0, 1.0], goal_bound=True, goal=([0.5, 6.0], 1.0),
+                     free_space=True)
+    late.add([0.5, 4.5], 1, -1.0, [0.5, 5.2], True)
+    late.add([0.5, 0.5], 0, -1.0, [1.5, 0.5], False, [1, 1, 1, 1])
+    assert late.untried_bound(below)[0] == pytest.approx(bound(4.0))
+    for x in range(-3, 2):
+        late.add([x + 0.5, 1.5], 0, -1.0, [x + 1.5, 1.5], False, [1, 0, 1, 1])
+    assert late.untried_bound(below)[0] == pytest.approx(bound(4.0))
+    late.release()
+    assert late.untried_bound(below)[0] == pytest.approx(bound(8.0 + np.sqrt(2.0)))
+    # a model file keeps what the bound is made of
+    back = CellModel(4, 0.9, [1.0, 1.0], goal_bound=True, goal=([0.5, 6.0], 1.0),
+                     free_space=True)
+    back.set_arrays(free.to_arrays())
+    assert back.untried_bound(below)[0] == pytest.approx(free.untried_bound(below)[0])
+    with pytest.raises(ValueError, match='free_space needs goal_bound'):
+        CellModel(4, 0.9, [1.0, 1.0], free_space=True)
+    with pytest.raises(ValueError, match='two state dimensions'):
+        CellModel(2, 0.9, [1.0], goal_bound=True, free_space=True)
+    with pytest.raises(ValueError, match='explore_free_space needs explore_goal_bound'):
+        _cells_learner(explore_cell=1.0, explore_free_space=True)
