@@ -14,6 +14,7 @@ Used by ``bench/bench_nav.py`` and usable on any saved model::
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,6 +78,14 @@ def evaluation_starts(env, n=30, seed=123, optimum=None):
             starts.append(p)
             optimal.append(opt)
             lattice.append(-1 if lat is None else lat)
+    if len(starts) < n:
+        why = ('' if len(starts) == len(cells) else
+               ' (the others: a doorway too narrow for the compass steps, or too far)')
+        warnings.warn(
+            f'world {task.name or "(unnamed)"}: {len(starts)} evaluation starts, not the {n} '
+            f'asked for: {len(starts)} of its {len(cells)} start cells reach the goal within '
+            f"{env.task.max_steps} compass steps in the task's step model{why}; the greedy "
+            'figures are over those', RuntimeWarning, stacklevel=2)
     return EvaluationStarts(np.array(starts).reshape(-1, 2), optimal, lattice)
 
 

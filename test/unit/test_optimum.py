@@ -1,6 +1,7 @@
 """The step-model optimum (rvmtd_ros.optimum) against the controller and sensors it models."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -124,3 +125,17 @@ def test_value_iteration_on_a_chain_with_a_shortcut_through_a_collision():
     assert list(steps) == [5, 4, 3, 2, 1]
     assert V[0] == pytest.approx(-(1 - 0.99 ** 5) / 0.01, abs=1e-4)
     assert policy[0] != 1
+
+
+def test_fewer_reachable_starts_than_asked_for_are_reported(tmp_path):
+    from rvmtd_ros.evaluate import evaluation_starts
+    env = _corridor_env(tmp_path)
+    opt = optimum_for(env, cache_dir=str(tmp_path / 'cache'))
+    with pytest.warns(RuntimeWarning, match=r'world c_task: (\d+) evaluation starts, not the '
+                                            r'500 asked for: \1 of its \d+ start cells reach '
+                                            r'the goal within 100 compass steps'):
+        starts = evaluation_starts(env, 500, optimum=opt)
+    assert 0 < len(starts) < 500
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # as many as asked for: no warning
+        assert len(evaluation_starts(env, 3, optimum=opt)) == 3
