@@ -339,6 +339,11 @@ class RVMTDConfig:
         '2003), so that R-max does not try every cell along a wall it has sensed, between '
         'it and the goal; solved again once an episode. Two state dimensions and 4 or 8 '
         'compass actions')
+    free_space_after_stop: bool = option(
+        True, 'explore_free_space: also once the optimism has stopped (explore_goals), in '
+        "the episodes that still explore (explore_share); False: those episodes' bound is "
+        'the straight line again, so that they try the headings beside the walls the robot '
+        'sensed, where a shorter way may pass')
     explore_reward_radius: float | None = option(
         None, "explore_values='cells': an untried pair's value lowered by how far the mean "
         "reward of its heading's transitions from within this radius of its cell's centre "
@@ -1649,6 +1654,8 @@ class RVMTD(Learner):
         cells = self.cell_model_
         if cells is not None and (explore and self.config.explore_values == 'cells'
                                   and self.exploring):
+            if self.config.explore_free_space:
+                cells.free_space = self.config.free_space_after_stop or not self._stopped
             return cells.explore_values(S)
         if explore and self.acts_greedily:  # the deployed values themselves
             if self.config.greedy_values == 'cells':  # held for the episode
@@ -1732,10 +1739,21 @@ class RVMTD(Learner):
             return False
         # an episode's turn is that of its start, whichever robot's episodes end meanwhile
         k = self.episodes_ if self._episode is None else self._episode.index
-        late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
-        if c.explore_goals is None or (self.goals_ < c.explore_goals and not late):
+        if not self._stopped:
             return not (self.goals_ > 0 and _share_turn(k, c.exploit_share))
         return _share_turn(k, c.explore_share)
+
+    @property
+    def _stopped(self):
+        """Whether the optimism has stopped for good (``explore_goals``, or
+        ``explore_episodes`` once a goal was reached), whatever ``explore_share`` says of
+        the episode."""
+        c = self.config
+        if c.explore_goals is None:
+            return False
+        k = self.episodes_ if self._episode is None else self._episode.index
+        late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
+        return self.goals_ >= c.explore_goals or late
 
     @property
     def _optimistic(self):

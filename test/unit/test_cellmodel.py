@@ -908,3 +908,38 @@ def test_the_free_space_bound_goes_around_the_walls_the_robot_sensed():
         CellModel(2, 0.9, [1.0], goal_bound=True, free_space=True)
     with pytest.raises(ValueError, match='explore_free_space needs explore_goal_bound'):
         _cells_learner(explore_cell=1.0, explore_free_space=True)
+
+
+def test_rvmtd_can_drop_the_free_space_bound_once_the_optimism_stops():
+    k = StateActionKernel(GaussianKernel([1.0, 1.0]), TableActionKernel(np.eye(4)))
+
+    def learner(after_stop):
+        return RVMTD(k, nu=0.1, gamma=0.9, targets='joint', optimistic_value=0.0,
+                     novelty='visits', novelty_cell=0.5, explore_values='cells',
+                     explore_cell=1.0, explore_goal_bound=True, explore_goal=[0.5, 6.0, 1.0],
+                     explore_free_space=True, free_space_after_stop=after_stop,
+                     explore_goals=2, explore_share=1.0)
+
+    def episode(L, wall):
+        L.begin_episode()
+        if wall:  # east along y = 1.5, every arrival's mask blocking north
+            for x in range(-3, 2):
+                L.update([x + 0.5, 1.5], 0, -1.0, [x + 1.5, 1.5], 0, False,
+                         allowed_next=[1, 0, 1, 1])
+        L.update([0.5, 4.5], 1, -1.0, [0.5, 5.2], 0, True)
+        L.end_episode()
+
+    g = 0.9
+
+    def bound(d):
+        return -(1 - g ** (d - 0.5 * np.sqrt(2.0))) / (1 - g)
+    below = [0.5, 0.5]
+    for after_stop in (True, False):
+        L = learner(after_stop)
+        episode(L, wall=True)
+        assert L.exploring and L.q_values(below).max() == pytest.approx(
+            bound(8.0 + np.sqrt(2.0)))
+        episode(L, wall=False)  # the second goal: the optimism stops, every episode
+        assert L.exploring      # still explores (explore_share 1)
+        expected = bound(8.0 + np.sqrt(2.0)) if after_stop else bound(4.0)
+        assert L.q_values(below).max() == pytest.approx(expected)
