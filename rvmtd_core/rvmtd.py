@@ -1737,11 +1737,16 @@ class RVMTD(Learner):
         c = self.config
         if not self._optimistic:
             return False
-        # an episode's turn is that of its start, whichever robot's episodes end meanwhile
-        k = self.episodes_ if self._episode is None else self._episode.index
+        k = self._turn
         if not self._stopped:
             return not (self.goals_ > 0 and _share_turn(k, c.exploit_share))
         return _share_turn(k, c.explore_share)
+
+    @property
+    def _turn(self):
+        """The index of the episode in progress (of the next one between episodes): an
+        episode's turn is that of its start, whichever robot's episodes end meanwhile."""
+        return self.episodes_ if self._episode is None else self._episode.index
 
     @property
     def _stopped(self):
@@ -1751,8 +1756,8 @@ class RVMTD(Learner):
         c = self.config
         if c.explore_goals is None:
             return False
-        k = self.episodes_ if self._episode is None else self._episode.index
-        late = c.explore_episodes is not None and self.goals_ > 0 and k >= c.explore_episodes
+        late = (c.explore_episodes is not None and self.goals_ > 0
+                and self._turn >= c.explore_episodes)
         return self.goals_ >= c.explore_goals or late
 
     @property
