@@ -40,6 +40,7 @@ setup(
             'rvmtd-recorder = rvmtd_ros.recorder_node:main',
             'rvmtd-train = rvmtd_ros.train:main',
             'rvmtd-plot = rvmtd_ros.plot:main',
+            'rvmtd-worldgen = rvmtd_ros.worlds:main',
         ],
     },
 )

@@ -12,13 +12,18 @@ doorway; the landmark (a 0.4 m box) goes in one room and the start region is the
 a room drawn independently, often another one. A world is accepted only when the robot's
 disc (its circumscribed radius, :mod:`sim_bridge.planning`) can go from every start cell
 (:func:`sim_bridge.planning.start_cells` at the training start clearance) to the goal
-radius; otherwise the seed's generator draws again.
+radius; otherwise the seed's generator draws again. A doorway the disc passes can still stop
+the learner's compass steps (they stop short before an obstacle, and the action mask leaves
+out headings it shows blocked): ``rvmtd-worldgen`` (:mod:`rvmtd_ros.worlds`) takes the same
+arguments and also draws again until the task's step model reaches the goal from enough
+starts.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,15 +135,20 @@ def unreachable_starts(occ_map, task, robot=None, start_clearance=START_CLEARANC
 
 
 def generate(seed, size=(15.0, 10.0), min_room=3.5, door_width=(1.0, 1.6), furniture=(0, 3),
-             name=None, attempts=50):
+             name=None, attempts=50, accept=None):
     """Draw a world from ``seed``.
 
     :param size: ``(width, height)`` metres of the floor.
     :param min_room: least room side, metres. :param door_width: doorway widths, metres.
     :param furniture: ``(least, most)`` pieces per room.
+    :param accept: ``None``, or a further check of a draw that passed the disc's:
+        ``accept(spec, occ_map, task)`` returns ``None`` to accept it, or a sentence saying
+        why not, and the generator draws again (a learner's own step model, for example:
+        :func:`rvmtd_ros.worlds.step_model_check`). A draw the first check accepts is the
+        same world with or without it.
     :return: ``(WorldSpec, OccupancyMap, Task)``.
     :raises ValueError: for a floor too small for one room, or when no draw passes the
-        reachability check in ``attempts``.
+        checks in ``attempts`` (naming the last draw's reason).
     """
     W, H = (float(v) for v in size)
     if not (W >= min_room + 2 * WALL and H >= min_room + 2 * WALL):
@@ -148,6 +158,7 @@ def generate(seed, size=(15.0, 10.0), min_room=3.5, door_width=(1.0, 1.6), furni
                          f'{door_width}')
     rng = np.random.default_rng(seed)
     name = name or f'gen{seed}'
+    why = "no start able to reach the goal radius with the robot's disc"
     for _ in range(attempts):
         walls = [(0, 0, W, WALL), (0, H - WALL, W, H), (0, 0, WALL, H), (W - WALL, 0, W, H)]
         doors = []
@@ -186,10 +197,16 @@ def generate(seed, size=(15.0, 10.0), min_room=3.5, door_width=(1.0, 1.6), furni
                          tuple(round(v, 2) for v in start_room), furniture=pieces)
         occ, task = draw(spec), task_of(spec)
         bad, n = unreachable_starts(occ, task)
-        if n > 0 and len(bad) == 0:
+        if not (n > 0 and len(bad) == 0):
+            why = (f'{len(bad)} of its {n} start cells cannot reach the goal radius with the '
+                   "robot's disc")
+            continue
+        refused = accept(spec, occ, task) if accept is not None else None
+        if refused is None:
             return spec, occ, task
-    raise ValueError(f'seed {seed}: no world with every start able to reach the goal in '
-                     f'{attempts} draws (size {size})')
+        why = str(refused)
+    raise ValueError(f'seed {seed}: no world passed the checks in {attempts} draws (size '
+                     f'{size}; the last draw: {why})')
 
 
 def write(spec, folder):
@@ -217,24 +234,42 @@ def write(spec, folder):
     return path
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+def parser(description=None):
+    """The generator's command line (``--seed``, ``--size``, ``--out``, ``--name``)."""
+    ap = argparse.ArgumentParser(description=description or __doc__.split('\n')[0])
     ap.add_argument('--seed', type=int, nargs='+', required=True, help='one world per seed')
     ap.add_argument('--size', type=float, nargs=2, default=(15.0, 10.0), metavar=('W', 'H'),
                     help="floor width and height, metres (default 15 10, S1's)")
     ap.add_argument('--out', required=True, help='folder for the files')
     ap.add_argument('--name', default=None, help='file name stem (one seed only; default '
                     'gen<seed>)')
+    return ap
+
+
+def run(ap, argv=None, accept=None):
+    """Parse ``argv`` with ``ap`` (:func:`parser`), then draw (``accept``: see
+    :func:`generate`) and write one world per seed, a line each; 1 with the reason on
+    standard error when a seed gives no world."""
     a = ap.parse_args(argv)
     if a.name and len(a.seed) > 1:
         ap.error('--name takes one seed')
     for seed in a.seed:
-        spec, occ, task = generate(seed, tuple(a.size), name=a.name)
+        try:
+            spec, occ, task = generate(seed, tuple(a.size), name=a.name, accept=accept)
+        except ValueError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
         path = write(spec, a.out)
         print(f'{path}: {len(spec.rooms)} rooms, {len(spec.doors)} doorways, '
               f'{len(spec.furniture)} pieces of furniture, landmark {spec.landmark}, starts '
-              f'in {list(spec.start_region)}')
+              f'in {list(spec.start_region)}', flush=True)
     return 0
+
+
+def main(argv=None):
+    """``python -m sim_bridge.worldgen``: the disc's check only (``rvmtd-worldgen`` also
+    checks the learner's compass steps)."""
+    return run(parser(), argv)
 
 
 if __name__ == '__main__':

@@ -115,5 +115,5 @@ def test_ros2_run_simulator_starts_and_stops_on_ctrl_c(install):
 def test_installing_elsewhere_leaves_this_environment_alone(install):
     here = pathlib.Path(VENV_BIN)
     for exe in ('rvmtd-simulator', 'rvmtd-learner', 'rvmtd-recorder', 'rvmtd-train',
-                'rvmtd-plot', 'rvmtd-experiment'):
+                'rvmtd-plot', 'rvmtd-experiment', 'rvmtd-worldgen'):
         assert (here / exe).exists(), exe

@@ -1,9 +1,15 @@
 """Generated worlds: reproducible from a seed, doorways as specified, every start able to
-reach the goal, files in the task-file schema."""
+reach the goal (with the robot's disc, and with ``rvmtd-worldgen`` in the step model),
+files in the task-file schema."""
+
+import os
 
 import numpy as np
 import pytest
+from rvmtd_ros.evaluate import evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
+from rvmtd_ros.worlds import main as worlds_main
+from rvmtd_ros.worlds import step_model_check
 from sim_bridge.maps import load_task
 from sim_bridge.worldgen import draw, generate, task_of, unreachable_starts, write
 from sim_bridge.worlds import load_world
@@ -74,3 +80,48 @@ def test_bad_sizes_and_doorways_are_refused():
         generate(1, size=(2.0, 10.0))
     with pytest.raises(ValueError, match='door_width'):
         generate(1, door_width=(0.8, 1.2))
+
+
+def test_a_further_check_draws_again_and_keeps_the_worlds_it_accepts():
+    """``accept`` sees each draw that passed the disc's check; a refused draw is drawn
+    again, an accepted first draw is the world without the check, and when every draw is
+    refused the error gives the check's reason."""
+    plain, occ_plain, _ = generate(5)
+    seen = []
+
+    def second_only(spec, occ, task):
+        seen.append(occ.data.copy())
+        return None if len(seen) == 2 else 'not the second draw'
+
+    again, occ_again, _ = generate(5, accept=second_only)
+    assert len(seen) == 2 and np.array_equal(seen[0], occ_plain.data)
+    assert np.array_equal(occ_again.data, seen[1])
+    assert not np.array_equal(occ_again.data, occ_plain.data)
+    first, occ_first, _ = generate(5, accept=lambda *a: None)
+    assert np.array_equal(occ_first.data, occ_plain.data) and first.landmark == plain.landmark
+    with pytest.raises(ValueError, match='seed 5: no world passed the checks in 3 draws.*'
+                       'never'):
+        generate(5, attempts=3, accept=lambda *a: 'never')
+
+
+def test_the_step_model_check_redraws_a_world_its_compass_steps_cannot_solve(
+        tmp_path, capsys, monkeypatch):
+    """Seed 4's first draw passes the disc's check, but no start reaches the goal with the
+    task's compass steps (its doorways stop them); ``rvmtd-worldgen`` draws again until the
+    step model's optimum reaches the goal from the starts asked for."""
+    cache = str(tmp_path / 'cache')
+    monkeypatch.setenv('RVMTD_OPTIMUM_CACHE', cache)
+    spec, _, _ = generate(4)
+    assert step_model_check(30)(spec, draw(spec), task_of(spec)) == (
+        '0 start cells reach the goal within 100 compass steps in the step model, 30 needed '
+        '(--min-starts)')
+    out = tmp_path / 'w'
+    assert worlds_main(['--seed', '4', '--out', str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == 'gen4: 0 of 30 starts reach the goal in the step model'
+    assert lines[-2] == 'gen4: 30 of 30 starts reach the goal in the step model'
+    env = NavigationEnv(str(out / 'gen4_task.yaml'))
+    assert len(evaluation_starts(env, 30).optimal) == 30
+    assert len(os.listdir(cache)) == 2  # each draw's optimum, for the runs that follow
+    with pytest.raises(ValueError, match='min_starts must be a whole number'):
+        step_model_check(0)
