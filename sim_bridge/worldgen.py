@@ -240,6 +240,12 @@ def parser(description=None):
     ap.add_argument('--seed', type=int, nargs='+', required=True, help='one world per seed')
     ap.add_argument('--size', type=float, nargs=2, default=(15.0, 10.0), metavar=('W', 'H'),
                     help="floor width and height, metres (default 15 10, S1's)")
+    ap.add_argument('--door-width', type=float, nargs=2, default=(1.0, 1.6),
+                    metavar=('LEAST', 'MOST'), help='doorway widths, metres (default 1.0 1.6; '
+                    "with the learner's action mask, a heading straight through a doorway of "
+                    '1.2 m or less is closed from 0.6-0.8 m in front of it, so the compass '
+                    'steps pass it only along a few precise ways; 1.4 m leaves a strip of '
+                    '0.13-0.2 m there)')
     ap.add_argument('--out', required=True, help='folder for the files')
     ap.add_argument('--name', default=None, help='file name stem (one seed only; default '
                     'gen<seed>)')
@@ -255,7 +261,8 @@ def run(ap, argv=None, accept=None):
         ap.error('--name takes one seed')
     for seed in a.seed:
         try:
-            spec, occ, task = generate(seed, tuple(a.size), name=a.name, accept=accept)
+            spec, occ, task = generate(seed, tuple(a.size), door_width=tuple(a.door_width),
+                                       name=a.name, accept=accept)
         except ValueError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 1

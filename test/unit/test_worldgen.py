@@ -125,3 +125,14 @@ def test_the_step_model_check_redraws_a_world_its_compass_steps_cannot_solve(
     assert len(os.listdir(cache)) == 2  # each draw's optimum, for the runs that follow
     with pytest.raises(ValueError, match='min_starts must be a whole number'):
         step_model_check(0)
+
+
+def test_the_command_takes_the_doorway_widths(tmp_path, capsys):
+    from sim_bridge.worldgen import main as gen_main
+    assert gen_main(['--seed', '2', '--door-width', '1.3', '1.4', '--out', str(tmp_path)]) == 0
+    task = load_task(str(tmp_path / 'gen2_task.yaml'))
+    spec, _, _ = generate(2, door_width=(1.3, 1.4))
+    assert task.landmark == spec.landmark
+    assert all(1.3 - 1e-9 <= max(d[2] - d[0], d[3] - d[1]) <= 1.4 + 1e-9 for d in spec.doors)
+    assert gen_main(['--seed', '2', '--door-width', '0.8', '1.2', '--out', str(tmp_path)]) == 1
+    assert 'door_width must be (least, most) with 1.0 <= least <= most' in capsys.readouterr().err
