@@ -242,10 +242,10 @@ def parser(description=None):
                     help="floor width and height, metres (default 15 10, S1's)")
     ap.add_argument('--door-width', type=float, nargs=2, default=(1.0, 1.6),
                     metavar=('LEAST', 'MOST'), help='doorway widths, metres (default 1.0 1.6; '
-                    "with the learner's action mask, a heading straight through a doorway of "
-                    '1.2 m or less is closed from 0.6-0.8 m in front of it, so the compass '
-                    'steps pass it only along a few precise ways; 1.4 m leaves a strip of '
-                    '0.13-0.2 m there)')
+                    "with the learner's action mask, the heading straight through a 1.0 m "
+                    'doorway is closed from 0.5-0.8 m in front of it and open from strips of '
+                    '3-9 cm at 0.9-1.1 m, so the compass steps pass it only along a few '
+                    'precise ways; 1.2 m leaves strips of 0.15-0.3 m)')
     ap.add_argument('--out', required=True, help='folder for the files')
     ap.add_argument('--name', default=None, help='file name stem (one seed only; default '
                     'gen<seed>)')
