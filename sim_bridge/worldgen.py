@@ -106,6 +106,12 @@ def draw(spec):
                         source=spec.name)
 
 
+def door_width_of(door):
+    """The width (metres) of a door gap ``(x0, y0, x1, y1)`` of :class:`WorldSpec`."""
+    x0, y0, x1, y1 = door
+    return max(x1 - x0, y1 - y0)
+
+
 def task_of(spec):
     return Task(tuple(spec.landmark), (LANDMARK_SIZE, LANDMARK_SIZE), spec.goal_radius,
                 tuple(spec.start_region), '', spec.name)
@@ -267,7 +273,8 @@ def run(ap, argv=None, accept=None):
             print(f'error: {exc}', file=sys.stderr)
             return 1
         path = write(spec, a.out)
-        print(f'{path}: {len(spec.rooms)} rooms, {len(spec.doors)} doorways, '
+        widths = ', '.join(f'{door_width_of(d):.2f}' for d in spec.doors)
+        print(f'{path}: {len(spec.rooms)} rooms, {len(spec.doors)} doorways ({widths} m), '
               f'{len(spec.furniture)} pieces of furniture, landmark {spec.landmark}, starts '
               f'in {list(spec.start_region)}', flush=True)
     return 0

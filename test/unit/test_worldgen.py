@@ -11,7 +11,7 @@ from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.worlds import main as worlds_main
 from rvmtd_ros.worlds import step_model_check
 from sim_bridge.maps import load_task
-from sim_bridge.worldgen import draw, generate, task_of, unreachable_starts, write
+from sim_bridge.worldgen import door_width_of, draw, generate, task_of, unreachable_starts, write
 from sim_bridge.worlds import load_world
 
 
@@ -28,7 +28,7 @@ def test_rooms_doorways_and_reachability(seed):
     spec, occ, task = generate(seed)
     assert len(spec.rooms) >= 2 and len(spec.doors) == len(spec.rooms) - 1
     for x0, y0, x1, y1 in spec.doors:
-        width = max(x1 - x0, y1 - y0)
+        width = door_width_of((x0, y0, x1, y1))
         assert 1.0 - 1e-9 <= width <= 1.6 + 1e-9
         # the gap is free on the map
         assert occ.is_free(np.array([(x0 + x1) / 2]), np.array([(y0 + y1) / 2])).all()
@@ -133,6 +133,9 @@ def test_the_command_takes_the_doorway_widths(tmp_path, capsys):
     task = load_task(str(tmp_path / 'gen2_task.yaml'))
     spec, _, _ = generate(2, door_width=(1.3, 1.4))
     assert task.landmark == spec.landmark
-    assert all(1.3 - 1e-9 <= max(d[2] - d[0], d[3] - d[1]) <= 1.4 + 1e-9 for d in spec.doors)
+    widths = [door_width_of(d) for d in spec.doors]
+    assert all(1.3 - 1e-9 <= w <= 1.4 + 1e-9 for w in widths)
+    printed = ', '.join(f'{w:.2f}' for w in widths)
+    assert f'{len(widths)} doorways ({printed} m)' in capsys.readouterr().out
     assert gen_main(['--seed', '2', '--door-width', '0.8', '1.2', '--out', str(tmp_path)]) == 1
     assert 'door_width must be (least, most) with 1.0 <= least <= most' in capsys.readouterr().err
