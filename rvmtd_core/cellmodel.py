@@ -422,6 +422,14 @@ class CellModel:
         robot stands. So a heading never driven from a cell is not ruled out where a step
         along it is known to lead somewhere better: the robot knows what a step of its own
         does in free space, the data what the world does.
+    :param goal_step: ``None``, or with ``nominal_step`` and ``goal``, a margin in state
+        units: where the deployed values are read (not in :meth:`hold`'s), a heading whose
+        nominal step ends at least this far inside the goal region, and whose value is
+        within one step's reward of the best (the highest reward of a step seen that did
+        not end the episode; 1 before one), is raised by two steps' reward, so it is taken
+        before every other. Near the goal the kernel average mixes steps that ended the
+        episode with steps from poses beside them that stopped just outside it, so a
+        heading one step from the goal can come out a little below one that takes two.
     :param free_space: with ``goal_bound`` (two state dimensions, 8 or 4 compass actions),
         ``h`` is the length of the shortest way from the cell to the goal over a grid of
         cells of ``side`` that every heading crosses except those the robot found blocked:
@@ -446,7 +454,7 @@ class CellModel:
 
     def __init__(self, n_actions, gamma, side, optimistic=0.0, kernel=None, tol=1e-4,
                  max_sweeps=2000, goal_bound=False, goal=None, reward_radius=None,
-                 kernel_focus=1.0, nominal_step=None, free_space=False):
+                 kernel_focus=1.0, nominal_step=None, free_space=False, goal_step=None):
         self.side = np.asarray(side, dtype=float)
         self.rmax = CellRMax(n_actions, gamma, optimistic)
         self.free_space = bool(free_space)
@@ -455,6 +463,11 @@ class CellModel:
             raise ValueError('CellModel: free_space needs goal_bound, two state dimensions '
                              f'and 4 or 8 compass actions (got goal_bound={goal_bound}, '
                              f'{self.side.size} dimensions, {n_actions} actions)')
+        if goal_step is not None and (nominal_step is None or goal is None
+                                      or not goal_step >= 0):
+            raise ValueError('CellModel: goal_step needs nominal_step and goal, and is a '
+                             f'margin >= 0 (got {goal_step!r})')
+        self.goal_step = None if goal_step is None else float(goal_step)
         self._plan = None       # (key, grid origin, grid shape, distances) of free_space
         self._plan_epoch = 0    # episodes released: the grid is solved once an episode
         self.goal_bound = bool(goal_bound)
@@ -784,7 +797,24 @@ class CellModel:
                     Q[near, a] = self._average(W[near], mass[near]) @ y[mine]
         if self.nominal_step is not None and not held:
             Q = self._nominal(S, Q, self.rmax.cell_values('pessimistic'))
+            if self.goal_step is not None:
+                Q = self._goal_steps(S, Q)
         return Q
+
+    def _goal_steps(self, S, Q):
+        """``goal_step``: raise, in each row of ``Q`` read at ``S``, the headings whose
+        nominal step ends ``goal_step`` inside the goal region and whose value is within
+        one step's reward of the row's best, by two steps' reward (so above every other,
+        their order among themselves kept)."""
+        point, radius = self.goal
+        ends = S[:, None, :] + self.nominal_step[None, :, :]
+        inside = np.linalg.norm(ends - point, axis=2) <= radius - self.goal_step
+        if not inside.any():
+            return Q
+        r_hi = self._step[1]
+        step = -r_hi if np.isfinite(r_hi) and r_hi < 0 else 1.0
+        lift = inside & (Q >= Q.max(1, keepdims=True) - step)
+        return np.where(lift, Q + 2.0 * step, Q)
 
     def hold(self):
         """Keep the deployed values' solution as it is now, for ``greedy_values(...,

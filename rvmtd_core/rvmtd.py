@@ -270,6 +270,14 @@ class RVMTDConfig:
         'lower bound; the fixed point keeps the bound, so the idealised step does not '
         'spread to the cells around; None: untried pairs at the lower bound',
         optional(positive))
+    greedy_goal_step: float | None = option(
+        None, 'greedy_step with explore_goal: metres; where the deployed values are read (not '
+        "in training's), a heading whose step of greedy_step from the state ends at least "
+        "this far inside the goal region, and whose value is within one step's reward of "
+        'the best, is taken before the others: near the goal the values of the poses under '
+        'the kernel mix steps that ended the episode with steps that stopped just outside '
+        'it, while the goal and the step are known; None: the values alone',
+        optional(non_negative))
     posterior_sample: float = option(
         0.0, 'the robot acts in training on a sample of the RVM posterior drawn per episode '
         '(Thompson sampling): the weights mu + scale L z with Sigma = L L^T and z standard '
@@ -379,6 +387,10 @@ class RVMTDConfig:
                                  "that bound's goal region)")
             object.__setattr__(self, 'explore_goal',
                                tuple(float(v) for v in self.explore_goal))
+        if self.greedy_goal_step is not None and (self.greedy_step is None
+                                                  or self.explore_goal is None):
+            raise ValueError('RVMTDConfig: greedy_goal_step needs greedy_step (the step) and '
+                             'explore_goal (the goal region)')
         if self.explore_free_space and not self.explore_goal_bound:
             raise ValueError('RVMTDConfig: explore_free_space needs explore_goal_bound (it '
                              "is that bound's way to the goal)")
@@ -416,7 +428,8 @@ class RVMTDConfig:
                              'optimistic_value', 'noise_var', 'kbrl_variance', 'kbrl_min_mass',
                              'novelty_cell', 'explore_cell', 'explore_untried',
                              'explore_reward_radius',
-                             'greedy_kernel', 'greedy_focus', 'greedy_step', 'explore_share',
+                             'greedy_kernel', 'greedy_focus', 'greedy_step',
+                             'greedy_goal_step', 'explore_share',
                              'novelty_share', 'td_weight',
                              'floor_cell', 'posterior_sample'))
 
@@ -1531,6 +1544,7 @@ class RVMTD(Learner):
                           config.greedy_step, self.n_actions, self.n_dims)),
                       goal_bound=config.explore_goal_bound,
                       free_space=config.explore_free_space,
+                      goal_step=config.greedy_goal_step,
                       goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None
                                      else self._cell_side(config.explore_reward_radius)))

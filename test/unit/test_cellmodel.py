@@ -943,3 +943,43 @@ def test_rvmtd_can_drop_the_free_space_bound_once_the_optimism_stops():
         assert L.exploring      # still explores (explore_share 1)
         expected = bound(8.0 + np.sqrt(2.0)) if after_stop else bound(4.0)
         assert L.q_values(below).max() == pytest.approx(expected)
+
+
+def test_goal_step_takes_a_heading_one_step_into_the_goal_near_the_best():
+    """``goal_step``: at the deployed read, a heading whose nominal step ends the margin
+    inside the goal region, and whose value is within one step of the best, goes above
+    every other; more than a step below the best, or too near the region's edge, it
+    keeps its value; training's held read is left alone."""
+    from rvmtd_core.cellmodel import CellModel, compass_step
+    step = compass_step(1.0, 8, 2)
+    # from (1.5, 0.5) east ends at (2.5, 0.5), 0.5 inside the goal region of radius 1
+    # around (3.0, 0.5); north-east and south-east end 1.06 from its centre, outside
+    m = CellModel(8, 0.9, [1.0, 1.0], optimistic=0.0, nominal_step=step,
+                  goal=((3.0, 0.5), 1.0), goal_step=0.2)
+    S = np.array([[1.5, 0.5]])
+    Q = np.array([[-1.5, -1.0, -3.0, -3.0, -3.0, -3.0, -3.0, -1.2]])
+    lifted = m._goal_steps(S, Q.copy())
+    assert lifted[0, 0] == pytest.approx(-1.5 + 2.0) and int(np.argmax(lifted[0])) == 0
+    assert np.array_equal(lifted[0, 1:], Q[0, 1:])
+    far_below = Q.copy()
+    far_below[0, 0] = -2.5
+    assert np.array_equal(m._goal_steps(S, far_below.copy()), far_below)
+    edge = CellModel(8, 0.9, [1.0, 1.0], optimistic=0.0, nominal_step=step,
+                     goal=((3.0, 0.5), 1.0), goal_step=0.6)
+    assert np.array_equal(edge._goal_steps(S, Q.copy()), Q)
+    # through the read: in a cell never entered, the values are the fallback's
+    assert int(np.argmax(m.greedy_values(S, lambda X: Q.copy())[0])) == 0
+    assert int(np.argmax(m.greedy_values(S, lambda X: Q.copy(), held=True)[0])) == 1
+    plain = CellModel(8, 0.9, [1.0, 1.0], optimistic=0.0, nominal_step=step,
+                      goal=((3.0, 0.5), 1.0))
+    assert int(np.argmax(plain.greedy_values(S, lambda X: Q.copy())[0])) == 1
+    with pytest.raises(ValueError, match='goal_step needs nominal_step and goal'):
+        CellModel(8, 0.9, [1.0, 1.0], goal=((3.0, 0.5), 1.0), goal_step=0.2)
+    k = StateActionKernel(GaussianKernel([1.0, 1.0]), TableActionKernel(np.eye(8)))
+    with pytest.raises(ValueError, match='greedy_goal_step needs greedy_step'):
+        RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', greedy_step=0.5,
+              greedy_goal_step=0.2)
+    L = RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', explore_values='cells',
+              greedy_step=0.5, explore_goal_bound=True, explore_goal=(3.0, 0.5, 1.0),
+              greedy_goal_step=0.2)
+    assert L.cell_model_.goal_step == 0.2
