@@ -271,7 +271,8 @@ class RVMTDConfig:
         'spread to the cells around; None: untried pairs at the lower bound',
         optional(positive))
     greedy_goal_step: float | None = option(
-        None, 'greedy_step with explore_goal: metres; where the deployed values are read (not '
+        None, 'greedy_step: metres; with explore_goal (without it, no effect), where the '
+        'deployed values are read (not '
         "in training's), a heading whose step of greedy_step from the state ends at least "
         "this far inside the goal region, and whose value is within one step's reward of "
         'the best, is taken before the others: near the goal the values of the poses under '
@@ -387,10 +388,9 @@ class RVMTDConfig:
                                  "that bound's goal region)")
             object.__setattr__(self, 'explore_goal',
                                tuple(float(v) for v in self.explore_goal))
-        if self.greedy_goal_step is not None and (self.greedy_step is None
-                                                  or self.explore_goal is None):
-            raise ValueError('RVMTDConfig: greedy_goal_step needs greedy_step (the step) and '
-                             'explore_goal (the goal region)')
+        if self.greedy_goal_step is not None and self.greedy_step is None:
+            raise ValueError('RVMTDConfig: greedy_goal_step needs greedy_step (the step it '
+                             'takes)')
         if self.explore_free_space and not self.explore_goal_bound:
             raise ValueError('RVMTDConfig: explore_free_space needs explore_goal_bound (it '
                              "is that bound's way to the goal)")
@@ -1544,7 +1544,8 @@ class RVMTD(Learner):
                           config.greedy_step, self.n_actions, self.n_dims)),
                       goal_bound=config.explore_goal_bound,
                       free_space=config.explore_free_space,
-                      goal_step=config.greedy_goal_step,
+                      goal_step=(None if config.explore_goal is None
+                                 else config.greedy_goal_step),
                       goal=self._goal_region(config.explore_goal),
                       reward_radius=(None if config.explore_reward_radius is None
                                      else self._cell_side(config.explore_reward_radius)))

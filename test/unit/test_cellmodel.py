@@ -977,8 +977,11 @@ def test_goal_step_takes_a_heading_one_step_into_the_goal_near_the_best():
         CellModel(8, 0.9, [1.0, 1.0], goal=((3.0, 0.5), 1.0), goal_step=0.2)
     k = StateActionKernel(GaussianKernel([1.0, 1.0]), TableActionKernel(np.eye(8)))
     with pytest.raises(ValueError, match='greedy_goal_step needs greedy_step'):
-        RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', greedy_step=0.5,
+        RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', greedy_goal_step=0.2)
+    # without a goal region it has nothing to act on
+    L = RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', greedy_step=0.5,
               greedy_goal_step=0.2)
+    assert L.cell_model_.goal_step is None
     L = RVMTD(k, nu=0.1, optimistic_value=0.0, greedy_values='cells', explore_values='cells',
               greedy_step=0.5, explore_goal_bound=True, explore_goal=(3.0, 0.5, 1.0),
               greedy_goal_step=0.2)
