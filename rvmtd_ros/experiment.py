@@ -74,13 +74,19 @@ NAV_ACTION_SHIFT = 0.5
 #: tried from the robot's cell is worth at least a compass step along it from where the
 #: robot stands (``greedy_step``; training's exploitation keeps the data's values): S1's
 #: wide rooms leave headings untried that lead straight on (docs/RESULTS.md section 91).
+#: There too, a heading whose step ends 5 cm inside the goal region, and whose value is
+#: within a step of the best, is taken first (``greedy_goal_step``): beside the goal the
+#: kernel average mixes goal steps with steps that stopped just outside it, and most
+#: starts beyond 10% of the optimum were one step over on short paths (docs/RESULTS.md
+#: section 104).
 NAV_LEARNER_OPTS = {'refit_every': 5, 'targets': 'joint', 'novelty': 'visits',
                     'novelty_cell': 0.7, 'optimistic_cut': True, 'cut_refit': True,
                     'greedy_models': 10, 'forget': 0.9997, 'cut_forget': 0.999,
                     'reward_floor': -10.0, 'floor_cell': 0.35, 'explore_values': 'cells',
                     'explore_cell': 0.25, 'explore_goal_bound': True, 'greedy_values': 'cells',
                     'greedy_kernel': 0.07, 'greedy_focus': 0.35,
-                    'greedy_step': ControllerConfig.step_length, 'explore_goals': 100,
+                    'greedy_step': ControllerConfig.step_length, 'greedy_goal_step': 0.05,
+                    'explore_goals': 100,
                     'explore_share': 0.25, 'exploit_values': 'greedy',
                     'guard_training': True}
 

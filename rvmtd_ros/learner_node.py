@@ -81,7 +81,8 @@ LEARNER_PARAMS = ('nu', 'gamma', 'targets', 'lam', 'forget', 'cut_forget', 'refi
                   'novelty', 'novelty_cell', 'optimistic_cut', 'cut_refit', 'greedy_models',
                   'reward_floor', 'floor_cell', 'explore_values', 'explore_cell',
                   'explore_goal_bound', 'greedy_values', 'greedy_kernel', 'greedy_focus',
-                  'greedy_step', 'explore_goals', 'explore_share', 'exploit_values',
+                  'greedy_step', 'greedy_goal_step', 'explore_goals', 'explore_share',
+                  'exploit_values',
                   'guard_training')
 
 PARAMS = (
