@@ -155,6 +155,9 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
     headless ``env``, from ``pose`` or from a seeded random start, among the headings the
     environment's action mask allows.
 
+    The sonar ring starts each rollout at transducer 0, so a rollout depends on the
+    learner and the start only, not on the episodes the environment ran before.
+
     :param loop_cell: see the navigation option ``loop_cell``; default the environment's.
     :return: ``(path (n + 1, 2), outcome)``, outcome ``'goal'`` or ``'timeout'`` (or the
         last step's label).
@@ -162,7 +165,9 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
     if loop_cell is None:
         loop_cell = env.config.loop_cell
     guard = loop_guard(loop_cell)
-    options = None if pose is None else {'pose': tuple(float(v) for v in pose)}
+    options = {'sonar_next': 0}
+    if pose is not None:
+        options['pose'] = tuple(float(v) for v in pose)
     s, info = env.reset(seed=seed, options=options)
     path, term, trunc = [s], False, False
     while not (term or trunc):

@@ -103,11 +103,25 @@ class NavigationEnv(gym.Env):
         pose = self.world.pose if self.state_source == 'ground_truth' else self.world.odom_pose
         return np.asarray(pose[:2], dtype=np.float64)
 
+    #: what :meth:`reset` takes in ``options``
+    RESET_OPTIONS = ('pose', 'sonar_next')
+
     def reset(self, *, seed=None, options=None):
+        """Start an episode. ``options``: ``pose`` ``(x, y, theta)`` (default a random
+        start), ``sonar_next`` (the transducer the ring fires next after the reset's
+        readings; default where the ring's order has come to: it runs on across episodes,
+        so an episode's sonar readings depend on the steps before it)."""
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(self.RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f'reset options {unknown} unknown: expected some of '
+                             f'{list(self.RESET_OPTIONS)}')
         super().reset(seed=seed)
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
-        self.world.reset(pose=(options or {}).get('pose'),
+        if options.get('sonar_next') is not None:
+            self.world.sonar_next = options['sonar_next']
+        self.world.reset(pose=options.get('pose'),
                          region=self.world_task.start_region, clearance=self.start_clearance,
                          within=self.world_task.start_mask)
         self.steps = 0

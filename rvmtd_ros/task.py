@@ -165,9 +165,11 @@ class HeadingController:
         cfg = self.cfg
         x, y, th = pose
         err = wrap_angle(self.target - th)
-        dt = t - self._t_last if self._t_last is not None else None
+        # the period to the microsecond: the same motion at any sim time (a difference
+        # of two large stamps carries their rounding)
+        dt = round(t - self._t_last, 6) if self._t_last is not None else None
         self._t_last = t
-        if t - self.t0 > cfg.step_timeout:
+        if round(t - self.t0, 6) > cfg.step_timeout:
             self.phase = 'idle'
             return 0.0, 0.0, 'collision'
         if self.phase == 'turn':

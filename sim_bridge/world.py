@@ -477,8 +477,18 @@ class World:
 
     @property
     def sonar_next(self):
-        """The index of the transducer the ring fires next (:meth:`fire_sonar`)."""
+        """The index of the transducer the ring fires next (:meth:`fire_sonar`); settable,
+        to start an episode from a given point of the ring's order."""
         return self._sonar_next
+
+    @sonar_next.setter
+    def sonar_next(self, index):
+        n = len(self.sonar_spec.bearings_deg)
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) \
+                or not 0 <= index < n:
+            raise ValueError(f'sonar_next must be a transducer index in 0..{n - 1}, '
+                             f'got {index!r}')
+        self._sonar_next = int(index)
 
     def fire_sonar(self, k, max_range=None):
         """Fire the next ``k`` transducers of the ring in ring order, as a real ring fires in

@@ -98,3 +98,41 @@ def test_the_loop_guard_takes_a_swinging_greedy_policy_out_of_its_loop():
     assert by_env.paths[0][2][0] == pytest.approx(x0, abs=0.1)
     with pytest.raises(ValueError, match='loop_cell'):
         NavigationEnv('s1', loop_cell=-0.1)
+
+
+class Scrambled:
+    """A stand-in policy whose preferences change from one 5 cm square to the next: any
+    difference in what the robot sensed or where it stopped shows in its path."""
+
+    n_actions = 8
+
+    def q_values(self, s, explore=False):
+        cell = np.floor(np.asarray(s, dtype=float) / 0.05).astype(np.int64)
+        return np.random.default_rng([int(cell[0]) % 10007, int(cell[1]) % 10007]).random(8)
+
+
+def test_a_rollout_depends_on_the_start_and_not_on_the_episodes_before_it():
+    env = NavigationEnv('s1')
+    pts, _ = evaluation_starts(env, 4, seed=5)
+    starts = (pts, np.full(len(pts), 30))
+    fresh = evaluate_greedy(Scrambled(), env=env, starts=starts, keep_paths=True)
+    used = NavigationEnv('s1')
+    for phase_steps in (3, 7):  # leave the sonar ring and the sim clock elsewhere
+        used.reset(seed=phase_steps)
+        for _ in range(phase_steps):
+            used.step(int(used.action_space.sample()))
+        assert used.world.time > 0
+        again = evaluate_greedy(Scrambled(), env=used, starts=starts, keep_paths=True)
+        assert list(again.steps) == list(fresh.steps)
+        for a, b in zip(again.paths, fresh.paths):
+            assert np.array_equal(a, b)
+
+
+def test_reset_options_are_checked():
+    env = NavigationEnv('s1')
+    with pytest.raises(ValueError, match=r"reset options \['where'\] unknown"):
+        env.reset(options={'where': (3.0, 4.6, 0.0)})
+    with pytest.raises(ValueError, match='sonar_next must be a transducer index in 0..15'):
+        env.reset(options={'pose': (3.0, 4.6, 0.0), 'sonar_next': 16})
+    env.reset(options={'pose': (3.0, 4.6, 0.0), 'sonar_next': 5})
+    assert env.world.sonar_next == 5  # the whole ring fired at the reset: back where it was
