@@ -24,6 +24,9 @@ from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from sim_bridge.planning import clearance, compass_steps_to_goal, start_cells
 
+#: evaluation starts per world: the benches', the main job's and the issue's figures
+EVALUATION_STARTS = 30
+
 
 class EvaluationStarts:
     """Starts with their optimum: iterable as ``(points, optimal)``.
@@ -48,7 +51,7 @@ class EvaluationStarts:
         return len(self.optimal)
 
 
-def evaluation_starts(env, n=30, seed=123, optimum=None):
+def evaluation_starts(env, n=EVALUATION_STARTS, seed=123, optimum=None):
     """``n`` starts drawn from a 0.5 m grid over the start region, each one as clear of
     obstacles as a training start (``env.start_clearance``) and the goal reachable from it
     within the step limit in the task's step model, with its optimal number of compass
@@ -178,8 +181,8 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
     return np.array(path), info.get('outcome', 'timeout')
 
 
-def evaluate_greedy(learner, world='s1', starts=30, seed=123, env=None, keep_paths=False,
-                    optimum=None, loop_cell=None):
+def evaluate_greedy(learner, world='s1', starts=EVALUATION_STARTS, seed=123, env=None,
+                    keep_paths=False, optimum=None, loop_cell=None):
     """Roll out ``learner``'s greedy policy (posterior mean, no exploration) headless.
 
     :param starts: a number of starts (see :func:`evaluation_starts`), an

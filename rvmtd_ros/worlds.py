@@ -20,13 +20,13 @@ from __future__ import annotations
 import tempfile
 import warnings
 
-from rvmtd_ros.evaluate import evaluation_starts
+from rvmtd_ros.evaluate import EVALUATION_STARTS, evaluation_starts
 from rvmtd_ros.nav_env import NavigationEnv
 from rvmtd_ros.optimum import optimum_for
 from sim_bridge import worldgen
 
 #: evaluation starts a generated world must give by default (those of the benches)
-MIN_STARTS = 30
+MIN_STARTS = EVALUATION_STARTS
 
 
 def step_model_check(min_starts=MIN_STARTS, cache_dir=None, log=None):
@@ -64,11 +64,13 @@ def main(argv=None):
     ap.add_argument('--min-starts', type=int, default=MIN_STARTS,
                     help='evaluation starts from which the step model must reach the goal '
                     f'(default {MIN_STARTS})')
-    ns, _ = ap.parse_known_args(argv)
-    if ns.min_starts < 1:
-        ap.error(f'--min-starts must be at least 1, got {ns.min_starts}')
-    accept = step_model_check(ns.min_starts, log=lambda line: print(line, flush=True))
-    return worldgen.run(ap, argv, accept=accept)
+
+    def accept_for(a):
+        if a.min_starts < 1:
+            ap.error(f'--min-starts must be at least 1, got {a.min_starts}')
+        return step_model_check(a.min_starts, log=lambda line: print(line, flush=True))
+
+    return worldgen.run(ap, argv, accept_for=accept_for)
 
 
 if __name__ == '__main__':

@@ -258,13 +258,16 @@ def parser(description=None):
     return ap
 
 
-def run(ap, argv=None, accept=None):
+def run(ap, argv=None, accept=None, accept_for=None):
     """Parse ``argv`` with ``ap`` (:func:`parser`), then draw (``accept``: see
-    :func:`generate`) and write one world per seed, a line each; 1 with the reason on
-    standard error when a seed gives no world."""
+    :func:`generate`; or ``accept_for(args)``, which builds it from the parsed arguments)
+    and write one world per seed, a line each; 1 with the reason on standard error when a
+    seed gives no world."""
     a = ap.parse_args(argv)
     if a.name and len(a.seed) > 1:
         ap.error('--name takes one seed')
+    if accept_for is not None:
+        accept = accept_for(a)
     for seed in a.seed:
         try:
             spec, occ, task = generate(seed, tuple(a.size), door_width=tuple(a.door_width),
