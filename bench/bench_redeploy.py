@@ -3,7 +3,9 @@ were trained and with other ``greedy_values``, the same transitions behind each.
 
 Prints one JSON line per model file: per deployment, greedy reach, the share of starts
 within 10% of the optimum and the mean steps / optimum, from the bench's 30 evaluation
-starts through the task's loop guard. A deployment needs its store in the file:
+starts through the task's loop guard (``--ring-starts``: averaged over where the sonar
+ring starts each rollout, which alone moves a model's share within 10% by about 5
+points). A deployment needs its store in the file:
 ``'cells'`` the cell model (``explore_values`` or ``greedy_values='cells'``), ``'kbrl'``
 the transitions (``greedy_values='kbrl'``); one the file lacks is left out.
 ``'cells:W'`` is the cell model refined by ``greedy_kernel=W`` over the file's transitions
@@ -11,7 +13,9 @@ the transitions (``greedy_values='kbrl'``); one the file lacks is left out.
 the fixed point (0: one step on the cell values), ``'cells:W:fF'`` (or ``'cells:W:K:fF'``)
 with ``greedy_focus=F`` (``f0``: the nearest transition's value in place of the kernel
 average); a further ``:sL`` values untried headings as a compass step of ``L`` metres
-(``greedy_step=L``).
+(``greedy_step=L``, with the model's ``greedy_goal_step``; without it neither).
+``'as-trained'`` deploys each model as it was trained and saved. Deployments are evaluated
+in the order given, each changing the model the next starts from.
 
     cd bench && python bench_redeploy.py DIR --greedy-values kbrl cells cells:0.07
 """
@@ -64,9 +68,12 @@ def transitions(learner):
 def deploy(learner, greedy_values):
     """Set ``learner`` to deploy ``greedy_values`` (see the module)."""
     gv, kernel, focus, step = parse(greedy_values)
+    # a goal step needs the compass step: without ``:sL`` neither is deployed
+    goal_step = learner.config.greedy_goal_step if step is not None else None
     config = dataclasses.replace(learner.config, greedy_values=gv,
                                  greedy_kernel=float(kernel[0]) if kernel else None,
-                                 greedy_focus=focus, greedy_step=step)
+                                 greedy_focus=focus, greedy_step=step,
+                                 greedy_goal_step=goal_step)
     if gv == 'cells':
         old = learner.cell_model_
         sd = np.sqrt(learner.kernel.state_kernel.variances)
@@ -92,6 +99,10 @@ def main():
     ap.add_argument('folder', help='model files WORLD_METHOD_sSEED.npz')
     ap.add_argument('--greedy-values', nargs='+', default=['kbrl', 'cells'])
     ap.add_argument('--starts', type=int, default=30)
+    ap.add_argument('--ring-starts', type=int, nargs='+', default=[0], metavar='K',
+                    help='transducers the sonar ring starts each rollout at (default 0); '
+                    'with several, each figure is the mean over them, and the figures per '
+                    'ring start are printed under "per_ring"')
     a = ap.parse_args()
     limit_blas_threads()
     for path in sorted(glob.glob(os.path.join(a.folder, '*.npz'))):
@@ -99,10 +110,17 @@ def main():
         world = os.path.basename(path).split('_')[0]
         out = {'model': os.path.basename(path), 'trained': learner.config.greedy_values}
         for gv in a.greedy_values:
-            if not deployable(learner, gv):
+            if gv == 'as-trained':
+                pass  # as the model was trained and saved
+            elif not deployable(learner, gv):
                 continue
-            deploy(learner, gv)
-            out[gv] = greedy_row(evaluate_greedy(learner, world_path(world), a.starts))
+            else:
+                deploy(learner, gv)
+            rows = [greedy_row(evaluate_greedy(learner, world_path(world), a.starts,
+                                               sonar_next=k)) for k in a.ring_starts]
+            out[gv] = {key: float(np.mean([r[key] for r in rows])) for key in rows[0]}
+            if len(rows) > 1:
+                out[gv]['per_ring'] = dict(zip(map(str, a.ring_starts), rows))
         print(json.dumps(out), flush=True)
 
 

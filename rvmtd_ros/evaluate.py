@@ -153,13 +153,14 @@ class GreedyEvaluation:
                 f'{self.within_10pct:.0%}')
 
 
-def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
+def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None, sonar_next=0):
     """One episode of ``learner``'s greedy policy (posterior mean, no exploration) in the
     headless ``env``, from ``pose`` or from a seeded random start, among the headings the
     environment's action mask allows.
 
-    The sonar ring starts each rollout at transducer 0, so a rollout depends on the
-    learner and the start only, not on the episodes the environment ran before.
+    The sonar ring starts each rollout at transducer ``sonar_next`` (0), so a rollout
+    depends on the learner and the start only, not on the episodes the environment ran
+    before.
 
     :param loop_cell: see the navigation option ``loop_cell``; default the environment's.
     :return: ``(path (n + 1, 2), outcome)``, outcome ``'goal'`` or ``'timeout'`` (or the
@@ -168,7 +169,7 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
     if loop_cell is None:
         loop_cell = env.config.loop_cell
     guard = loop_guard(loop_cell)
-    options = {'sonar_next': 0}
+    options = {'sonar_next': sonar_next}
     if pose is not None:
         options['pose'] = tuple(float(v) for v in pose)
     s, info = env.reset(seed=seed, options=options)
@@ -182,13 +183,18 @@ def greedy_rollout(learner, env, rng, pose=None, seed=None, loop_cell=None):
 
 
 def evaluate_greedy(learner, world='s1', starts=EVALUATION_STARTS, seed=123, env=None,
-                    keep_paths=False, optimum=None, loop_cell=None):
+                    keep_paths=False, optimum=None, loop_cell=None, sonar_next=0):
     """Roll out ``learner``'s greedy policy (posterior mean, no exploration) headless.
+
+    Where the sonar ring stands when a rollout starts (``sonar_next``, the transducer it
+    fires next; see :func:`greedy_rollout`) moves one model's share within 10% by about
+    5 points: evaluating at several (0, 4, 8, 12 with 4 transducers a period) and
+    averaging takes that noise out of a comparison of deployments.
 
     :param starts: a number of starts (see :func:`evaluation_starts`), an
         :class:`EvaluationStarts`, or ``(starts, optimal)`` arrays.
     :param optimum: passed to :func:`evaluation_starts` when ``starts`` is a number.
-    :param loop_cell: see :func:`greedy_rollout`.
+    :param loop_cell, sonar_next: see :func:`greedy_rollout`.
     """
     env = env or NavigationEnv(world)
     if loop_cell is None:
@@ -203,7 +209,7 @@ def evaluate_greedy(learner, world='s1', starts=EVALUATION_STARTS, seed=123, env
     paths = []
     for k, p in enumerate(pts):
         path, outcome = greedy_rollout(learner, env, rng, pose=(p[0], p[1], 0.0),
-                                       loop_cell=loop_cell)
+                                       loop_cell=loop_cell, sonar_next=sonar_next)
         steps[k], reached[k] = len(path) - 1, outcome == 'goal'
         if keep_paths:
             paths.append(path)

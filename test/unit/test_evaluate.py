@@ -126,6 +126,11 @@ def test_a_rollout_depends_on_the_start_and_not_on_the_episodes_before_it():
         assert list(again.steps) == list(fresh.steps)
         for a, b in zip(again.paths, fresh.paths):
             assert np.array_equal(a, b)
+    # another place of the ring is another draw of the sensing, the same each time
+    other = [evaluate_greedy(Scrambled(), env=used, starts=starts, keep_paths=True,
+                             sonar_next=8) for _ in range(2)]
+    assert all(np.array_equal(a, b) for a, b in zip(other[0].paths, other[1].paths))
+    assert any(not np.array_equal(a, b) for a, b in zip(other[0].paths, fresh.paths))
 
 
 def test_reset_options_are_checked():
