@@ -110,11 +110,9 @@ def main():
         world = os.path.basename(path).split('_')[0]
         out = {'model': os.path.basename(path), 'trained': learner.config.greedy_values}
         for gv in a.greedy_values:
-            if gv == 'as-trained':
-                pass  # as the model was trained and saved
-            elif not deployable(learner, gv):
-                continue
-            else:
+            if gv != 'as-trained':  # else as the model was trained and saved
+                if not deployable(learner, gv):
+                    continue
                 deploy(learner, gv)
             rows = [greedy_row(evaluate_greedy(learner, world_path(world), a.starts,
                                                sonar_next=k)) for k in a.ring_starts]

@@ -119,11 +119,10 @@ class NavigationEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.world.rng = np.random.default_rng(seed)
-        if options.get('sonar_next') is not None:
-            self.world.sonar_next = options['sonar_next']
         self.world.reset(pose=options.get('pose'),
                          region=self.world_task.start_region, clearance=self.start_clearance,
-                         within=self.world_task.start_mask)
+                         within=self.world_task.start_mask,
+                         sonar_next=options.get('sonar_next'))
         self.steps = 0
         self.stepper.clear_sonar()  # taken elsewhere
         self._observe()  # the whole ring with reset_ring (World.fire_sonar)

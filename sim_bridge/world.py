@@ -311,10 +311,12 @@ class World:
         raise ValueError(f'no free pose with {clearance} m of clearance{where} found in '
                          f'region {region} after {attempts} draws')
 
-    def reset(self, pose=None, region=None, clearance=0.0, within=None):
+    def reset(self, pose=None, region=None, clearance=0.0, within=None, sonar_next=None):
         """Place the robot at ``pose`` (checked free) or at a random free pose (with
         ``clearance`` and ``within``, see :meth:`random_free_pose`); stop it. In a shared
         world a pose is free where the robot's disc clears every other robot's.
+        ``sonar_next``: the transducer the ring fires next after the reset's readings
+        (default: where its order has come to, see :attr:`sonar_next`).
 
         Sim time is not reset: it only moves forward.
         """
@@ -333,6 +335,8 @@ class World:
             raise ValueError(f'pose ({x:.3f}, {y:.3f}) overlaps the robot at ({cx:.3f}, '
                              f'{cy:.3f}): their centres must be more than '
                              f'{self.robot.radius + others[1][k]:.3f} m apart')
+        if sonar_next is not None:
+            self.sonar_next = sonar_next
         self.body.position = (x, y)
         self.body.angle = th
         self.body.velocity = (0.0, 0.0)
